@@ -1,0 +1,3 @@
+from kbt.cli import main
+
+main()

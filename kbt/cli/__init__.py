@@ -1,0 +1,76 @@
+"""The kbt command line: a thin adapter over the library.
+
+Each command lives in its own module and is imported only when used, so
+`kbt fmt` does not pay for loading the simulator.
+
+Exit codes, for every command:
+  0  success
+  1  a check failed (fmt --check found a file not canonical, size found a
+     tree over budget, ...)
+  2  bad input: a malformed tree file, a wrong argument, an unreadable file
+  130 interrupted (Ctrl-C); evolve documents its own interruption code
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+
+import click
+
+from kbt import __version__
+from kbt.errors import KbtError
+
+# name -> "module:attribute"; one line a command.
+COMMANDS = {
+    "fmt": "kbt.cli.fmt:fmt",
+    "show": "kbt.cli.show:show",
+    "sim": "kbt.cli.sim:sim",
+    "evolve": "kbt.cli.evolve:evolve",
+    "plot": "kbt.cli.plot:plot",
+    "simplify": "kbt.cli.simplify:simplify",
+    "size": "kbt.cli.size:size",
+    "compile": "kbt.cli.compile:compile_",
+}
+
+
+def _available(target: str) -> bool:
+    return importlib.util.find_spec(target.split(":")[0]) is not None
+
+
+class _Group(click.Group):
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return [name for name, target in COMMANDS.items() if _available(target)]
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        target = COMMANDS.get(name)
+        if target is None or not _available(target):
+            return None
+        module, attr = target.split(":")
+        return getattr(importlib.import_module(module), attr)
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except KbtError as err:
+            click.echo(str(err), err=True)
+            ctx.exit(err.exit_code)
+        except BrokenPipeError:
+            # The reader of a pipeline went away (`kbt fmt x | head`): not an error.
+            sys.stderr.close()
+            ctx.exit(0)
+        except KeyboardInterrupt:
+            click.echo("kbt: interrupted", err=True)
+            ctx.exit(130)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="kbt")
+def main() -> None:
+    """Design, evolve, analyse and deploy behaviour trees for kilobot swarms.
+
+    Tree files use the paper's notation, e.g. seqm2(ifge(0, detected_food), mf()).
+    FILE arguments accept '-' for standard input. Exit codes: 0 success,
+    1 a check failed, 2 bad input (file:line:col: message), 130 interrupted.
+    """

@@ -1,0 +1,416 @@
+"""Text -> tree: the lark grammar, then one checking pass over the node table.
+
+`parse_tree(text, source)` returns a validated, probm-tagged `Node` or raises
+`TreeError` listing every problem as `source:line:col: message`.
+`validate(node)` checks a tree built in code against the same rules.
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import math
+import re
+from importlib import resources
+from pathlib import Path
+
+import lark
+from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+
+from .errors import Problem, TreeError
+from .nodes import (
+    ENTRIES,
+    ENTRY_BY_NAME,
+    MAX_ARITY,
+    MAX_REPEAT,
+    SPEC_BY_NAME,
+    WRITABLE,
+    Arg,
+    Compare,
+    Const,
+    Decorator,
+    Entry,
+    Node,
+    NodeSpec,
+    Prob,
+    Repeat,
+    Sel,
+    Seq,
+    Set,
+    Status,
+    f32,
+    make_leaf,
+    tag_probms,
+    walk,
+)
+from .nodes import depth as tree_depth
+
+# Deeper trees are refused rather than risk Python's recursion limit; the
+# kilobot's own stack budget allows about 31 levels.
+MAX_DEPTH = 200
+
+
+def grammar_path() -> Path:
+    """Where the grammar is: inside an installed wheel, else in the source tree.
+
+    The one place that resolves it.  Wheels map `grammars/kbt.lark` to
+    `kbt/grammars/kbt.lark` at build time (pyproject.toml).
+    """
+    installed = resources.files("kbt") / "grammars" / "kbt.lark"
+    if installed.is_file():
+        return Path(str(installed))
+    return Path(__file__).resolve().parent.parent / "grammars" / "kbt.lark"
+
+
+@functools.cache
+def _parser() -> lark.Lark:
+    return lark.Lark(
+        grammar_path().read_text(encoding="utf-8"),
+        parser="lalr",
+        propagate_positions=True,
+        maybe_placeholders=False,
+    )
+
+
+_TOKEN_TEXT = {
+    "LPAR": "'('", "RPAR": "')'", "COMMA": "','", "NAME": "a name",
+    "NUMBER": "a number", "$END": "end of file",
+}
+
+
+def _describe(expected: set[str]) -> str:
+    names = sorted({_TOKEN_TEXT.get(e, e) for e in expected})
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " or " + names[-1]
+
+
+def _syntax_problem(err: UnexpectedInput, text: str) -> Problem:
+    if isinstance(err, UnexpectedEOF) or (
+        isinstance(err, UnexpectedToken) and err.token.type == "$END"
+    ):
+        line, col = _end_position(text)
+        exp = getattr(err, "expected", None) or getattr(err, "accepts", None) or set()
+        return Problem(line, col, f"unexpected end of file: the tree is incomplete (expected {_describe(set(exp))})")
+    if isinstance(err, UnexpectedToken):
+        tok = err.token
+        exp = err.accepts or err.expected
+        return Problem(err.line, err.column, f"unexpected {tok.value!r}, expected {_describe(set(exp))}")
+    if isinstance(err, UnexpectedCharacters):
+        ch = text[err.pos_in_stream] if err.pos_in_stream < len(text) else "?"
+        return Problem(err.line, err.column, f"unexpected character {ch!r}")
+    return Problem(getattr(err, "line", 1) or 1, getattr(err, "column", 1) or 1, str(err))
+
+
+def _end_position(text: str) -> tuple[int, int]:
+    stripped = text.rstrip()
+    lines = stripped.split("\n")
+    return len(lines), len(lines[-1]) + 1
+
+
+def parse_tree(text: str, source: str = "<string>") -> Node:
+    """Parse and validate a tree text; raise `TreeError` with every problem."""
+    if not text.strip() or all(
+        not ln.strip() or ln.lstrip().startswith("#") for ln in text.splitlines()
+    ):
+        line, col = _end_position(text) if text.strip() else (1, 1)
+        raise TreeError(source, text, [Problem(line, col, "no tree here: expected a node such as mf()")])
+    try:
+        raw = _parser().parse(text)
+    except UnexpectedInput as err:
+        raise TreeError(source, text, [_syntax_problem(err, text)]) from None
+    call = raw.children[0]
+    too_deep = _too_deep(call)
+    if too_deep is not None:
+        raise TreeError(source, text, [too_deep])
+    problems: list[Problem] = []
+    node = _Builder(problems).node(call)
+    if problems or node is None:
+        raise TreeError(source, text, problems)
+    return tag_probms(node)
+
+
+def _too_deep(call: lark.Tree) -> Problem | None:
+    stack = [(call, 1)]
+    while stack:
+        t, d = stack.pop()
+        if d > MAX_DEPTH:
+            return Problem(t.meta.line, t.meta.column,
+                           f"tree nested deeper than {MAX_DEPTH} levels")
+        stack.extend((c, d + 1) for c in t.children[1:] if isinstance(c, lark.Tree) and c.data == "call")
+    return None
+
+
+# --------------------------------------------------------------------------
+# Checks shared by the parser and validate(): each returns a message or None.
+
+
+def check_count(count: int) -> str | None:
+    if not 1 <= count <= MAX_REPEAT:
+        return f"repeat count must be 1..{MAX_REPEAT}, got {count}"
+    return None
+
+
+def check_prob(p: float) -> str | None:
+    if not math.isfinite(p):
+        return f"probability must be a finite number, got {p}"
+    if p < 0:
+        return f"probability must not be negative, got {_num(p)}"
+    return None
+
+
+def check_const(k: float) -> str | None:
+    if not math.isfinite(k):
+        return "constant is out of single-precision range"
+    return None
+
+
+def check_read(index: int) -> str | None:
+    if not 1 <= index < len(ENTRIES):
+        return f"entry {index} cannot be read by a comparison: trees read entries 1..9"
+    return None
+
+
+def check_write(index: int) -> str | None:
+    if index not in WRITABLE:
+        name = ENTRIES[index].name if 0 <= index < len(ENTRIES) else str(index)
+        return f"set cannot write {name}: only scratchpad (1) and send_signal (2) are writable"
+    return None
+
+
+def check_arity(kind: str, n: int) -> str | None:
+    if not 2 <= n <= MAX_ARITY:
+        return f"{kind} takes 2 to {MAX_ARITY} children, got {n}"
+    return None
+
+
+def _num(x: float) -> str:
+    from .format import format_number
+
+    return format_number(x)
+
+
+# --------------------------------------------------------------------------
+
+_SUFFIXED = re.compile(r"^(seqm|selm|probm)(\d+)$")
+_ALL_NAMES = sorted(SPEC_BY_NAME) + [f"{b}{n}" for b in ("seqm", "selm", "probm") for n in (2, 3, 4)]
+
+
+def _suggest(word: str, choices: list[str]) -> str:
+    close = difflib.get_close_matches(word, choices, n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def signature(spec: NodeSpec) -> str:
+    kinds = {Arg.ENTRY: "entry", Arg.WRITABLE: "entry", Arg.CONST: "constant",
+             Arg.OPERAND: "a", Arg.COUNT: "count", Arg.PROB: "p0, ..."}
+    if spec.name == "probm":
+        return "probmN(p0, ..., pN-2, child0, ..., childN-1)"
+    if spec.variadic:
+        return f"{spec.name}N(child0, ..., childN-1)"
+    args = [kinds[a] for a in spec.params]
+    if spec.params == (Arg.OPERAND, Arg.OPERAND):
+        args = ["a", "b"]
+    args += ["child"] * spec.n_children
+    return f"{spec.name}({', '.join(args)})"
+
+
+class _Builder:
+    def __init__(self, problems: list[Problem]):
+        self.problems = problems
+
+    def error(self, item: lark.Tree | lark.Token, message: str) -> None:
+        if isinstance(item, lark.Token):
+            line, col = item.line, item.column
+        else:
+            line, col = item.meta.line, item.meta.column
+        self.problems.append(Problem(line, col, message))
+
+    def node(self, call: lark.Tree) -> Node | None:
+        name_tok, *args = call.children
+        name = str(name_tok)
+        scalars = [a for a in args if a.data != "call"]
+        calls = [a for a in args if a.data == "call"]
+        m = _SUFFIXED.match(name)
+        spec = SPEC_BY_NAME.get(m.group(1) if m else name)
+        if spec is None or (m is None and name not in SPEC_BY_NAME):
+            self.error(name_tok, f"unknown node {name!r}{_suggest(name, _ALL_NAMES)}")
+            for c in calls:
+                self.node(c)
+            return None
+        # Argument layout: scalars first, then children.
+        order_ok = all(a.data != "call" for a in args[: len(scalars)])
+        if not order_ok and spec.params:
+            first_scalar_after = next(a for a in args[args.index(calls[0]):] if a.data != "call")
+            self.error(first_scalar_after, f"{name}: arguments come before children: {signature(spec)}")
+        children = [self.node(c) for c in calls]
+        if spec.variadic:
+            return self._composite(call, name_tok, spec, m, scalars, calls, children)
+        if len(scalars) != len(spec.params) or len(calls) != spec.n_children:
+            got = []
+            if len(scalars) != len(spec.params):
+                got.append(f"{len(scalars)} argument{'s' * (len(scalars) != 1)}")
+            if len(calls) != spec.n_children:
+                got.append(f"{len(calls)} child{'ren' * (len(calls) != 1)}")
+            self.error(name_tok, f"{name} takes the form {signature(spec)}, got {' and '.join(got)}")
+            self._explain_kinds(scalars, spec.params)
+            return None
+        values = [self.scalar(tok, kind, name) for tok, kind in zip(scalars, spec.params)]
+        if any(v is None for v in values) or any(c is None for c in children):
+            return None
+        return self._make(call, name_tok, spec, values, children)
+
+    def _explain_kinds(self, scalars: list[lark.Tree], kinds: tuple[Arg, ...]) -> None:
+        for tok, kind in zip(scalars, kinds):
+            self.scalar(tok, kind, "")
+
+    def _composite(self, call, name_tok, spec, m, scalars, calls, children) -> Node | None:
+        name = str(name_tok)
+        n = len(calls)
+        if spec.name != "probm" and scalars:
+            for item in scalars:
+                self.error(item, f"{name} takes only child nodes, not {_what(item)}{_leaf_hint(item)}")
+            return None
+        if m is not None and int(m.group(2)) != n:
+            self.error(name_tok, f"{name} takes {m.group(2)} children, got {n}")
+            return None
+        msg = check_arity(spec.name, n)
+        if msg:
+            self.error(name_tok, msg)
+            return None
+        if spec.name == "probm":
+            if len(scalars) != n - 1:
+                self.error(name_tok, f"{name} with {n} children takes {n - 1} "
+                           f"probabilit{'y' if n == 2 else 'ies'} before them, got {len(scalars)}")
+                return None
+            probs = [self.scalar(t, Arg.PROB, name) for t in scalars]
+            if any(p is None for p in probs) or any(c is None for c in children):
+                return None
+            return Prob(tuple(probs), tuple(children))
+        if any(c is None for c in children):
+            return None
+        return (Seq if spec.name == "seqm" else Sel)(tuple(children))
+
+    def scalar(self, item: lark.Tree, kind: Arg, owner: str):
+        tok = item.children[0]
+        text = str(tok)
+        if kind in (Arg.ENTRY, Arg.WRITABLE):
+            if item.data == "number":
+                if not re.fullmatch(r"\d+", text) or int(text) >= len(ENTRIES):
+                    self.error(tok, f"expected a blackboard entry (a name or an index 0..9), got constant {text}")
+                    return None
+                index = int(text)
+            else:
+                index = self.entry(tok)
+                if index is None:
+                    return None
+            msg = check_write(index) if kind == Arg.WRITABLE else check_read(index)
+            if msg:
+                self.error(tok, msg)
+                return None
+            return Entry(index)
+        if kind == Arg.OPERAND:
+            if item.data == "name":
+                index = self.entry(tok)
+                if index is None:
+                    return None
+                msg = check_read(index)
+                if msg:
+                    self.error(tok, msg)
+                    return None
+                return Entry(index)
+            return self.number(tok, check_const, Const)
+        if item.data == "name":
+            label = {Arg.CONST: "a constant", Arg.COUNT: "a repeat count", Arg.PROB: "a probability"}[kind]
+            what = f"blackboard entry {text!r}" if text in ENTRY_BY_NAME else f"name {text!r}"
+            hint = f" (did you mean {text}()?)" if text in SPEC_BY_NAME else ""
+            self.error(tok, f"expected {label}, got {what}{hint}")
+            return None
+        if kind == Arg.COUNT:
+            if not re.fullmatch(r"[+-]?\d+", text):
+                self.error(tok, f"repeat count must be a whole number 1..{MAX_REPEAT}, got {text}")
+                return None
+            msg = check_count(int(text))
+            if msg:
+                self.error(tok, msg)
+                return None
+            return int(text)
+        check = check_prob if kind == Arg.PROB else check_const
+        return self.number(tok, check, lambda v: v)
+
+    def number(self, tok: lark.Token, check, wrap):
+        value = f32(float(str(tok)))
+        msg = check(value)
+        if msg:
+            self.error(tok, msg)
+            return None
+        return wrap(value)
+
+    def entry(self, tok: lark.Token) -> int | None:
+        text = str(tok)
+        if text in ENTRY_BY_NAME:
+            return ENTRY_BY_NAME[text]
+        hint = _suggest(text, list(ENTRY_BY_NAME))
+        if text in SPEC_BY_NAME:
+            hint = f" (a node needs parentheses: {text}())"
+        self.error(tok, f"unknown blackboard entry {text!r}{hint}")
+        return None
+
+    def _make(self, call, name_tok, spec: NodeSpec, values: list, children: list[Node]) -> Node | None:
+        name = spec.name
+        if name == "repeat":
+            return Repeat(values[0], children[0])
+        if name in ("successd", "failured"):
+            return Decorator(Status.SUCCESS if name == "successd" else Status.FAILURE, children[0])
+        if name == "set":
+            return Set(values[0].index, values[1])
+        if name.startswith("if"):
+            op = "lt" if name.startswith("iflt") else "ge"
+            left, right = values
+            if not isinstance(left, (Entry, Const)):
+                left = Const(left)
+            if not isinstance(right, (Entry, Const)):
+                right = Const(right)
+            if isinstance(left, Const) and isinstance(right, Const):
+                self.error(name_tok, f"{name} compares two constants: at least one operand must be a blackboard entry")
+                return None
+            return Compare(op, left, right)
+        return make_leaf(name)
+
+
+def _leaf_hint(item: lark.Tree) -> str:
+    text = str(item.children[0])
+    return f" (did you mean {text}()?)" if text in SPEC_BY_NAME else ""
+
+
+def _what(item: lark.Tree) -> str:
+    return f"{'constant' if item.data == 'number' else 'name'} {str(item.children[0])}"
+
+
+# --------------------------------------------------------------------------
+
+
+def validate(node: Node) -> list[str]:
+    """Every rule the parser enforces, for trees built in code."""
+    out: list[str] = []
+    if tree_depth(node) > MAX_DEPTH:
+        out.append(f"tree nested deeper than {MAX_DEPTH} levels")
+    for n in walk(node):
+        msgs: list[str | None] = []
+        if isinstance(n, (Seq, Sel, Prob)):
+            msgs.append(check_arity(type(n).__name__.lower(), len(n.children)))
+        if isinstance(n, Prob):
+            if len(n.probs) != len(n.children) - 1:
+                msgs.append(f"probm with {len(n.children)} children needs {len(n.children) - 1} probabilities")
+            msgs.extend(check_prob(p) for p in n.probs)
+        elif isinstance(n, Repeat):
+            msgs.append(check_count(n.count))
+        elif isinstance(n, Set):
+            msgs.append(check_write(n.entry))
+            msgs.append(check_const(n.value))
+        elif isinstance(n, Compare):
+            ops = (n.left, n.right)
+            if not any(isinstance(o, Entry) for o in ops):
+                msgs.append("comparison of two constants")
+            for o in ops:
+                msgs.append(check_read(o.index) if isinstance(o, Entry) else check_const(o.value))
+        out.extend(m for m in msgs if m)
+    return out
