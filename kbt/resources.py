@@ -1,0 +1,55 @@
+"""The tree's resources on the kilobot (REFERENCE section 6, equation 4).
+
+One function, used by `kbt size`, the simulator's fitness derating and
+evolution's height limit, so they cannot disagree.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from .nodes import Node, count_nodes, depth, tree_bytes
+
+TREE_BUDGET = 1024  # bytes of RAM for the tree's memory image
+STACK_BUDGET = 500  # bytes of stack for its recursive tick
+STACK_PER_LEVEL = 16  # bytes of stack one level of recursion costs (paper)
+DERATE_FROM = 0.75  # k = 1 below this r_usage, falling linearly to 0 at 1.0
+
+
+@dataclass(frozen=True)
+class Budget:
+    tree_bytes: int = TREE_BUDGET
+    stack_bytes: int = STACK_BUDGET
+    stack_per_level: int = STACK_PER_LEVEL
+
+    def max_depth(self) -> int:
+        """The deepest tree whose stack fits the budget."""
+        return self.stack_bytes // self.stack_per_level
+
+
+@dataclass(frozen=True)
+class Resources:
+    nodes: int
+    tr_size: int  # bytes
+    depth: int  # levels; a lone leaf is 1
+    tr_stack: int  # bytes
+    r_usage: float
+    k: float  # fitness derating
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def derating(r_usage: float) -> float:
+    """k: 1 while r_usage < 0.75, linearly down to 0 at r_usage = 1 (0 beyond)."""
+    if r_usage < DERATE_FROM:
+        return 1.0
+    return max(0.0, (1.0 - r_usage) / (1.0 - DERATE_FROM))
+
+
+def resources(tree: Node, budget: Budget = Budget()) -> Resources:
+    size = tree_bytes(tree)
+    levels = depth(tree)
+    stack = levels * budget.stack_per_level
+    usage = max(size / budget.tree_bytes, stack / budget.stack_bytes)
+    return Resources(count_nodes(tree), size, levels, stack, usage, derating(usage))
