@@ -96,7 +96,11 @@ class Interpreter:
         ]
 
     def tick(self, bb: list[float], draw: Draw) -> Status:
-        """One control step: zero `motors`, tick the root, return its status."""
+        """One control step: zero `motors`, tick the root, return its status.
+
+        `bb` holds single-precision values (see kbt.nodes: rounding happens
+        where values enter, not here).
+        """
         bb[MOTORS] = 0.0
         return self._tick(0, bb, draw)
 
