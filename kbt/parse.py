@@ -18,6 +18,7 @@ import lark
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
 
 from .errors import Problem, TreeError
+from .format import format_number
 from .nodes import (
     ENTRIES,
     ENTRY_BY_NAME,
@@ -153,7 +154,7 @@ def check_prob(p: float) -> str | None:
     if not math.isfinite(p):
         return f"probability must be a finite number, got {p}"
     if p < 0:
-        return f"probability must not be negative, got {_num(p)}"
+        return f"probability must not be negative, got {format_number(p)}"
     return None
 
 
@@ -180,12 +181,6 @@ def check_arity(kind: str, n: int) -> str | None:
     if not 2 <= n <= MAX_ARITY:
         return f"{kind} takes 2 to {MAX_ARITY} children, got {n}"
     return None
-
-
-def _num(x: float) -> str:
-    from .format import format_number
-
-    return format_number(x)
 
 
 # --------------------------------------------------------------------------
