@@ -1,7 +1,15 @@
 """The tree's resources on the kilobot (REFERENCE section 6, equation 4).
 
-One function, used by `kbt size`, the simulator's fitness derating and
-evolution's height limit, so they cannot disagree.
+One function, used by `kbt size`, `kbt compile`, the simulator's fitness
+derating and evolution's height limit, so they cannot disagree.
+
+tr_size is the byte size of the memory image the C runtime ticks
+(`kbt.encode.encode(tree)` has exactly that length).  tr_stack charges
+`stack_per_level` bytes for each level of depth: the paper's 16.  kbt's own
+runtime (`kbt/runtime/bt.c`) costs less per level, `RUNTIME_STACK_PER_LEVEL`
+bytes, read from avr-gcc's `-fstack-usage` report (tests/test_runtime.py
+checks the paper's figure is never below the compiler's), so the model keeps
+the paper's figure: it is the one the paper's results were derated with.
 """
 
 from __future__ import annotations
@@ -15,6 +23,11 @@ STACK_BUDGET = 500  # bytes of stack for its recursive tick
 STACK_PER_LEVEL = 16  # bytes of stack one level of recursion costs (paper)
 DERATE_FROM = 0.75  # k = 1 below this r_usage, falling linearly to 0 at 1.0
 
+# Measured: one level of kbt's runtime recursion (tick_node's frame, return
+# address included) with avr-gcc 5.4.0 -mmcu=atmega328p -Os.
+RUNTIME_STACK_PER_LEVEL = 8
+RUNTIME_MEASURED_WITH = "avr-gcc 5.4.0 -mmcu=atmega328p -Os"
+
 
 @dataclass(frozen=True)
 class Budget:
@@ -22,9 +35,17 @@ class Budget:
     stack_bytes: int = STACK_BUDGET
     stack_per_level: int = STACK_PER_LEVEL
 
+    def __post_init__(self) -> None:
+        for name in ("tree_bytes", "stack_bytes", "stack_per_level"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"budget {name} must be positive, got {getattr(self, name)}")
+
     def max_depth(self) -> int:
         """The deepest tree whose stack fits the budget."""
         return self.stack_bytes // self.stack_per_level
+
+    def as_dict(self) -> dict:
+        return asdict(self)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,38 @@
+"""kbt compile: a tree as a C header for the kilobot, and the C runtime."""
+
+from __future__ import annotations
+
+import click
+
+from kbt.compile import c_header, write_runtime
+from kbt.errors import UsageError
+from kbt.io import read_tree, write_output
+
+from .size import budget_options, make_budget
+
+
+@click.command("compile")
+@click.argument("file", metavar="FILE|-", type=str, required=False)
+@click.option("-o", "--output", metavar="PATH", default=None,
+              help="Write the header here (atomically) instead of stdout, e.g. bt_tree.h.")
+@click.option("--name", default="bt_tree", show_default=True, help="C name of the array (and its macros).")
+@click.option("--force", is_flag=True, help="Compile a tree over the kilobot's budget anyway.")
+@click.option("--runtime", "runtime_dir", metavar="DIR", default=None,
+              help="Write the C runtime (bt.h, bt.c) into DIR.")
+@budget_options
+def compile_(file: str | None, output: str | None, name: str, force: bool, runtime_dir: str | None,
+             tree_budget: int, stack_budget: int, stack_per_level: int) -> None:
+    """Emit a tree as a C header (uint8_t image for the kbt runtime); --runtime DIR writes the runtime."""
+    if file is None and runtime_dir is None:
+        raise UsageError("give a tree FILE (or '-') to compile, or --runtime DIR to write the runtime")
+    if runtime_dir is not None:
+        for path in write_runtime(runtime_dir):
+            click.echo(f"wrote {path}", err=True)
+    if file is None:
+        return
+    tree = read_tree(file)
+    source = "<stdin>" if file == "-" else file
+    header = c_header(tree, source, name, make_budget(tree_budget, stack_budget, stack_per_level), force)
+    write_output(output, header)
+    if output not in (None, "-"):
+        click.echo(f"wrote {output}", err=True)
