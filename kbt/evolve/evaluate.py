@@ -1,0 +1,196 @@
+"""Fitness evaluation: in this process, on local worker processes, or on a Dask cluster.
+
+A task is plain data: the tree's canonical DSL text, the world as JSON, the
+simulation seed and the range of run indices.  A worker parses the text with
+kbt's parser (never `eval`, never pickled trees) and calls the simulator.  The
+simulator's result depends only on (tree, world, seed, run index), so a task
+gives the same number wherever it runs, and the three evaluators give
+identical results for any number of workers.
+
+A task's result is the list of its runs' fitness values.
+`Evaluator.map(tasks, should_stop, on_result)` returns the results in task
+order and raises `Interrupted` soon after `should_stop()` turns true, leaving
+nothing running behind it.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import functools
+import json
+import multiprocessing
+import signal
+import time
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ..errors import KbtError, UsageError
+
+
+@dataclass(frozen=True)
+class Task:
+    text: str  # canonical compact DSL
+    seed: int
+    start: int  # run indices start..stop-1
+    stop: int
+
+
+class Interrupted(KbtError):
+    """Evolution stopped on a signal; the last complete checkpoint is intact."""
+
+    def __init__(self, message: str, exit_code: int = 130):
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+TaskFn = Callable[[str, str, int, int, int], list[float]]
+Poll = Callable[[], bool]
+OnResult = Callable[[int], None]  # called with the number of tasks finished so far
+
+
+@functools.lru_cache(maxsize=8)
+def _world(world_json: str):
+    from ..sim import World
+
+    return World.from_dict(json.loads(world_json))
+
+
+@functools.lru_cache(maxsize=256)
+def _tree(text: str):
+    from ..parse import parse_tree
+
+    return parse_tree(text, "<evaluation task>")
+
+
+def simulate_task(text: str, world_json: str, seed: int, start: int, stop: int) -> list[float]:
+    """Derated fitness of the tree `text` in each of runs start..stop-1 (runs in workers)."""
+    from ..sim import simulate
+
+    return [float(r.fitness) for r in simulate(_tree(text), _world(world_json), seed, range(start, stop))]
+
+
+def mean_fitness(runs: Sequence[float]) -> float:
+    """An individual's fitness from its runs, computed as `kbt.sim.evaluate` does."""
+    return float(np.mean(runs))
+
+
+def _never() -> bool:
+    return False
+
+
+def _ignore(done: int) -> None:
+    pass
+
+
+class Evaluator:
+    """Runs tasks in this process, one after another."""
+
+    description = "this process"
+
+    def __init__(self, world_json: str, fn: TaskFn = simulate_task):
+        self.world_json = world_json
+        self.fn = fn
+
+    def map(self, tasks: Sequence[Task], should_stop: Poll = _never, on_result: OnResult = _ignore) -> list[list[float]]:
+        out = []
+        for i, t in enumerate(tasks):
+            if should_stop():
+                raise Interrupted("interrupted")
+            out.append(self.fn(t.text, self.world_json, t.seed, t.start, t.stop))
+            on_result(i + 1)
+        return out
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _worker_init() -> None:
+    # Ctrl-C reaches the whole process group; the parent decides what to do.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class PoolEvaluator(Evaluator):
+    """Runs tasks on `workers` local processes (spawned: safe with threads, same on every OS)."""
+
+    def __init__(self, world_json: str, workers: int, fn: TaskFn = simulate_task):
+        super().__init__(world_json, fn)
+        self.description = f"{workers} local worker processes"
+        self.pool = cf.ProcessPoolExecutor(
+            max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
+
+    def map(self, tasks: Sequence[Task], should_stop: Poll = _never, on_result: OnResult = _ignore) -> list[list[float]]:
+        futures = [self.pool.submit(self.fn, t.text, self.world_json, t.seed, t.start, t.stop) for t in tasks]
+        pending = set(futures)
+        try:
+            while pending:
+                if should_stop():
+                    raise Interrupted("interrupted")
+                _, pending = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_COMPLETED)
+                on_result(len(futures) - len(pending))
+            return [f.result() for f in futures]
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskEvaluator(Evaluator):
+    """Runs tasks on a Dask distributed cluster (`dask scheduler` + `dask worker`s).
+
+    Workers need kbt installed.  If a worker dies mid-task the scheduler runs
+    the task again elsewhere; results do not depend on where a task ran.
+    """
+
+    def __init__(self, world_json: str, address: str, fn: TaskFn = simulate_task, timeout: float = 20.0):
+        super().__init__(world_json, fn)
+        from distributed import Client
+
+        self.address = address
+        try:
+            self.client = Client(address, timeout=timeout, set_as_default=False)
+        except (OSError, TimeoutError) as err:
+            raise UsageError(f"--scheduler {address}: cannot connect to a Dask scheduler: {err}") from None
+        self.description = f"Dask scheduler {address}"
+
+    def map(self, tasks: Sequence[Task], should_stop: Poll = _never, on_result: OnResult = _ignore) -> list[list[float]]:
+        # pure=True: a task's key is a hash of its arguments, so a repeated
+        # task is computed once; results are pure functions of the arguments.
+        futures = [self.client.submit(self.fn, t.text, self.world_json, t.seed, t.start, t.stop, pure=True)
+                   for t in tasks]
+        try:
+            done = 0
+            while done < len(futures):
+                if should_stop():
+                    raise Interrupted("interrupted")
+                now = sum(f.done() for f in futures)
+                if now != done:
+                    done = now
+                    on_result(done)
+                else:
+                    time.sleep(0.05)
+            return [list(f.result()) for f in futures]
+        finally:
+            self.client.cancel(futures)
+
+    def close(self) -> None:
+        self.client.close()
+
+
+def make_evaluator(world_json: str, workers: int = 1, scheduler: str | None = None,
+                   fn: TaskFn = simulate_task) -> Evaluator:
+    if scheduler:
+        return DaskEvaluator(world_json, scheduler, fn)
+    if workers > 1:
+        return PoolEvaluator(world_json, workers, fn)
+    return Evaluator(world_json, fn)

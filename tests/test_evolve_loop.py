@@ -1,0 +1,215 @@
+"""The generational loop's mechanics: seeds, elite, caching, checkpoints, resume.
+
+These tests use a cheap deterministic fitness of the tree text and seed so
+that hundreds of generations take a second; the simulator is exercised end
+to end in test_evolve_cli.py.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import zlib
+
+import pytest
+
+from kbt.errors import UsageError
+from kbt.evolve.evaluate import Evaluator, Interrupted
+from kbt.evolve.run import (
+    CHECKPOINT,
+    EVAL,
+    HISTORY,
+    TIMING_COLUMNS,
+    EvolveConfig,
+    Evolution,
+    Progress,
+    seed_for,
+)
+from kbt.evolve.operators import Variation
+from kbt.parse import parse_tree
+
+
+class Counting:
+    """A cheap fitness: favours trees with many mf(), plus seed-dependent noise.  Counts calls."""
+
+    def __init__(self):
+        self.calls: list[tuple[str, int, int, int]] = []
+
+    def __call__(self, text: str, world_json: str, seed: int, start: int, stop: int) -> list[float]:
+        self.calls.append((text, seed, start, stop))
+        base = text.count("mf()") / (1 + len(text) / 40)
+        return [base + zlib.crc32(f"{text}|{seed}|{i}".encode()) % 1000 / 1e4 for i in range(start, stop)]
+
+
+CFG = EvolveConfig(generations=12, population=12, lineages=2, final_runs=7, seed=5,
+                   world={"runs": 3, "batch": 3}, command="test")
+
+
+def _run(tmp_path, name="run", cfg=CFG, fn=None, stop=None):
+    fn = fn or Counting()
+    ev = Evolution(cfg, tmp_path / name, Evaluator("{}", fn), should_stop=stop)
+    return ev, ev.run(), fn
+
+
+def _no_timing(history_csv: str) -> list[list[str]]:
+    rows = [line.split(",") for line in history_csv.splitlines()]
+    keep = [i for i, c in enumerate(rows[0]) if c not in TIMING_COLUMNS]
+    return [[r[i] for i in keep] for r in rows]
+
+
+def _state(ckpt: dict) -> dict:
+    return {k: v for k, v in ckpt.items() if k not in ("elapsed", "lineages")} | {
+        "lineages": [{**lin, "history": [{k: v for k, v in r.items() if k not in TIMING_COLUMNS}
+                                         for r in lin["history"]]} for lin in ckpt["lineages"]]}
+
+
+def test_same_seed_same_run_and_other_seed_other_run(tmp_path):
+    a, sa, _ = _run(tmp_path, "a")
+    b, sb, _ = _run(tmp_path, "b")
+    assert _state(a.checkpoint()) == _state(b.checkpoint())
+    assert (tmp_path / "a" / "best.bt").read_text() == (tmp_path / "b" / "best.bt").read_text()
+    c, sc, _ = _run(tmp_path, "c", EvolveConfig(**{**CFG.__dict__, "seed": 6}))
+    assert _state(c.checkpoint())["lineages"] != _state(a.checkpoint())["lineages"]
+
+
+def test_elite_are_not_reevaluated_and_duplicates_run_once(tmp_path):
+    ev, _, fn = _run(tmp_path)
+    per_gen: dict[tuple[int, int], list[str]] = {}
+    n_final = 3  # batches of 3 runs: 0-2, 3-5, 6
+    for text, seed, start, stop in fn.calls[:-n_final]:
+        assert (start, stop) == (0, 3)  # world runs = simulations per evaluation
+        per_gen.setdefault(seed, []).append(text)
+    # Exactly one seed per (lineage, generation), and no tree text twice in one.
+    assert len(per_gen) == CFG.lineages * CFG.generations
+    for li in range(CFG.lineages):
+        for g in range(CFG.generations):
+            texts = per_gen[seed_for(CFG.seed, EVAL, li, g)]
+            assert len(texts) == len(set(texts))
+            assert len(texts) <= (CFG.population if g == 0 else CFG.population - CFG.variation.elite)
+    for lin in ev.checkpoint()["lineages"]:
+        for row in lin["history"][1:]:
+            assert row["evaluations"] + row["cached"] == CFG.population - CFG.variation.elite
+    # The final re-evaluation of the overall best: one task a batch of runs.
+    final = fn.calls[-n_final:]
+    assert [(s, e) for _, _, s, e in final] == [(0, 3), (3, 6), (6, 7)]
+    assert {t for t, _, _, _ in final} == {ev.best().tree}
+
+
+def test_best_fitness_never_drops_and_outputs_agree(tmp_path):
+    ev, summary, _ = _run(tmp_path)
+    ckpt = json.loads((tmp_path / "run" / CHECKPOINT).read_text())
+    for lin in ckpt["lineages"]:
+        maxes = [r["max"] for r in lin["history"]]
+        assert maxes == sorted(maxes)  # elitism, and elite keep their fitness
+    best = max((p for lin in ckpt["lineages"] for p in lin["population"]), key=lambda p: p["fitness"])
+    assert summary["best"]["fitness"] == best["fitness"] == ckpt["hall_of_fame"][0]["fitness"]
+    text = (tmp_path / "run" / "best.bt").read_text()
+    assert parse_tree(text) == parse_tree(best["tree"])
+    assert "# command: test" in text and f"# seed {CFG.seed}" in text and "re-evaluated:" in text
+    final = json.loads((tmp_path / "run" / "final.json").read_text())
+    assert len(final["fitness"]) == CFG.final_runs and final["tree"] == best["tree"]
+    hist = (tmp_path / "run" / HISTORY).read_text().splitlines()
+    assert len(hist) == 1 + CFG.generations * CFG.lineages
+    # TEMP assert (tmp_path / "run" / "best.simplified.bt").exists()
+
+
+@pytest.mark.parametrize("stop_after", [0, 1, 5, CFG.generations - 1, CFG.generations])
+def test_interrupted_and_resumed_equals_uninterrupted(tmp_path, stop_after):
+    ref, ref_summary, _ = _run(tmp_path, "ref")
+
+    checks = {"n": 0}
+
+    def stop() -> int:
+        # Ask to stop in the middle of generation `stop_after` (after a few tasks).
+        ev = holder["ev"]
+        if ev.generation == stop_after - 1 and ev.final is None:
+            checks["n"] += 1
+            return 143 if checks["n"] > 3 else 0
+        return 0
+
+    holder: dict = {}
+    fn = Counting()
+    ev = Evolution(CFG, tmp_path / "cut", Evaluator("{}", fn), should_stop=stop)
+    holder["ev"] = ev
+    with pytest.raises(Interrupted) as info:
+        ev.run()
+    assert info.value.exit_code == 143 and "--resume" in str(info.value)
+    saved = json.loads((tmp_path / "cut" / CHECKPOINT).read_text()) if stop_after else None
+    if saved is not None:
+        assert saved["generation"] == stop_after - 1  # the last complete generation
+    resumed = Evolution.resume(tmp_path / "cut", Evaluator("{}", Counting()))
+    summary = resumed.run()
+    assert _state(resumed.checkpoint()) == _state(ref.checkpoint())
+    assert summary["best"] == ref_summary["best"] and summary["final"] == ref_summary["final"]
+    for name in ("best.bt", "hall_of_fame.json", "final.json"):  # TEMP best.simplified.bt
+        assert (tmp_path / "cut" / name).read_text() == (tmp_path / "ref" / name).read_text()
+    assert _no_timing((tmp_path / "cut" / HISTORY).read_text()) == _no_timing((tmp_path / "ref" / HISTORY).read_text())
+
+
+def test_checkpoint_is_plain_json_with_restorable_rng(tmp_path):
+    ev, _, _ = _run(tmp_path, cfg=EvolveConfig(**{**CFG.__dict__, "final_runs": 0}))
+    ckpt = json.loads((tmp_path / "run" / CHECKPOINT).read_text())
+    assert ckpt["format"] == "kbt-evolve-checkpoint" and ckpt["generation"] == CFG.generations - 1
+    lin = ckpt["lineages"][0]
+    state = (lin["rng"][0], tuple(lin["rng"][1]), lin["rng"][2])
+    random.setstate(state)
+    assert random.getstate() == state
+    for p in lin["population"]:
+        parse_tree(p["tree"])
+        assert isinstance(p["fitness"], float)
+    assert EvolveConfig.from_dict(ckpt["config"]) == EvolveConfig(**{**CFG.__dict__, "final_runs": 0})
+    assert ckpt["final"] is None and not (tmp_path / "run" / "final.json").exists()
+
+
+def test_resume_of_a_finished_run_changes_nothing(tmp_path):
+    ev, summary, _ = _run(tmp_path)
+    fn = Counting()
+    again = Evolution.resume(tmp_path / "run", Evaluator("{}", fn))
+    assert again.run() == summary and fn.calls == []
+
+
+@pytest.mark.parametrize("content, message", [
+    (None, "no checkpoint.json here"),
+    ("{not json", "not valid JSON"),
+    ('{"format": "other"}', "not a kbt evolve checkpoint"),
+    ('{"format": "kbt-evolve-checkpoint", "version": 99}', "checkpoint version 99"),
+    ('{"format": "kbt-evolve-checkpoint", "version": 1, "config": {}}', "not a valid kbt evolve checkpoint"),
+])
+def test_bad_checkpoints_are_clear_errors(tmp_path, content, message):
+    if content is not None:
+        (tmp_path / CHECKPOINT).write_text(content)
+    with pytest.raises(UsageError, match=message):
+        Evolution.resume(tmp_path, Evaluator("{}", Counting()))
+
+
+def test_corrupt_tree_in_checkpoint_names_the_file(tmp_path):
+    _run(tmp_path, cfg=EvolveConfig(**{**CFG.__dict__, "generations": 2, "final_runs": 0}))
+    path = tmp_path / "run" / CHECKPOINT
+    ckpt = json.loads(path.read_text())
+    ckpt["lineages"][0]["population"][0]["tree"] = "seqm2(mf())"
+    path.write_text(json.dumps(ckpt))
+    with pytest.raises(Exception, match="checkpoint.json"):
+        Evolution.resume(tmp_path / "run", Evaluator("{}", Counting()))
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"population": 3, "variation": Variation(elite=3)}, "leaves no offspring"),
+    ({"generations": 0}, "--generations must be at least 1"),
+    ({"variation": Variation(crossover=1.5)}, "--crossover is a probability"),
+    ({"variation": Variation(init_min_depth=4, init_max_depth=3)}, "--init-max-depth 3 is below"),
+    ({"variation": Variation(max_depth=4)}, "--init-max-depth 5 exceeds --max-depth 4"),
+])
+def test_bad_configurations_are_refused(tmp_path, change, message):
+    with pytest.raises(UsageError, match=message):
+        Evolution(EvolveConfig(**{**CFG.__dict__, **change}), tmp_path, Evaluator("{}", Counting()))
+
+
+def test_progress_hears_every_generation(tmp_path):
+    seen = []
+
+    class P(Progress):
+        def generation(self, generation, best, mean, evaluations):
+            seen.append((generation, best >= mean, evaluations))
+
+    Evolution(CFG, tmp_path / "p", Evaluator("{}", Counting()), progress=P()).run()
+    assert [g for g, _, _ in seen] == list(range(CFG.generations)) and all(ok for _, ok, _ in seen)
