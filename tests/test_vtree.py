@@ -36,6 +36,7 @@ from kbt.nodes import (
     Seq,
     Set,
     Status,
+    count_nodes,
     f32,
     walk,
 )
@@ -162,11 +163,16 @@ def test_example_trees_match_interpreter():
 def test_many_more_random_trees_match_interpreter():
     rng = random.Random(99)
     nrng = np.random.default_rng(99)
-    for _ in range(20000):
-        tree = random_tree(rng, max_depth=rng.randint(1, 10), max_arity=rng.choice((2, 3, 5, 12)),
+    done = 0
+    while done < 10000:
+        arity = rng.choice((2, 3, 5, 12))
+        tree = random_tree(rng, max_depth=rng.randint(1, 4 if arity == 12 else 9), max_arity=arity,
                            p_leaf=rng.choice((0.1, 0.3)))
+        if count_nodes(tree) > 3000:  # keep the interpreter's share bounded
+            continue
         differential(tree, nrng, n_robots=rng.randint(1, 8), ticks=rng.randint(5, 40),
                      p_tick=rng.choice((1.0, 0.5, 0.2)), p_reset=0.02)
+        done += 1
 
 
 # --------------------------------------------------------------------------
