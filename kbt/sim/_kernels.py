@@ -1,0 +1,342 @@
+"""The simulator's per-step numba kernels: sensing, blackboards, messages, motion.
+
+Everything a physics step needs besides pymunk and the tree runs in two
+kernel calls, `before_tick` and `after_tick`, over every robot of every arena
+of a batch.  At 250 robots a step must cost tens of microseconds besides
+physics (benchmarks/sim_speed.py); numpy's per-call overhead alone would be
+several times that, hence numba.
+
+Kept in its own module so numba's on-disk cache (keyed by this file) is
+reused across runs.  State lives in a few arrays, columns named below; see
+`kbt.sim.engine.Batch` for how they are laid out and initialised.
+
+Randomness that depends on events (message receptions, probm draws) comes
+from a counter-based hash of (run key, stream, step, robot, other), so a
+run's draws never depend on how many arenas share its batch, on which robots
+happen to be in range, or on the order of evaluation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+# ist: int64 state columns
+I_PHASE, I_MOTOR, I_CARRY, I_HOPS_F, I_HOPS_N = 0, 1, 2, 3, 4
+I_IN_HOPS_F, I_IN_HOPS_N, I_IN_SIG, I_IN_ANY, I_SIG = 5, 6, 7, 8, 9
+I_SENSE_K, I_SENSE_NEXT, I_SENSE_PTR, I_HIST_PTR, I_TICKS = 10, 11, 12, 13, 14
+NI = 15
+# fst: float64 state columns
+F_CX, F_CY, F_BIAS_V, F_BIAS_W, F_DIST_F, F_DIST_N = 0, 1, 2, 3, 4, 5
+F_IN_DIST_F, F_IN_DIST_N, F_AVG_F, F_AVG_N, F_AVG_D = 6, 7, 8, 9, 10
+NF = 11
+# P: float64 parameters
+P_NEST2, P_FOOD2, P_RANGE2, P_RECEPT, P_HOP_LIMIT, P_FAR = 0, 1, 2, 3, 4, 5
+P_MSG_STEPS, P_SENSE_RATIO, P_FWD, P_TURN, P_PIVOT, P_SIG_V, P_SIG_W = 6, 7, 8, 9, 10, 11, 12
+P_N_LOCAL, P_DT, P_RECORD = 13, 14, 15
+NP = 16
+# Region codes, ordered by distance from the centre so a median is meaningful.
+NEST, GAP, FOOD = 0, 1, 2
+NO_HOPS = 1 << 40  # inbox empty
+# Hash streams
+S_MESSAGE, S_PROBM = 1, 2
+# Records of pymunk.batch: pos = ANGLE | POSITION | VELOCITY, drive = ANGULAR_VELOCITY | FORCE
+POS_STRIDE, DRIVE_STRIDE = 5, 3
+# Motor codes (kbt.nodes)
+M_OFF, M_LEFT, M_RIGHT, M_FORWARD = 0, 1, 2, 3
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S27, _S30, _S31, _S32 = np.uint64(27), np.uint64(30), np.uint64(31), np.uint64(32)
+_S11, _S40 = np.uint64(11), np.uint64(40)
+
+
+def _jit(f):
+    try:
+        return numba.njit(cache=True, nogil=True)(f)
+    except RuntimeError:  # no writable cache directory: compile in memory
+        return numba.njit(nogil=True)(f)
+
+
+@_jit
+def mix64(z):
+    """splitmix64's finaliser: a bijective scramble of 64 bits."""
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@_jit
+def hash_draw(key, stream, a, b, c):
+    """64 random bits for event (stream, a, b, c) of the run with `key`."""
+    h = mix64(key ^ (np.uint64(stream) * _GOLDEN))
+    h = mix64(h ^ np.uint64(a))
+    return mix64(h ^ ((np.uint64(b) << _S32) | np.uint64(c)))
+
+
+@_jit
+def uniform64(h):
+    """[0, 1) from 53 bits."""
+    return np.float64(h >> _S11) * (1.0 / 9007199254740992.0)
+
+
+@_jit
+def uniform32(h):
+    """[0, 1) from 24 bits, exact in single precision (never rounds up to 1)."""
+    return np.float32(np.float64(h >> _S40) * (1.0 / 16777216.0))
+
+
+@_jit
+def region_of(x, y, nest2, food2):
+    r2 = x * x + y * y
+    if r2 < nest2:
+        return NEST
+    if r2 > food2:
+        return FOOD
+    return GAP
+
+
+@_jit
+def median_region(sense, r):
+    """The median of robot r's last samples (codes ordered nest < gap < food)."""
+    w = sense.shape[1]
+    n_nest = 0
+    n_gap = 0
+    for j in range(w):
+        c = sense[r, j]
+        if c == NEST:
+            n_nest += 1
+        elif c == GAP:
+            n_gap += 1
+    m = w // 2
+    if n_nest > m:
+        return NEST
+    if n_nest + n_gap > m:
+        return GAP
+    return FOOD
+
+
+@_jit
+def clear_inbox(r, ist, fst, heard):
+    ist[r, I_IN_ANY] = 0
+    ist[r, I_IN_SIG] = 0
+    ist[r, I_IN_HOPS_F] = NO_HOPS
+    ist[r, I_IN_HOPS_N] = NO_HOPS
+    fst[r, F_IN_DIST_F] = np.inf
+    fst[r, F_IN_DIST_N] = np.inf
+    for j in range(heard.shape[1]):
+        heard[r, j] = -1.0
+
+
+@_jit
+def sense_all(step, pos, ist, fst, sense, P):
+    """Take the region samples due at this step (8 Hz on a 10 Hz clock: the latest state)."""
+    n = ist.shape[0]
+    w = sense.shape[1]
+    for r in range(n):
+        while ist[r, I_SENSE_NEXT] == step:
+            x = pos[r * POS_STRIDE + 1] - fst[r, F_CX]
+            y = pos[r * POS_STRIDE + 2] - fst[r, F_CY]
+            p = ist[r, I_SENSE_PTR]
+            sense[r, p] = region_of(x, y, P[P_NEST2], P[P_FOOD2])
+            ist[r, I_SENSE_PTR] = (p + 1) % w
+            k = ist[r, I_SENSE_K] + 1
+            ist[r, I_SENSE_K] = k
+            ist[r, I_SENSE_NEXT] = ist[r, I_PHASE] + np.int64(math.floor(k * P[P_SENSE_RATIO] + 1e-9))
+
+
+@_jit
+def gradient(in_region, any_msg, in_hops, in_dist, hop_limit, far):
+    """(hops, distance) of one hop-count gradient this tick (REFERENCE section 3)."""
+    if in_region:
+        return 0, 0.0
+    if any_msg and in_hops < hop_limit:
+        return in_hops + 1, in_dist
+    return hop_limit, far
+
+
+@_jit
+def before_tick(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys, counts, P):
+    """Sense, then build the blackboards of the robots in `group`, which tick this step."""
+    sense_all(step, pos, ist, fst, sense, P)
+    n_local = np.int64(P[P_N_LOCAL])
+    hop_limit = np.int64(P[P_HOP_LIMIT])
+    far = P[P_FAR]
+    s_win = hist.shape[2]
+    for q in range(group.shape[0]):
+        r = group[q]
+        region = median_region(sense, r)
+        in_food = region == FOOD
+        in_nest = region == NEST
+        arena = r // n_local
+        carry = ist[r, I_CARRY]
+        if carry == 0 and in_food:
+            carry = 1
+            counts[arena, 1] += 1
+        elif carry == 1 and in_nest:
+            carry = 0
+            counts[arena, 0] += 1
+        ist[r, I_CARRY] = carry
+        any_msg = ist[r, I_IN_ANY] != 0
+        hf, df = gradient(in_food, any_msg, ist[r, I_IN_HOPS_F], fst[r, F_IN_DIST_F], hop_limit, far)
+        hn, dn = gradient(in_nest, any_msg, ist[r, I_IN_HOPS_N], fst[r, F_IN_DIST_N], hop_limit, far)
+        ist[r, I_HOPS_F] = hf
+        ist[r, I_HOPS_N] = hn
+        fst[r, F_DIST_F] = df
+        fst[r, F_DIST_N] = dn
+        # Raw density, kilobots per m^2 over distinct senders, in units of 1000 per m^2.
+        dens = 0.0
+        for j in range(heard.shape[1]):
+            d = heard[r, j]
+            if d >= 0.0:
+                d = max(d, 1e-6)
+                dens += 1.0 / (math.pi * d * d)
+        dens /= 1000.0
+        p = ist[r, I_HIST_PTR]
+        hist[r, 0, p] = df
+        hist[r, 1, p] = dn
+        hist[r, 2, p] = dens
+        ist[r, I_HIST_PTR] = (p + 1) % s_win
+        # Plain sums in a fixed order (never running sums): a steady input gives a delta of exactly 0.
+        sf = 0.0
+        sn = 0.0
+        sd = 0.0
+        for j in range(s_win):
+            sf += hist[r, 0, j]
+            sn += hist[r, 1, j]
+            sd += hist[r, 2, j]
+        af = sf / s_win
+        an = sn / s_win
+        ad = sd / s_win
+        bb[r, 3] = np.float32(ist[r, I_IN_SIG])
+        bb[r, 4] = np.float32(1.0 if in_food else 0.0)
+        bb[r, 5] = np.float32(carry)
+        bb[r, 6] = np.float32(ad)
+        bb[r, 7] = np.float32(ad - fst[r, F_AVG_D])
+        bb[r, 8] = np.float32(af - fst[r, F_AVG_F])
+        bb[r, 9] = np.float32(an - fst[r, F_AVG_N])
+        fst[r, F_AVG_F] = af
+        fst[r, F_AVG_N] = an
+        fst[r, F_AVG_D] = ad
+        clear_inbox(r, ist, fst, heard)
+        ticks = ist[r, I_TICKS]
+        local = r % n_local
+        for k in range(draws.shape[1]):
+            draws[r, k] = uniform32(hash_draw(keys[r], S_PROBM, ticks, local, k))
+
+
+@_jit
+def send(r, step, pos, ist, fst, heard, keys, P):
+    """Robot r broadcasts; each robot of its arena in range receives with probability P_RECEPT.
+
+    A reception updates the receiver's inbox, which its next tick consumes:
+    the best hop-count offer per gradient (fewest hops, then the shortest
+    resulting distance), the signal flag, and the distance per distinct sender.
+    """
+    n_local = np.int64(P[P_N_LOCAL])
+    arena = r // n_local
+    me = r - arena * n_local
+    x = pos[r * POS_STRIDE + 1]
+    y = pos[r * POS_STRIDE + 2]
+    range2 = P[P_RANGE2]
+    recept = P[P_RECEPT]
+    hf = ist[r, I_HOPS_F]
+    hn = ist[r, I_HOPS_N]
+    df = fst[r, F_DIST_F]
+    dn = fst[r, F_DIST_N]
+    sig = ist[r, I_SIG]
+    for other in range(n_local):
+        if other == me:
+            continue
+        t = arena * n_local + other
+        dx = pos[t * POS_STRIDE + 1] - x
+        dy = pos[t * POS_STRIDE + 2] - y
+        d2 = dx * dx + dy * dy
+        if d2 > range2:
+            continue
+        if not uniform64(hash_draw(keys[r], S_MESSAGE, step, me, other)) < recept:
+            continue
+        d = math.sqrt(d2)
+        heard[t, me] = d
+        ist[t, I_IN_ANY] = 1
+        if sig != 0:
+            ist[t, I_IN_SIG] = 1
+        cand = df + d
+        if hf < ist[t, I_IN_HOPS_F] or (hf == ist[t, I_IN_HOPS_F] and cand < fst[t, F_IN_DIST_F]):
+            ist[t, I_IN_HOPS_F] = hf
+            fst[t, F_IN_DIST_F] = cand
+        cand = dn + d
+        if hn < ist[t, I_IN_HOPS_N] or (hn == ist[t, I_IN_HOPS_N] and cand < fst[t, F_IN_DIST_N]):
+            ist[t, I_IN_HOPS_N] = hn
+            fst[t, F_IN_DIST_N] = cand
+
+
+@_jit
+def after_tick(step, group, pos, ist, fst, heard, bb, keys, noise, drive, rec_f, rec_i, P):
+    """Take the ticked robots' motors and signal, send messages, and drive every robot."""
+    record = P[P_RECORD] != 0.0
+    dt = P[P_DT]
+    for q in range(group.shape[0]):
+        r = group[q]
+        motor = np.int64(bb[r, 0])
+        ist[r, I_MOTOR] = motor
+        ist[r, I_SIG] = 1 if bb[r, 2] > np.float32(0.5) else 0
+        t = ist[r, I_TICKS]
+        if record:
+            rec_f[t, r, 0] = step * dt
+            rec_f[t, r, 1] = pos[r * POS_STRIDE + 1] - fst[r, F_CX]
+            rec_f[t, r, 2] = pos[r * POS_STRIDE + 2] - fst[r, F_CY]
+            rec_f[t, r, 3] = pos[r * POS_STRIDE]
+            rec_i[t, r, 0] = motor
+            rec_i[t, r, 1] = ist[r, I_CARRY]
+        ist[r, I_TICKS] = t + 1
+    n = ist.shape[0]
+    msg_steps = np.int64(P[P_MSG_STEPS])
+    for r in range(n):
+        ph = ist[r, I_PHASE]
+        if step >= ph and (step - ph) % msg_steps == 0:
+            send(r, step, pos, ist, fst, heard, keys, P)
+    fwd = P[P_FWD]
+    turn = P[P_TURN]
+    v_turn = P[P_TURN] * P[P_PIVOT]
+    sig_v = P[P_SIG_V]
+    sig_w = P[P_SIG_W]
+    for r in range(n):
+        motor = ist[r, I_MOTOR]
+        v = 0.0
+        w = 0.0
+        # A kilobot's noise and bias come from its vibrating motors: none while stopped.
+        if motor != M_OFF:
+            if motor == M_FORWARD:
+                v = fwd
+            elif motor == M_LEFT:
+                v = v_turn
+                w = turn
+            else:
+                v = v_turn
+                w = -turn
+            v += sig_v * noise[step, r, 0] + fst[r, F_BIAS_V]
+            w += sig_w * noise[step, r, 1] + fst[r, F_BIAS_W]
+        a = pos[r * POS_STRIDE]
+        drive_velocity(drive, r, pos, v * math.cos(a), v * math.sin(a), w, dt)
+
+
+@_jit
+def drive_velocity(drive, r, pos, vx, vy, w, dt):
+    """Command robot r's velocity through pymunk: a force, so contacts still constrain it.
+
+    pymunk moves bodies with the velocities its solver left from the last
+    step before it solves this step's contacts: a velocity written between
+    steps would skip the solver and let robots sink into each other.  The
+    force that takes the current velocity to (vx, vy) within one step goes
+    through the solver instead (the authors' Box2D code drove its robots by
+    forces the same way).  Bodies have unit mass and infinite moment, so the
+    angular velocity is set directly: only the motors turn a robot.
+    """
+    base = r * DRIVE_STRIDE
+    drive[base] = w
+    drive[base + 1] = (vx - pos[r * POS_STRIDE + 3]) / dt
+    drive[base + 2] = (vy - pos[r * POS_STRIDE + 4]) / dt

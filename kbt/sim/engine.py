@@ -1,0 +1,300 @@
+"""Simulating the foraging world: batches of arenas in one pymunk space.
+
+A batch is `world.batch` arenas side by side in one pymunk space, each
+running one simulation (a *run*) of the same tree.  Run i always simulates
+in batch i // world.batch at slot i % world.batch, and a batch is always
+simulated whole, so run i's result depends only on (tree, world, seed, i)
+however runs are grouped into calls or spread over workers: arenas at
+different coordinates round differently, and pymunk's contact order may
+depend on its neighbours, so the layout is a fixed function of the run.
+
+Per-run randomness comes from `np.random.SeedSequence([seed, i])`: the start
+headings, control phases, motion biases and per-step motion noise are drawn
+from it up front, plus a 64-bit key for the event draws (message receptions,
+probm choices) that the kernels hash (kbt/sim/_kernels.py).
+
+One physics step (10 Hz): read every body's pose (pymunk.batch), sense and
+build the blackboards of the robots whose control phase is now, tick the
+tree for them (kbt.sim.vtree), take their motors, send messages, set every
+body's velocity, step pymunk.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable, Iterator, Sequence
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+
+from ..errors import UsageError
+from ..nodes import N_ENTRIES, Node
+from ..resources import resources
+from .world import World
+
+_GET = pb.BodyFields.ANGLE | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
+_SET = pb.BodyFields.ANGULAR_VELOCITY | pb.BodyFields.FORCE
+ARENA_GAP = 1.0  # m of empty floor between neighbouring arenas in a batch
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One run's robots at each of their control steps (2 Hz), arrays of shape (ticks, robots).
+
+    Robots tick at their own phases, so `time` differs between robots.  x, y
+    are relative to the arena centre (the nest), heading in radians as
+    integrated by the physics (not wrapped), motor the command the tree chose
+    at that tick (0 off, 1 left, 2 right, 3 forward), carrying after the
+    tick's food update.
+    """
+
+    time: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    motor: np.ndarray
+    carrying: np.ndarray
+
+
+@dataclass(frozen=True)
+class RunResult:
+    run: int
+    food: int  # items delivered to the nest
+    pickups: int  # times a robot picked up food
+    fitness: float  # k * food / food_max
+    trajectory: Trajectory | None = None
+
+
+def _check_layout() -> None:
+    # The kernels index these records directly; fail loudly if pymunk changes its packing.
+    F = pb.BodyFields
+    g, s = pb.get_body_layout(_GET), pb.get_body_layout(_SET)
+    if (g[F.ANGLE], g[F.POSITION], g[F.VELOCITY], g.float_stride) != ((0, 1), (1, 2), (3, 2), 5) or (
+            s[F.ANGULAR_VELOCITY], s[F.FORCE], s.float_stride) != ((0, 1), (1, 2), 3):
+        raise RuntimeError("unexpected pymunk.batch record layout; kbt.sim needs updating")
+
+
+def run_rng(seed: int, run: int) -> np.random.Generator:
+    """The generator of run `run` under `seed`: everything random in that run starts here."""
+    return np.random.default_rng(np.random.SeedSequence([seed, run]))
+
+
+class Batch:
+    """`world.batch` arenas simulated together; arena b runs simulation `runs[b]`."""
+
+    def __init__(self, tree: Node, world: World, seed: int, runs: Sequence[int], record: bool = False):
+        from . import _kernels as K
+        from .vtree import VectorTree
+
+        _check_layout()
+        self.tree, self.world, self.seed, self.runs = tree, world, seed, list(runs)
+        self.record = record
+        self.K = K
+        w = world
+        n, B = w.n_robots, len(self.runs)
+        N = n * B
+        self.n, self.N = n, N
+        self.step_index = 0
+        self.vt = VectorTree(tree, N)
+
+        space = pymunk.Space()
+        space.iterations = w.solver_iterations
+        space.collision_slop = w.collision_slop
+        self.space = space
+
+        ist = np.zeros((N, K.NI), dtype=np.int64)
+        fst = np.zeros((N, K.NF), dtype=np.float64)
+        noise = np.empty((w.n_steps, N, 2), dtype=np.float64)
+        keys = np.empty(N, dtype=np.uint64)
+        headings = np.empty(N)
+        ts = w.tick_steps
+        for b, run in enumerate(self.runs):
+            rng = run_rng(seed, run)
+            sl = slice(b * n, (b + 1) * n)
+            headings[sl] = rng.uniform(-math.pi, math.pi, n)
+            ist[sl, K.I_PHASE] = rng.integers(0, ts, n)
+            fst[sl, K.F_BIAS_V] = rng.standard_normal(n) * w.linear_bias
+            fst[sl, K.F_BIAS_W] = rng.standard_normal(n) * w.angular_bias
+            keys[sl] = rng.integers(0, 2**64, dtype=np.uint64, endpoint=False)
+            noise[:, sl, :] = rng.standard_normal((w.n_steps, n, 2))
+            fst[sl, K.F_CX] = b * (w.arena_width + ARENA_GAP)
+
+        hw, hh = w.arena_width / 2, w.arena_height / 2
+        start = self.start_positions(w)
+        for b in range(B):
+            cx = b * (w.arena_width + ARENA_GAP)
+            corners = [(cx - hw, -hh), (cx + hw, -hh), (cx + hw, hh), (cx - hw, hh)]
+            for i in range(4):
+                wall = pymunk.Segment(space.static_body, corners[i], corners[(i + 1) % 4], 0.0)
+                wall.friction = w.friction
+                space.add(wall)
+        for r in range(N):
+            body = pymunk.Body(1.0, math.inf)  # contacts never spin a robot: only its motors turn it
+            x, y = start[r % n]
+            body.position = (fst[r, K.F_CX] + x, y)
+            body.angle = float(headings[r])
+            disc = pymunk.Circle(body, w.robot_radius)
+            disc.friction = w.friction
+            space.add(body, disc)
+
+        ist[:, K.I_HOPS_F] = w.hop_limit
+        ist[:, K.I_HOPS_N] = w.hop_limit
+        ist[:, K.I_SENSE_NEXT] = ist[:, K.I_PHASE]
+        fst[:, K.F_DIST_F] = w.far_distance
+        fst[:, K.F_DIST_N] = w.far_distance
+        fst[:, K.F_AVG_F] = w.far_distance
+        fst[:, K.F_AVG_N] = w.far_distance
+        heard = np.full((N, n), -1.0)  # empty inboxes, as K.clear_inbox leaves them
+        ist[:, K.I_IN_HOPS_F] = K.NO_HOPS
+        ist[:, K.I_IN_HOPS_N] = K.NO_HOPS
+        fst[:, K.F_IN_DIST_F] = np.inf
+        fst[:, K.F_IN_DIST_N] = np.inf
+        # The median filter starts full of the start region.
+        sense = np.empty((N, w.median_window), dtype=np.int8)
+        for r in range(N):
+            x, y = start[r % n]
+            r2 = x * x + y * y
+            sense[r, :] = K.NEST if r2 < w.nest_radius**2 else K.FOOD if r2 > w.food_radius**2 else K.GAP
+        hist = np.zeros((N, 3, w.smoothing_window), dtype=np.float64)
+        hist[:, 0:2, :] = w.far_distance
+
+        P = np.zeros(K.NP, dtype=np.float64)
+        P[K.P_NEST2] = w.nest_radius**2
+        P[K.P_FOOD2] = w.food_radius**2
+        P[K.P_RANGE2] = w.message_range**2
+        P[K.P_RECEPT] = w.reception_prob
+        P[K.P_HOP_LIMIT] = w.hop_limit
+        P[K.P_FAR] = w.far_distance
+        P[K.P_MSG_STEPS] = w.message_steps
+        P[K.P_SENSE_RATIO] = w.physics_rate / w.sensing_rate
+        P[K.P_FWD] = w.forward_speed
+        P[K.P_TURN] = w.turn_speed
+        P[K.P_PIVOT] = w.pivot_offset
+        P[K.P_SIG_V] = w.linear_noise
+        P[K.P_SIG_W] = w.angular_noise
+        P[K.P_N_LOCAL] = n
+        P[K.P_DT] = w.dt
+        P[K.P_RECORD] = 1.0 if record else 0.0
+
+        n_ticks = -(-w.n_steps // ts)
+        self.rec_f = np.zeros((n_ticks if record else 0, N, 4), dtype=np.float64)
+        self.rec_i = np.zeros((n_ticks if record else 0, N, 2), dtype=np.int8)
+        self.ist, self.fst, self.noise, self.keys = ist, fst, noise, keys
+        self.sense, self.hist, self.heard, self.P = sense, hist, heard, P
+        self.bb = np.zeros((N, N_ENTRIES), dtype=np.float32)
+        self.draws = np.zeros((N, max(self.vt.n_keys, 1)), dtype=np.float32)
+        self.counts = np.zeros((B, 2), dtype=np.int64)
+        phase = ist[:, K.I_PHASE]
+        self.groups = [np.flatnonzero(phase == p).astype(np.int64) for p in range(ts)]
+        self.drive = np.zeros(N * K.DRIVE_STRIDE, dtype=np.float64)
+        self._dbuf = pb.Buffer()
+        self._dbuf.set_float_buf(self.drive)
+        self._gbuf = pb.Buffer()
+
+    @staticmethod
+    def start_positions(w: World) -> list[tuple[float, float]]:
+        """The start grid, centred on the nest, row by row."""
+        return [((c - (w.grid_cols - 1) / 2) * w.grid_spacing, (r - (w.grid_rows - 1) / 2) * w.grid_spacing)
+                for r in range(w.grid_rows) for c in range(w.grid_cols)]
+
+    def poses(self) -> np.ndarray:
+        """(N, 3) [angle, x, y] of every robot now, x relative to its arena centre."""
+        buf = pb.Buffer()
+        pb.get_space_bodies(self.space, _GET, buf)
+        out = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self.N, 5)[:, :3].copy()
+        out[:, 1] -= self.fst[:, self.K.F_CX]
+        return out
+
+    def advance(self, steps: int | None = None) -> None:
+        """Simulate `steps` physics steps (default: to the end of the run)."""
+        K, w = self.K, self.world
+        end = w.n_steps if steps is None else min(w.n_steps, self.step_index + steps)
+        space, gbuf, dbuf, vt = self.space, self._gbuf, self._dbuf, self.vt
+        ist, fst, sense, hist, heard = self.ist, self.fst, self.sense, self.hist, self.heard
+        bb, draws, keys, counts, P = self.bb, self.draws, self.keys, self.counts, self.P
+        noise, drive, rec_f, rec_i = self.noise, self.drive, self.rec_f, self.rec_i
+        groups, ts, dt = self.groups, len(self.groups), w.dt
+        before, after = K.before_tick, K.after_tick
+        get, set_ = pb.get_space_bodies, pb.set_space_bodies
+        for step in range(self.step_index, end):
+            gbuf.clear()
+            get(space, _GET, gbuf)
+            pos = np.frombuffer(gbuf.float_buf(), dtype=np.float64)
+            group = groups[step % ts]
+            before(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys, counts, P)
+            if group.size:
+                vt.tick(bb, draws, group)
+            after(step, group, pos, ist, fst, heard, bb, keys, noise, drive, rec_f, rec_i, P)
+            set_(space, _SET, dbuf)
+            space.step(dt)
+        self.step_index = end
+
+    def results(self) -> list[RunResult]:
+        k = resources(self.tree).k
+        out = []
+        for b, run in enumerate(self.runs):
+            food, pickups = int(self.counts[b, 0]), int(self.counts[b, 1])
+            traj = self.trajectory(b) if self.record else None
+            out.append(RunResult(run, food, pickups, k * food / self.world.food_max, traj))
+        return out
+
+    def trajectory(self, b: int) -> Trajectory:
+        sl = slice(b * self.n, (b + 1) * self.n)
+        f, i = self.rec_f[:, sl], self.rec_i[:, sl]
+        return Trajectory(f[..., 0].copy(), f[..., 1].copy(), f[..., 2].copy(), f[..., 3].copy(),
+                          i[..., 0].copy(), i[..., 1].copy())
+
+
+def _check_runs(runs: Iterable[int], seed: int) -> list[int]:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise UsageError(f"seed must be a non-negative integer, got {seed!r}")
+    out = []
+    for r in runs:
+        if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
+            raise UsageError(f"run indices must be non-negative integers, got {r!r}")
+        out.append(int(r))
+    return out
+
+
+def batch_runs(world: World, batch: int) -> range:
+    """The runs that batch `batch` simulates."""
+    return range(batch * world.batch, (batch + 1) * world.batch)
+
+
+def batches_of(world: World, runs: Iterable[int]) -> list[int]:
+    """The batches that hold `runs`, in order."""
+    return sorted({r // world.batch for r in runs})
+
+
+def run_batch(tree: Node, world: World, seed: int, batch: int, record: bool = False) -> list[RunResult]:
+    """Simulate batch `batch` whole: the results of its `world.batch` runs."""
+    sim = Batch(tree, world, int(seed), batch_runs(world, batch), record=record)
+    sim.advance()
+    return sim.results()
+
+
+def iter_batches(tree: Node, world: World, seed: int, runs: Iterable[int], *,
+                 record: bool = False) -> Iterator[list[RunResult]]:
+    """Simulate the batches holding `runs`, yielding each batch's results as it finishes."""
+    for b in batches_of(world, _check_runs(runs, seed)):
+        yield run_batch(tree, world, seed, b, record)
+
+
+def simulate(tree: Node, world: World = World(), seed: int = 0, runs: Sequence[int] = range(10), *,
+             record: bool = False) -> list[RunResult]:
+    """Simulate runs `runs` of `tree`; results in the order of `runs`."""
+    wanted = _check_runs(runs, seed)
+    done: dict[int, RunResult] = {}
+    for results in iter_batches(tree, world, seed, wanted, record=record):
+        done.update((res.run, res) for res in results)
+    return [done[r] for r in wanted]
+
+
+def evaluate(tree: Node, world: World, seed: int, runs: Sequence[int] = range(10)) -> float:
+    """The tree's fitness: mean over the runs."""
+    results = simulate(tree, world, seed, runs)
+    if not results:
+        raise UsageError("evaluate needs at least one run")
+    return float(np.mean([r.fitness for r in results]))
