@@ -31,7 +31,8 @@ NI = 15
 # fst: float64 state columns
 F_CX, F_CY, F_BIAS_V, F_BIAS_W, F_DIST_F, F_DIST_N = 0, 1, 2, 3, 4, 5
 F_IN_DIST_F, F_IN_DIST_N, F_AVG_F, F_AVG_N, F_AVG_D = 6, 7, 8, 9, 10
-NF = 11
+F_COS, F_SIN = 11, 12  # the heading as a unit vector (see `turn_heading`)
+NF = 13
 # P: float64 parameters
 P_NEST2, P_FOOD2, P_RANGE2, P_RECEPT, P_HOP_LIMIT, P_FAR = 0, 1, 2, 3, 4, 5
 P_MSG_STEPS, P_SENSE_RATIO, P_FWD, P_TURN, P_PIVOT, P_SIG_V, P_SIG_W = 6, 7, 8, 9, 10, 11, 12
@@ -56,9 +57,9 @@ _S11, _S40 = np.uint64(11), np.uint64(40)
 
 def _jit(f):
     try:
-        return numba.njit(cache=True, nogil=True)(f)
+        return numba.njit(cache=True, nogil=True, error_model="numpy")(f)
     except RuntimeError:  # no writable cache directory: compile in memory
-        return numba.njit(nogil=True)(f)
+        return numba.njit(nogil=True, error_model="numpy")(f)
 
 
 @_jit
@@ -275,8 +276,8 @@ def send(r, step, pos, ist, fst, heard, keys, P):
 
 
 @_jit
-def after_tick(step, group, pos, ist, fst, heard, bb, keys, noise, drive, rec_f, rec_i, P):
-    """Take the ticked robots' motors and signal, send messages, and drive every robot."""
+def after_tick(step, group, senders, pos, ist, fst, heard, bb, keys, noise, drive, rec_f, rec_i, P):
+    """Take the ticked robots' motors and signal, let `senders` broadcast, and drive every robot."""
     record = P[P_RECORD] != 0.0
     dt = P[P_DT]
     for q in range(group.shape[0]):
@@ -293,35 +294,53 @@ def after_tick(step, group, pos, ist, fst, heard, bb, keys, noise, drive, rec_f,
             rec_i[t, r, 0] = motor
             rec_i[t, r, 1] = ist[r, I_CARRY]
         ist[r, I_TICKS] = t + 1
-    n = ist.shape[0]
-    msg_steps = np.int64(P[P_MSG_STEPS])
-    for r in range(n):
-        ph = ist[r, I_PHASE]
-        if step >= ph and (step - ph) % msg_steps == 0:
+        a = pos[r * POS_STRIDE]
+        fst[r, F_COS] = math.cos(a)
+        fst[r, F_SIN] = math.sin(a)
+    for q in range(senders.shape[0]):
+        r = senders[q]
+        if step >= ist[r, I_PHASE]:  # a robot's first message follows its first tick
             send(r, step, pos, ist, fst, heard, keys, P)
-    fwd = P[P_FWD]
-    turn = P[P_TURN]
+    # Commanded (linear, angular) velocity per motor code; a kilobot's noise
+    # and bias come from its vibrating motors, so none while stopped.
     v_turn = P[P_TURN] * P[P_PIVOT]
+    v_cmd = (0.0, v_turn, v_turn, P[P_FWD])
+    w_cmd = (0.0, P[P_TURN], -P[P_TURN], 0.0)
     sig_v = P[P_SIG_V]
     sig_w = P[P_SIG_W]
-    for r in range(n):
+    for r in range(ist.shape[0]):
         motor = ist[r, I_MOTOR]
-        v = 0.0
-        w = 0.0
-        # A kilobot's noise and bias come from its vibrating motors: none while stopped.
-        if motor != M_OFF:
-            if motor == M_FORWARD:
-                v = fwd
-            elif motor == M_LEFT:
-                v = v_turn
-                w = turn
-            else:
-                v = v_turn
-                w = -turn
-            v += sig_v * noise[step, r, 0] + fst[r, F_BIAS_V]
-            w += sig_w * noise[step, r, 1] + fst[r, F_BIAS_W]
-        a = pos[r * POS_STRIDE]
-        drive_velocity(drive, r, pos, v * math.cos(a), v * math.sin(a), w, dt)
+        if motor == M_OFF:
+            v = 0.0
+            w = 0.0
+        else:
+            v = v_cmd[motor] + sig_v * noise[step, r, 0] + fst[r, F_BIAS_V]
+            w = w_cmd[motor] + sig_w * noise[step, r, 1] + fst[r, F_BIAS_W]
+        c = fst[r, F_COS]
+        s = fst[r, F_SIN]
+        drive_velocity(drive, r, pos, v * c, v * s, w, dt)
+        turn_heading(fst, r, c, s, w * dt)
+
+
+@_jit
+def turn_heading(fst, r, c, s, d):
+    """Rotate robot r's heading vector by d, as pymunk's step turns its body.
+
+    A body of infinite moment turns by exactly w * dt per step, so the
+    heading's cosine and sine can follow without a cos and sin per robot per
+    step (they cost as much as the rest of the motion update).  The series
+    is exact to rounding for |d| <= 0.25 (a step turns at most ~0.1 here);
+    `after_tick` resets the vector from the body's angle at every tick.
+    """
+    if abs(d) > 0.25:
+        cd = math.cos(d)
+        sd = math.sin(d)
+    else:
+        d2 = d * d
+        cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))))
+        sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0 * (1.0 - d2 / 110.0)))))
+    fst[r, F_COS] = c * cd - s * sd
+    fst[r, F_SIN] = s * cd + c * sd
 
 
 @_jit

@@ -120,6 +120,8 @@ class Batch:
             keys[sl] = rng.integers(0, 2**64, dtype=np.uint64, endpoint=False)
             noise[:, sl, :] = rng.standard_normal((w.n_steps, n, 2))
             fst[sl, K.F_CX] = b * (w.arena_width + ARENA_GAP)
+            fst[sl, K.F_COS] = np.cos(headings[sl])
+            fst[sl, K.F_SIN] = np.sin(headings[sl])
 
         hw, hh = w.arena_width / 2, w.arena_height / 2
         start = self.start_positions(w)
@@ -188,10 +190,24 @@ class Batch:
         self.counts = np.zeros((B, 2), dtype=np.int64)
         phase = ist[:, K.I_PHASE]
         self.groups = [np.flatnonzero(phase == p).astype(np.int64) for p in range(ts)]
-        self.drive = np.zeros(N * K.DRIVE_STRIDE, dtype=np.float64)
+        ms = w.message_steps
+        self.senders = [np.flatnonzero(phase % ms == p).astype(np.int64) for p in range(ms)]
+        self._gbuf = pb.Buffer()
+        # pymunk lists the robots in insertion order, then the static body of the walls.
+        n_records = self._read_poses().size // K.POS_STRIDE
+        if n_records != N + 1:
+            raise RuntimeError("pymunk.batch read an unexpected number of bodies")
+        # The set writes every record, the static body's too: give it zeros.
+        self.drive = np.zeros(n_records * K.DRIVE_STRIDE, dtype=np.float64)
         self._dbuf = pb.Buffer()
         self._dbuf.set_float_buf(self.drive)
-        self._gbuf = pb.Buffer()
+
+    def _read_poses(self) -> np.ndarray:
+        # (A buffer set with set_float_buf would save the frombuffer, but pymunk 7.4
+        # overwrites its first element when reading into it.)
+        self._gbuf.clear()
+        pb.get_space_bodies(self.space, _GET, self._gbuf)
+        return np.frombuffer(self._gbuf.float_buf(), dtype=np.float64)
 
     @staticmethod
     def start_positions(w: World) -> list[tuple[float, float]]:
@@ -201,9 +217,7 @@ class Batch:
 
     def poses(self) -> np.ndarray:
         """(N, 3) [angle, x, y] of every robot now, x relative to its arena centre."""
-        buf = pb.Buffer()
-        pb.get_space_bodies(self.space, _GET, buf)
-        out = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self.N, 5)[:, :3].copy()
+        out = self._read_poses().reshape(self.N, self.K.POS_STRIDE)[:, :3].copy()
         out[:, 1] -= self.fst[:, self.K.F_CX]
         return out
 
@@ -216,17 +230,18 @@ class Batch:
         bb, draws, keys, counts, P = self.bb, self.draws, self.keys, self.counts, self.P
         noise, drive, rec_f, rec_i = self.noise, self.drive, self.rec_f, self.rec_i
         groups, ts, dt = self.groups, len(self.groups), w.dt
+        senders, ms = self.senders, len(self.senders)
         before, after = K.before_tick, K.after_tick
-        get, set_ = pb.get_space_bodies, pb.set_space_bodies
+        get, set_, frombuffer = pb.get_space_bodies, pb.set_space_bodies, np.frombuffer
         for step in range(self.step_index, end):
             gbuf.clear()
             get(space, _GET, gbuf)
-            pos = np.frombuffer(gbuf.float_buf(), dtype=np.float64)
+            pos = frombuffer(gbuf.float_buf(), dtype=np.float64)
             group = groups[step % ts]
             before(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys, counts, P)
             if group.size:
                 vt.tick(bb, draws, group)
-            after(step, group, pos, ist, fst, heard, bb, keys, noise, drive, rec_f, rec_i, P)
+            after(step, group, senders[step % ms], pos, ist, fst, heard, bb, keys, noise, drive, rec_f, rec_i, P)
             set_(space, _SET, dbuf)
             space.step(dt)
         self.step_index = end
