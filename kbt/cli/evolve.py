@@ -131,6 +131,8 @@ _prob = click.FloatRange(0.0, 1.0)
 @_opt("--workers", click.IntRange(min=1), 1, "Local worker processes for the simulations.")
 @click.option("--scheduler", metavar="ADDRESS", default=None,
               help="Evaluate on a Dask cluster: the scheduler's address, e.g. tcp://10.0.0.5:8786.")
+@click.option("--scheduler-timeout", type=click.FloatRange(min=0, min_open=True), default=20.0, show_default=True,
+              metavar="SECONDS", help="How long to wait for the Dask scheduler and its first worker.")
 @_opt("--lineages", click.IntRange(min=1), 1, "Independent lineages (the paper ran 25).")
 @_opt("--final-runs", click.IntRange(min=0), 200, "Simulations re-evaluating the overall best at the end (0: skip).")
 @click.option("--resume", "resume", type=click.Path(file_okay=False), default=None, metavar="RUN_DIR",
@@ -164,6 +166,7 @@ def evolve(ctx: click.Context, **opts) -> None:
 
     quiet, as_json = opts.pop("quiet"), opts.pop("as_json")
     workers, scheduler, resume = opts.pop("workers"), opts.pop("scheduler"), opts.pop("resume")
+    scheduler_timeout = opts.pop("scheduler_timeout")
     if scheduler and workers > 1:
         raise UsageError("--workers and --scheduler: choose one (a Dask cluster has its own workers)")
     if resume:
@@ -198,7 +201,7 @@ def evolve(ctx: click.Context, **opts) -> None:
 
     world_json = json.dumps(config_world, sort_keys=True)
     bar = _Bar(quiet)
-    with _Stop() as stop, make_evaluator(world_json, workers, scheduler) as evaluator:
+    with _Stop() as stop, make_evaluator(world_json, workers, scheduler, scheduler_timeout) as evaluator:
         if resume:
             run = Evolution.resume(out, evaluator, bar, stop)
         else:
@@ -206,10 +209,9 @@ def evolve(ctx: click.Context, **opts) -> None:
         if not quiet:
             cfg = run.config
             what = ("resuming at generation " + str(run.generation + 1)) if resume else "starting"
-            stderr_console().print(
-                f"kbt evolve: {what}: {cfg.lineages} lineage(s) x {cfg.generations} generations x "
-                f"{cfg.population} trees, {cfg.sims} simulations each, on {evaluator.description} -> {out}",
-                highlight=False)
+            click.echo(f"kbt evolve: {what}: {cfg.lineages} lineage(s) x {cfg.generations} generations x "
+                       f"{cfg.population} trees, {cfg.sims} simulations each, on {evaluator.description} "
+                       f"-> {out}", err=True)
         try:
             summary = run.run()
         finally:
@@ -236,16 +238,17 @@ def _checkpoint_world(path: Path) -> dict:
 
 
 def _command_line(ctx: click.Context) -> str:
-    """The command that reproduces this run: the options given, in their canonical spelling."""
+    """The command that reproduces this run: the options given that shape it, spelled canonically.
+
+    --workers, --scheduler, --quiet and --json change where and how it runs,
+    not what it computes, so they are left out (the outputs stay identical).
+    """
     words = ["kbt", "evolve"]
     for param in ctx.command.params:
-        if ctx.get_parameter_source(param.name) != click.core.ParameterSource.COMMANDLINE:
+        if (param.name not in RUN_OPTIONS
+                or ctx.get_parameter_source(param.name) != click.core.ParameterSource.COMMANDLINE):
             continue
         value = ctx.params[param.name]
         flag = max(param.opts, key=len)
-        if getattr(param, "is_flag", False):
-            if value:
-                words.append(flag)
-        else:
-            words += [flag, str(value)]
+        words += [flag, str(value)]
     return shlex.join(words)

@@ -19,7 +19,9 @@ import concurrent.futures as cf
 import functools
 import json
 import multiprocessing
+import os
 import signal
+import threading
 import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
@@ -115,6 +117,15 @@ class Evaluator:
 def _worker_init() -> None:
     # Ctrl-C reaches the whole process group; the parent decides what to do.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A parent killed outright (SIGKILL) cannot shut the pool down, and its
+    # idle workers would wait for work forever: leave when orphaned.
+    threading.Thread(target=_exit_when_orphaned, args=(os.getppid(),), daemon=True).start()
+
+
+def _exit_when_orphaned(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(1)
 
 
 class PoolEvaluator(Evaluator):
@@ -161,6 +172,12 @@ class DaskEvaluator(Evaluator):
             self.client = Client(address, timeout=timeout, set_as_default=False)
         except (OSError, TimeoutError) as err:
             raise UsageError(f"--scheduler {address}: cannot connect to a Dask scheduler: {err}") from None
+        try:
+            self.client.wait_for_workers(1, timeout=timeout)
+        except TimeoutError:
+            self.client.close()
+            raise UsageError(f"--scheduler {address}: no Dask worker joined within {timeout:g} s; "
+                             f"start some with: dask worker {address}") from None
         self.description = f"Dask scheduler {address}"
 
     def map(self, tasks: Sequence[Task], should_stop: Poll = _never, on_result: OnResult = _ignore) -> list[list[float]]:
@@ -180,17 +197,18 @@ class DaskEvaluator(Evaluator):
                 else:
                     time.sleep(0.05)
             return [list(f.result()) for f in futures]
-        finally:
+        except BaseException:
             self.client.cancel(futures)
+            raise
 
     def close(self) -> None:
         self.client.close()
 
 
 def make_evaluator(world_json: str, workers: int = 1, scheduler: str | None = None,
-                   fn: TaskFn = simulate_task) -> Evaluator:
+                   scheduler_timeout: float = 20.0, fn: TaskFn = simulate_task) -> Evaluator:
     if scheduler:
-        return DaskEvaluator(world_json, scheduler, fn)
+        return DaskEvaluator(world_json, scheduler, fn, scheduler_timeout)
     if workers > 1:
         return PoolEvaluator(world_json, workers, fn)
     return Evaluator(world_json, fn)
