@@ -162,24 +162,7 @@ class Batch:
         hist = np.zeros((N, 3, w.smoothing_window), dtype=np.float64)
         hist[:, 0:2, :] = w.far_distance
 
-        P = np.zeros(K.NP, dtype=np.float64)
-        P[K.P_NEST2] = w.nest_radius**2
-        P[K.P_FOOD2] = w.food_radius**2
-        P[K.P_RANGE2] = w.message_range**2
-        P[K.P_RECEPT] = w.reception_prob
-        P[K.P_HOP_LIMIT] = w.hop_limit
-        P[K.P_FAR] = w.far_distance
-        P[K.P_MSG_STEPS] = w.message_steps
-        P[K.P_SENSE_RATIO] = w.physics_rate / w.sensing_rate
-        P[K.P_FWD] = w.forward_speed
-        P[K.P_TURN] = w.turn_speed
-        P[K.P_PIVOT] = w.pivot_offset
-        P[K.P_SIG_V] = w.linear_noise
-        P[K.P_SIG_W] = w.angular_noise
-        P[K.P_N_LOCAL] = n
-        P[K.P_DT] = w.dt
-        P[K.P_RECORD] = 1.0 if record else 0.0
-
+        P = kernel_params(w, record)
         n_ticks = -(-w.n_steps // ts)
         self.rec_f = np.zeros((n_ticks if record else 0, N, 4), dtype=np.float64)
         self.rec_i = np.zeros((n_ticks if record else 0, N, 2), dtype=np.int8)
@@ -217,7 +200,7 @@ class Batch:
 
     def poses(self) -> np.ndarray:
         """(N, 3) [angle, x, y] of every robot now, x relative to its arena centre."""
-        out = self._read_poses().reshape(self.N, self.K.POS_STRIDE)[:, :3].copy()
+        out = self._read_poses()[: self.N * self.K.POS_STRIDE].reshape(self.N, self.K.POS_STRIDE)[:, :3].copy()
         out[:, 1] -= self.fst[:, self.K.F_CX]
         return out
 
@@ -260,6 +243,30 @@ class Batch:
         f, i = self.rec_f[:, sl], self.rec_i[:, sl]
         return Trajectory(f[..., 0].copy(), f[..., 1].copy(), f[..., 2].copy(), f[..., 3].copy(),
                           i[..., 0].copy(), i[..., 1].copy())
+
+
+def kernel_params(w: World, record: bool = False) -> np.ndarray:
+    """The world's constants as the kernels read them (kbt/sim/_kernels.py, P_*)."""
+    from . import _kernels as K
+
+    P = np.zeros(K.NP, dtype=np.float64)
+    P[K.P_NEST2] = w.nest_radius**2
+    P[K.P_FOOD2] = w.food_radius**2
+    P[K.P_RANGE2] = w.message_range**2
+    P[K.P_RECEPT] = w.reception_prob
+    P[K.P_HOP_LIMIT] = w.hop_limit
+    P[K.P_FAR] = w.far_distance
+    P[K.P_MSG_STEPS] = w.message_steps
+    P[K.P_SENSE_RATIO] = w.physics_rate / w.sensing_rate
+    P[K.P_FWD] = w.forward_speed
+    P[K.P_TURN] = w.turn_speed
+    P[K.P_PIVOT] = w.pivot_offset
+    P[K.P_SIG_V] = w.linear_noise
+    P[K.P_SIG_W] = w.angular_noise
+    P[K.P_N_LOCAL] = w.n_robots
+    P[K.P_DT] = w.dt
+    P[K.P_RECORD] = 1.0 if record else 0.0
+    return P
 
 
 def _check_runs(runs: Iterable[int], seed: int) -> list[int]:

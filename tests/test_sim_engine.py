@@ -1,0 +1,283 @@
+"""The simulator: determinism, conservation and sanity, and its parts checked directly."""
+
+from __future__ import annotations
+
+import math
+import random
+from itertools import combinations
+
+import numpy as np
+import pytest
+
+from kbt.io import read_tree
+from kbt.nodes import Prob, Seq, walk
+from kbt.parse import parse_tree
+from kbt.randtree import random_tree
+from kbt.resources import resources
+from kbt.sim import World, evaluate, simulate
+from kbt.sim import _kernels as K
+from kbt.sim.engine import Batch
+
+FIG5 = read_tree("trees/paper_fig5.bt")
+FORWARD = read_tree("trees/forward.bt")
+SHORT = World(test_length=60.0)
+QUIET = dict(linear_noise=0.0, angular_noise=0.0, linear_bias=0.0, angular_bias=0.0)
+
+
+def tree(text: str):
+    return parse_tree(text, "<test>")
+
+
+# --------------------------------------------------------------------------
+# Determinism
+
+
+def test_run_result_depends_only_on_tree_world_seed_and_index():
+    alone = simulate(FIG5, SHORT, 7, [3])[0]
+    assert simulate(FIG5, SHORT, 7, range(10))[3] == alone
+    assert simulate(FIG5, SHORT, 7, range(20))[3] == alone
+    assert simulate(FIG5, SHORT, 7, [12, 3, 3])[1:] == [alone, alone]
+
+
+def test_batch_size_is_a_world_parameter_and_batches_stay_fixed():
+    w = World(test_length=60.0, batch=4)
+    assert simulate(FIG5, w, 1, [5]) == [simulate(FIG5, w, 1, range(8))[5]]
+
+
+def test_seeds_and_runs_differ():
+    a = simulate(FORWARD, SHORT, 0, range(10))
+    b = simulate(FORWARD, SHORT, 1, range(10))
+    assert [r.pickups for r in a] != [r.pickups for r in b]
+    assert len({(r.food, r.pickups) for r in a}) > 1
+
+
+def test_recording_does_not_change_results():
+    plain = simulate(FIG5, SHORT, 2, range(10))
+    rec = simulate(FIG5, SHORT, 2, range(10), record=True)
+    assert [(r.food, r.pickups) for r in rec] == [(r.food, r.pickups) for r in plain]
+    t = rec[0].trajectory
+    assert t.x.shape == (SHORT.n_steps // SHORT.tick_steps, SHORT.n_robots)
+
+
+def test_evaluate_is_mean_fitness():
+    res = simulate(FIG5, SHORT, 4, range(10))
+    assert evaluate(FIG5, SHORT, 4) == pytest.approx(np.mean([r.fitness for r in res]))
+
+
+# --------------------------------------------------------------------------
+# Conservation and sanity
+
+
+def test_robots_that_never_move_collect_nothing():
+    for text in ("successl()", "seqm2(ifgecon(carrying_food, 2.0), mf())"):
+        res = simulate(tree(text), World(test_length=120.0), 0, range(10), record=True)
+        assert all(r.food == 0 and r.pickups == 0 and r.fitness == 0 for r in res)
+        t = res[0].trajectory
+        assert np.all(t.motor == 0)
+        assert np.ptp(t.x, axis=0).max() < 1e-9 and np.ptp(t.y, axis=0).max() < 1e-9
+
+
+def test_food_never_exceeds_pickups_and_fitness_is_derated():
+    rng = random.Random(5)
+    for _ in range(6):
+        t = random_tree(rng, max_depth=5, max_arity=4)
+        k = resources(t).k
+        for r in simulate(t, SHORT, rng.randrange(100), range(10)):
+            assert 0 <= r.food <= r.pickups <= r.food + SHORT.n_robots
+            assert r.fitness == pytest.approx(k * r.food / SHORT.food_max)
+
+
+def test_oversized_tree_is_derated():
+    big = Seq(tuple(FIG5 for _ in range(8)))  # 971 bytes: r_usage 0.95
+    k = resources(big).k
+    assert 0.0 < k < 0.5
+    res = simulate(big, World(), 0, [0])[0]
+    assert res.food > 0 and res.fitness == pytest.approx(k * res.food / 300.0)
+    huge = Seq(tuple(FIG5 for _ in range(9)))  # over the 1024-byte budget
+    assert resources(huge).k == 0.0 and simulate(huge, SHORT, 0, [0])[0].fitness == 0.0
+
+
+@pytest.mark.parametrize("t", [FORWARD, FIG5], ids=["forward", "fig5"])
+def test_robots_stay_in_the_arena_and_apart(t):
+    w = World()
+    sim = Batch(t, w, 3, range(10))
+    hw, hh, r = w.arena_width / 2, w.arena_height / 2, w.robot_radius
+    # pymunk lets bodies overlap by the collision slop (0.5 mm) and corrects deeper
+    # overlaps over a few steps: crowds pushing on a robot reach about 1.5 mm.
+    tol = 2e-3
+    worst_wall, worst_overlap = 0.0, 0.0
+    while sim.step_index < w.n_steps:
+        sim.advance(20)
+        pose = sim.poses()
+        for b in range(10):
+            x, y = pose[b * 25:(b + 1) * 25, 1], pose[b * 25:(b + 1) * 25, 2]
+            worst_wall = max(worst_wall, np.max(np.abs(x) - (hw - r)), np.max(np.abs(y) - (hh - r)))
+            d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :])
+            d[np.diag_indices(25)] = np.inf
+            worst_overlap = max(worst_overlap, 2 * r - d.min())
+    assert worst_wall < tol
+    assert worst_overlap < tol
+
+
+# --------------------------------------------------------------------------
+# Motion
+
+
+def test_kinematics_without_noise():
+    w = World(grid_cols=1, grid_rows=1, batch=1, test_length=50.0, **QUIET)
+    fwd = simulate(tree("mf()"), w, 0, [0], record=True)[0].trajectory
+    steps = np.hypot(np.diff(fwd.x[:, 0]), np.diff(fwd.y[:, 0]))
+    assert steps[2:] == pytest.approx(w.forward_speed / w.control_rate)
+    assert np.ptp(fwd.heading) == 0.0
+    left = simulate(tree("ml()"), w, 0, [0], record=True)[0].trajectory
+    assert np.diff(left.heading[:, 0]) == pytest.approx(w.turn_speed / w.control_rate)
+    # Pivoting about a leg beside the centre: the centre circles with radius pivot_offset.
+    x, y = left.x[2:, 0], left.y[2:, 0]
+    (cx, cy, c), *_ = np.linalg.lstsq(np.column_stack([x, y, np.ones_like(x)]), x**2 + y**2, rcond=None)
+    cx, cy = cx / 2, cy / 2
+    assert np.hypot(x - cx, y - cy) == pytest.approx(w.pivot_offset, rel=1e-3)
+    right = simulate(tree("mr()"), w, 0, [0], record=True)[0].trajectory
+    assert np.diff(right.heading[:, 0]) == pytest.approx(-w.turn_speed / w.control_rate)
+
+
+def test_bias_makes_a_forward_robot_circle():
+    w = World(grid_cols=1, grid_rows=1, batch=1, test_length=300.0, linear_noise=0.0, angular_noise=0.0)
+    t = simulate(tree("mf()"), w, 0, [0], record=True)[0].trajectory
+    turn_rate = np.diff(t.heading[:, 0]) * w.control_rate
+    assert np.ptp(turn_rate[2:]) < 1e-9 and abs(turn_rate[5]) > 0
+
+
+# --------------------------------------------------------------------------
+# The blackboard a robot sees
+
+
+def lone(text: str = "successl()", **kw) -> Batch:
+    return Batch(tree(text), World(grid_cols=1, grid_rows=1, batch=1, **QUIET, **kw), 0, [0])
+
+
+def test_lone_robot_in_the_nest_sees_its_distance_fall():
+    sim = lone()
+    sim.advance(sim.world.tick_steps)  # exactly one tick
+    bb = sim.bb[0]
+    assert list(bb[3:6]) == [0.0, 0.0, 0.0]  # no signal, no food, not carrying
+    assert bb[6] == 0.0 and bb[7] == 0.0  # alone: no density
+    assert bb[8] == 0.0  # no food gradient: 500 mm throughout
+    assert bb[9] == np.float32(-0.1)  # in the nest: 0 mm enters the 5-tick average of 500 mm
+    sim.advance(4 * sim.world.tick_steps)
+    assert sim.bb[0, 9] == np.float32(-0.1)
+    sim.advance(sim.world.tick_steps)
+    assert sim.bb[0, 9] == 0.0  # the average reached 0
+
+
+def pair(distance: float, **kw) -> Batch:
+    w = World(grid_cols=2, grid_rows=1, batch=1, grid_spacing=distance, reception_prob=1.0, **QUIET, **kw)
+    return Batch(tree("seqm2(set(send_signal, 1.0), successl())"), w, 0, [0])
+
+
+def test_density_and_signal_from_a_neighbour():
+    sim = pair(0.05)
+    sim.advance(12 * sim.world.tick_steps)
+    expected = 1.0 / (math.pi * 0.05**2) / 1000.0
+    assert sim.bb[:, 6] == pytest.approx(expected, rel=1e-6)
+    assert list(sim.bb[:, 7]) == [0.0, 0.0]
+    assert list(sim.bb[:, 3]) == [1.0, 1.0]
+
+
+def test_no_messages_beyond_range():
+    sim = pair(0.117)
+    sim.advance(12 * sim.world.tick_steps)
+    assert list(sim.bb[:, 3]) == [0.0, 0.0] and list(sim.bb[:, 6]) == [0.0, 0.0]
+
+
+def test_gradient_rule():
+    assert K.gradient(True, True, 2, 0.3, 7, 0.5) == (0, 0.0)
+    assert K.gradient(False, True, 2, 0.3, 7, 0.5) == (3, 0.3)
+    assert K.gradient(False, True, 6, 0.3, 7, 0.5) == (7, 0.3)
+    assert K.gradient(False, True, 7, 0.3, 7, 0.5) == (7, 0.5)
+    assert K.gradient(False, False, K.NO_HOPS, math.inf, 7, 0.5) == (7, 0.5)
+
+
+def test_median_filter():
+    sense = np.array([[2, 2, 2, 0, 0, 0, 1], [2, 2, 2, 2, 0, 0, 0], [0, 0, 0, 0, 2, 2, 2],
+                      [1, 1, 0, 0, 0, 2, 2]], dtype=np.int8)
+    assert [K.median_region(sense, r) for r in range(4)] == [K.GAP, K.FOOD, K.NEST, K.GAP]
+
+
+# --------------------------------------------------------------------------
+# Messages, through the send kernel itself
+
+
+def message_setup(xs, reception_prob=1.0):
+    n = len(xs)
+    w = World(grid_cols=n, grid_rows=1, batch=1, reception_prob=reception_prob)
+    sim = Batch(tree("mf()"), w, 0, [0])
+    pos = np.zeros(n * K.POS_STRIDE)
+    pos[1::K.POS_STRIDE] = xs
+    return sim, pos
+
+
+def test_send_reaches_only_robots_in_range():
+    sim, pos = message_setup([0.0, 0.05, 0.116, 0.1161, -0.3])
+    sim.ist[0, K.I_HOPS_F], sim.fst[0, K.F_DIST_F] = 2, 0.2
+    K.send(0, 10, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
+    heard = sim.heard[:, 0]
+    assert heard[1] == pytest.approx(0.05) and heard[2] == pytest.approx(0.116)
+    assert heard[3] == -1.0 and heard[4] == -1.0 and heard[0] == -1.0
+    assert list(sim.ist[:, K.I_IN_ANY]) == [0, 1, 1, 0, 0]
+    assert sim.ist[1, K.I_IN_HOPS_F] == 2 and sim.fst[1, K.F_IN_DIST_F] == pytest.approx(0.25)
+    assert sim.ist[3, K.I_IN_HOPS_F] == K.NO_HOPS
+
+
+def test_out_of_range_is_never_received_at_random_positions():
+    rng = np.random.default_rng(0)
+    n = 12
+    for trial in range(200):
+        xs = rng.uniform(-0.3, 0.3, n)
+        sim, pos = message_setup(np.zeros(n), reception_prob=float(rng.choice([0.5, 0.95, 1.0])))
+        pos[1::K.POS_STRIDE] = xs
+        pos[2::K.POS_STRIDE] = rng.uniform(-0.3, 0.3, n)
+        for sender in range(n):
+            K.send(sender, trial, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
+        x, y = pos[1::K.POS_STRIDE], pos[2::K.POS_STRIDE]
+        d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :])
+        far = d > sim.world.message_range
+        assert np.all(sim.heard[far] == -1.0)
+        near = ~far & ~np.eye(n, dtype=bool)
+        got = sim.heard[near]
+        assert np.all((got == -1.0) | np.isclose(got, d[near]))
+
+
+def test_reception_probability():
+    sim, pos = message_setup([0.0, 0.05], reception_prob=0.95)
+    got = 0
+    for step in range(4000):
+        sim.heard[:] = -1.0
+        K.send(0, step, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
+        got += sim.heard[1, 0] >= 0
+    assert abs(got / 4000 - 0.95) < 0.015
+
+
+def test_best_offer_is_fewest_hops_then_shortest_distance():
+    sim, pos = message_setup([0.0, 0.05, 0.1])
+    sim.ist[1, K.I_HOPS_F], sim.fst[1, K.F_DIST_F] = 3, 0.10
+    sim.ist[2, K.I_HOPS_F], sim.fst[2, K.F_DIST_F] = 3, 0.02
+    for s in (1, 2):
+        K.send(s, 0, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
+    assert sim.ist[0, K.I_IN_HOPS_F] == 3 and sim.fst[0, K.F_IN_DIST_F] == pytest.approx(0.12)
+    sim.ist[1, K.I_HOPS_F] = 2
+    K.send(1, 1, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
+    assert sim.ist[0, K.I_IN_HOPS_F] == 2 and sim.fst[0, K.F_IN_DIST_F] == pytest.approx(0.15)
+
+
+# --------------------------------------------------------------------------
+# probm draws
+
+
+def test_probm_draws_are_uniform_and_per_robot():
+    t = tree("probm2(0.5, mf(), ml())")
+    assert [n for n in walk(t) if isinstance(n, Prob)]
+    w = World(test_length=100.0, **QUIET)
+    res = simulate(t, w, 0, [0], record=True)[0].trajectory
+    forward = (res.motor[1:] == 3).mean()
+    assert abs(forward - 0.5) < 0.03
+    assert len({tuple(res.motor[1:20, r]) for r in range(25)}) > 20
