@@ -19,13 +19,16 @@ from .errors import KbtError, UsageError
 from .format import format_tree
 from .io import write_atomic
 from .nodes import Node, node_name, spec_of, walk
-from .resources import Budget, Resources, resources
+from .resources import DEFAULT_BUDGET, Budget, Resources, resources
 
 RUNTIME_FILES = ("bt.h", "bt.c")
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-_C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for
-goto if inline int long register restrict return short signed sizeof static struct switch typedef union
-unsigned void volatile while _Bool _Complex _Imaginary""".split())
+_C_KEYWORDS = frozenset((
+    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum", "extern",
+    "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return", "short", "signed",
+    "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void", "volatile", "while",
+    "_Bool", "_Complex", "_Imaginary",
+))
 
 
 class OverBudgetError(KbtError):
@@ -97,7 +100,7 @@ def figures(res: Resources, budget: Budget) -> str:
             f"r_usage {res.r_usage:.3f}, k {res.k:.3f}")
 
 
-def check_budget(tree: Node, source: str, budget: Budget = Budget()) -> Resources:
+def check_budget(tree: Node, source: str, budget: Budget = DEFAULT_BUDGET) -> Resources:
     """The tree's resources; `OverBudgetError` with the figures if it does not fit (r_usage > 1)."""
     res = resources(tree, budget)
     if res.r_usage > 1.0:
@@ -108,7 +111,7 @@ def check_budget(tree: Node, source: str, budget: Budget = Budget()) -> Resource
     return res
 
 
-def c_header(tree: Node, source: str, name: str = "bt_tree", budget: Budget = Budget(),
+def c_header(tree: Node, source: str, name: str = "bt_tree", budget: Budget = DEFAULT_BUDGET,
              force: bool = False) -> str:
     """The C header text for `tree` (refuses a tree over budget unless `force`)."""
     check_name(name)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import struct
 
 from .errors import KbtError
-from .parse import MAX_DEPTH
 from .nodes import (
     CHILD_BYTES,
     MAX_ARITY,
@@ -55,6 +54,7 @@ from .nodes import (
     tag_probms,
     walk,
 )
+from .parse import MAX_DEPTH
 
 STATUS_IDLE = 3  # status byte of a node not ticked since reset (bt.h BT_IDLE)
 NO_CHILD = 0xFF  # probm memory byte: no child running

@@ -48,6 +48,9 @@ class Budget:
         return asdict(self)
 
 
+DEFAULT_BUDGET = Budget()  # the paper's
+
+
 @dataclass(frozen=True)
 class Resources:
     nodes: int
@@ -68,7 +71,7 @@ def derating(r_usage: float) -> float:
     return max(0.0, (1.0 - r_usage) / (1.0 - DERATE_FROM))
 
 
-def resources(tree: Node, budget: Budget = Budget()) -> Resources:
+def resources(tree: Node, budget: Budget = DEFAULT_BUDGET) -> Resources:
     size = tree_bytes(tree)
     levels = depth(tree)
     stack = levels * budget.stack_per_level

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from .format import format_tree
 from .nodes import Node, count_nodes, node_name, tree_bytes
-from .resources import DERATE_FROM, Budget, Resources, resources
+from .resources import DEFAULT_BUDGET, DERATE_FROM, Budget, Resources, resources
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ class SizeReport:
                 "largest": [s.as_dict() for s in self.largest]}
 
 
-def size_report(tree: Node, source: str = "<tree>", budget: Budget = Budget(),
+def size_report(tree: Node, source: str = "<tree>", budget: Budget = DEFAULT_BUDGET,
                 max_usage: float = DERATE_FROM, top: int = 3) -> SizeReport:
     """The report for one tree; `top` largest disjoint subtrees below the root."""
     return SizeReport(source, resources(tree, budget), budget, max_usage, largest_subtrees(tree, top))

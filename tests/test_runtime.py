@@ -85,7 +85,7 @@ def tool(name: str) -> str:
 
 def build(cc: str, flags: list[str], out: Path, *sources: Path, defines: tuple[str, ...] = ()) -> Path:
     cmd = [cc, *flags, *(f"-D{d}" for d in defines), "-I", str(RUNTIME), *map(str, sources), "-o", str(out)]
-    done = subprocess.run(cmd, capture_output=True, text=True)
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         pytest.fail(f"{' '.join(cmd)} failed:\n{done.stderr}")
     return out
@@ -161,7 +161,7 @@ class Outcome:
 
 def run_driver(driver: Path, cases: list[Case]) -> list[Outcome]:
     text = f"{len(cases)}\n" + "\n".join(case_text(c) for c in cases) + "\n"
-    done = subprocess.run([str(driver)], input=text, capture_output=True, text=True)
+    done = subprocess.run([str(driver)], input=text, capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     lines = iter(done.stdout.splitlines())
     out = []
@@ -189,7 +189,7 @@ def reference(c: Case) -> tuple[list[tuple], list[int]]:
         bb[3:] = c.inputs[t].tolist()
         keys: list[int] = []
 
-        def draw(key: int, t: int = t) -> float:
+        def draw(key: int, t: int = t, keys: list[int] = keys) -> float:
             keys.append(key)
             return float(c.draws[t, key])
 
@@ -243,7 +243,7 @@ def corpus(seed: int, n: int, ticks: int) -> list[Case]:
     rng, nrng = random.Random(seed), np.random.default_rng(seed)
     cases = []
     for i in range(n):
-        tree = random_tree(rng, max_depth=rng.randint(1, 7), max_arity=rng.choice((2, 3, 4, 5, 8)))
+        tree = random_tree(rng, max_depth=rng.randint(2, 7), max_arity=rng.choice((2, 3, 4, 5, 8)), p_leaf=0.2)
         cases.append(make_case(tree, ticks, nrng))
     return cases
 
@@ -403,7 +403,8 @@ def test_model_stack_per_level_covers_the_compiled_recursion(tmp_path):
     assert per_level <= STACK_PER_LEVEL, (
         f"one level of bt_tick recursion costs {per_level} bytes on the ATmega328P, more than the "
         f"model's {STACK_PER_LEVEL}: raise kbt.resources.STACK_PER_LEVEL")
-    version = subprocess.run([tool("avr-gcc"), "-dumpversion"], capture_output=True, text=True).stdout.strip()
+    version = subprocess.run([tool("avr-gcc"), "-dumpversion"], capture_output=True, text=True,
+                             check=True).stdout.strip()
     if version == "5.4.0":  # the compiler RUNTIME_STACK_PER_LEVEL was measured with
         assert per_level == RUNTIME_STACK_PER_LEVEL
 
@@ -434,3 +435,13 @@ def test_bt_h_codes_match_the_node_table():
     assert defines["BT_ENTRIES"] == N_ENTRIES
     for e in ENTRIES:
         assert defines[f"BT_{e.name.upper()}"] == e.index
+
+
+def test_a_missing_compiler_skips_with_the_install_command_or_fails_under_ci(monkeypatch):
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    monkeypatch.delenv("CI", raising=False)
+    with pytest.raises(pytest.skip.Exception, match="apt-get install gcc-avr avr-libc"):
+        tool("avr-gcc")
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="CI=true"):
+        tool("avr-gcc")

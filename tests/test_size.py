@@ -1,0 +1,225 @@
+"""kbt size: the resource model of REFERENCE section 6 and the CI-facing command."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from kbt.cli import main
+from kbt.encode import encode
+from kbt.io import read_tree
+from kbt.nodes import (
+    MAX_ARITY,
+    Compare,
+    Const,
+    Decorator,
+    Entry,
+    Fixed,
+    Move,
+    Node,
+    Prob,
+    Repeat,
+    Sel,
+    Seq,
+    Set,
+    Status,
+    tree_bytes,
+)
+from kbt.parse import parse_tree
+from kbt.randtree import random_tree
+from kbt.resources import Budget, derating, resources
+from kbt.size import largest_subtrees, size_report
+
+ROOT = Path(__file__).resolve().parent.parent
+TREES = sorted((ROOT / "trees").glob("*.bt"))
+LEAF = Move(3)
+
+
+def _node_bytes(text: str) -> int:
+    """Bytes of the top node alone: the tree's bytes less its leaf children's 2 each."""
+    tree = parse_tree(text, "<test>")
+    return tree_bytes(tree) - sum(tree_bytes(c) for c in tree.children)
+
+
+# REFERENCE section 6, row by row.
+PAPER_TABLE = [
+    ("seqm2(mf(), mf())", 7), ("selm2(mf(), mf())", 7),
+    ("seqm3(mf(), mf(), mf())", 9), ("selm3(mf(), mf(), mf())", 9),
+    ("seqm4(mf(), mf(), mf(), mf())", 11), ("selm4(mf(), mf(), mf(), mf())", 11),
+    ("probm2(0.5, mf(), mf())", 11), ("probm3(0.2, 0.5, mf(), mf(), mf())", 17),
+    ("probm4(0.1, 0.2, 0.3, mf(), mf(), mf(), mf())", 23),
+    ("mf()", 2), ("ml()", 2), ("mr()", 2), ("successl()", 2), ("failurel()", 2),
+    ("ifltvar(scratchpad, density)", 4), ("ifgevar(scratchpad, density)", 4),
+    ("ifltcon(density, 0.5)", 7), ("ifgecon(density, 0.5)", 7), ("set(scratchpad, 1)", 7),
+    ("repeat(3, mf())", 6), ("successd(mf())", 4), ("failured(mf())", 4),
+    # generic comparisons, sized by their encoding: a constant and an entry
+    ("iflt(0.5, density)", 7), ("ifge(0.5, density)", 7),
+]
+
+
+@pytest.mark.parametrize("text,size", PAPER_TABLE, ids=[t for t, _ in PAPER_TABLE])
+def test_node_sizes_are_the_papers_table(text, size):
+    assert _node_bytes(text) == size
+    # and the image the runtime ticks has exactly that many bytes
+    tree = parse_tree(text, "<test>")
+    assert len(encode(tree)) == tree_bytes(tree)
+
+
+def test_longer_composites_follow_the_formulas():
+    for n in range(2, MAX_ARITY + 1):
+        kids = (LEAF,) * n
+        assert tree_bytes(Seq(kids)) - 2 * n == 3 + 2 * n
+        assert tree_bytes(Sel(kids)) - 2 * n == 3 + 2 * n
+        assert tree_bytes(Prob((0.5,) * (n - 1), kids)) - 2 * n == 3 + 4 * (n - 1) + 2 * n
+
+
+def test_paper_fig5_figures():
+    r = resources(read_tree(str(ROOT / "trees" / "paper_fig5.bt")))
+    assert (r.nodes, r.tr_size, r.depth, r.tr_stack) == (24, 119, 6, 96)
+    assert r.r_usage == pytest.approx(96 / 500) and r.k == 1.0
+
+
+def test_r_usage_is_the_larger_share_and_stack_is_depth_times_per_level():
+    rng = random.Random(61)
+    for _ in range(500):
+        tree = random_tree(rng, max_depth=rng.randint(1, 9), max_arity=6)
+        b = Budget(rng.randint(50, 2000), rng.randint(50, 600), rng.randint(1, 32))
+        r = resources(tree, b)
+        assert r.tr_size == len(encode(tree))
+        assert r.tr_stack == r.depth * b.stack_per_level
+        assert r.r_usage == max(r.tr_size / b.tree_bytes, r.tr_stack / b.stack_bytes)
+        assert r.k == derating(r.r_usage)
+
+
+@pytest.mark.parametrize("usage,k", [(0.0, 1.0), (0.5, 1.0), (0.7499, 1.0), (0.75, 1.0), (0.875, 0.5),
+                                     (1.0, 0.0), (1.5, 0.0)])
+def test_derating(usage, k):
+    assert derating(usage) == pytest.approx(k)
+
+
+def test_budget_defaults_are_the_papers_and_must_be_positive():
+    assert Budget() == Budget(1024, 500, 16)
+    assert Budget().max_depth() == 31
+    with pytest.raises(ValueError):
+        Budget(stack_per_level=0)
+
+
+def _subtree(tree: Node, path: tuple[int, ...]) -> Node:
+    for i in path:
+        tree = tree.children[i]
+    return tree
+
+
+def test_largest_subtrees_are_disjoint_heaviest_first_and_greedy():
+    rng = random.Random(62)
+    for _ in range(400):
+        tree = random_tree(rng, max_depth=rng.randint(1, 7), max_arity=5)
+        top = rng.randint(0, 5)
+        subs = largest_subtrees(tree, top)
+        assert len(subs) <= top
+        for s in subs:
+            assert s.path and tree_bytes(_subtree(tree, s.path)) == s.bytes
+            assert s.share == s.bytes / tree_bytes(tree)
+            assert parse_tree(s.text, "<sub>") == _subtree(tree, s.path)
+        assert [s.bytes for s in subs] == sorted((s.bytes for s in subs), reverse=True)
+        for a in subs:
+            for b in subs:
+                assert a is b or a.path[: len(b.path)] != b.path, "one listed subtree inside another"
+        if tree.children and len(subs) < top:
+            # fewer than asked: every subtree is inside a listed one
+            assert all(any(p[: len(s.path)] == s.path for s in subs) for p in _paths(tree))
+
+
+def _paths(tree: Node, prefix: tuple[int, ...] = ()) -> list[tuple[int, ...]]:
+    out = []
+    for i, c in enumerate(tree.children):
+        out.append(prefix + (i,))
+        out.extend(_paths(c, prefix + (i,)))
+    return out
+
+
+def test_report_verdict_and_binding_budget():
+    tree = Seq(tuple(Set(1, 0.5) for _ in range(60)))  # 3 + 120 + 420 bytes, depth 2
+    rep = size_report(tree, "t", max_usage=0.5)
+    assert rep.resources.tr_size == 543 and rep.binding == "tree" and not rep.ok  # 0.530 > 0.5
+    assert size_report(tree, "t", Budget(tree_bytes=10000)).binding == "stack"  # 0.054 < 32 / 500
+    assert size_report(tree, "t", max_usage=0.75).ok
+    d = rep.as_dict()
+    assert d["tr_size"] == 543 and d["ok"] is False and d["budget"]["tree_bytes"] == 1024
+
+
+# --------------------------------------------------------------------------
+# The command
+
+
+def run(*args: str, stdin: str | None = None):
+    return CliRunner().invoke(main, ["size", *args], input=stdin)
+
+
+def test_size_json_figures_and_exit_0():
+    res = run("--json", *map(str, TREES))
+    assert res.exit_code == 0, res.stderr
+    reports = json.loads(res.stdout)
+    assert [r["file"] for r in reports] == list(map(str, TREES))
+    for r, path in zip(reports, TREES):
+        assert r["tr_size"] == tree_bytes(read_tree(str(path))) and r["ok"]
+
+
+def test_size_table_shows_figures_and_largest_subtrees():
+    res = run(str(ROOT / "trees" / "paper_fig5.bt"))
+    assert res.exit_code == 0
+    out = res.stdout
+    for text in ("119 / 1024", "96 / 500", "0.192", "largest subtrees", "seqm3", "at 2", "16 bytes a level"):
+        assert text in out, text
+
+
+def test_size_over_the_limit_exits_1_and_says_why():
+    big = "seqm40(" + ", ".join(["set(scratchpad, 0.5)"] * 40) + ")"  # 363 bytes: r_usage 0.354
+    res = run("--max-usage", "0.3", "-", stdin=big)
+    assert res.exit_code == 1
+    assert "OVER" in res.stdout and "<stdin>: r_usage 0.354 is over --max-usage 0.3 (tree budget)" in res.stderr
+    assert run("-", stdin=big).exit_code == 0
+    # budget options move the verdict
+    assert run("--tree-budget", "400", "-", stdin=big).exit_code == 1
+    assert run("--stack-per-level", "400", "-", stdin="mf()").exit_code == 1  # 400 / 500
+
+
+def test_size_bad_input_exits_2_after_reporting_the_good_files(tmp_path):
+    bad = tmp_path / "bad.bt"
+    bad.write_text("seqm2(mf(),\n")
+    res = run("--json", str(ROOT / "trees" / "forward.bt"), str(bad), str(tmp_path / "missing.bt"))
+    assert res.exit_code == 2
+    assert [r["file"] for r in json.loads(res.stdout)] == [str(ROOT / "trees" / "forward.bt")]
+    assert f"{bad}:1:12: unexpected end of file" in res.stderr and "missing.bt: no such file" in res.stderr
+    assert "Traceback" not in res.stderr
+    assert run("-", "-", stdin="mf()").exit_code == 2
+    assert run("--max-usage", "0", "-", stdin="mf()").exit_code == 2
+
+
+def test_precommit_style_invocation_on_the_examples():
+    """What the README's pre-commit hook runs: the real process, every example file."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    files = [str(p.relative_to(ROOT)) for p in TREES]
+    done = subprocess.run([sys.executable, "-m", "kbt", "size", "--max-usage", "0.75", *files],
+                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    assert all(f in done.stdout for f in files)
+    over = subprocess.run([sys.executable, "-m", "kbt", "size", "--max-usage", "0.1", *files],
+                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=120, check=False)
+    assert over.returncode == 1 and "is over --max-usage 0.1" in over.stderr
+
+
+def test_every_node_kind_is_sized():
+    kinds = [Seq((LEAF, LEAF)), Sel((LEAF, LEAF)), Prob((0.5,), (LEAF, LEAF)), Repeat(2, LEAF),
+             Decorator(Status.SUCCESS, LEAF), Fixed(Status.FAILURE), LEAF, Set(2, 1.0),
+             Compare("lt", Entry(1), Entry(2)), Compare("ge", Entry(1), Const(0.5)),
+             Compare("lt", Const(0.5), Entry(2))]
+    for k in kinds:
+        assert resources(k).tr_size == len(encode(k))
