@@ -110,7 +110,11 @@ def test_best_fitness_never_drops_and_outputs_agree(tmp_path):
     assert len(final["fitness"]) == CFG.final_runs and final["tree"] == best["tree"]
     hist = (tmp_path / "run" / HISTORY).read_text().splitlines()
     assert len(hist) == 1 + CFG.generations * CFG.lineages
-    # TEMP assert (tmp_path / "run" / "best.simplified.bt").exists()
+    simplified = (tmp_path / "run" / "best.simplified.bt").read_text()
+    assert "simplified by kbt simplify" in simplified
+    from kbt.simplify import simplify
+
+    assert parse_tree(simplified) == simplify(parse_tree(best["tree"]))
 
 
 @pytest.mark.parametrize("stop_after", [0, 1, 5, CFG.generations - 1, CFG.generations])
@@ -141,7 +145,7 @@ def test_interrupted_and_resumed_equals_uninterrupted(tmp_path, stop_after):
     summary = resumed.run()
     assert _state(resumed.checkpoint()) == _state(ref.checkpoint())
     assert summary["best"] == ref_summary["best"] and summary["final"] == ref_summary["final"]
-    for name in ("best.bt", "hall_of_fame.json", "final.json"):  # TEMP best.simplified.bt
+    for name in ("best.bt", "hall_of_fame.json", "final.json", "best.simplified.bt"):
         assert (tmp_path / "cut" / name).read_text() == (tmp_path / "ref" / name).read_text()
     assert _no_timing((tmp_path / "cut" / HISTORY).read_text()) == _no_timing((tmp_path / "ref" / HISTORY).read_text())
 

@@ -348,9 +348,7 @@ class Evolution:
         write_atomic(self.out / BEST, self.best_text())
         if self.final is not None:
             write_atomic(self.out / FINAL, json.dumps(self.final, indent=1) + "\n")
-            simplified = self.simplified_text()
-            if simplified is not None:
-                write_atomic(self.out / BEST_SIMPLIFIED, simplified)
+            write_atomic(self.out / BEST_SIMPLIFIED, self.simplified_text())
         write_atomic(self.out / CHECKPOINT, json.dumps(self.checkpoint(), indent=1) + "\n")
 
     def history_csv(self) -> str:
@@ -382,13 +380,11 @@ class Evolution:
         what = "fittest individual" if self.done else "fittest individual so far"
         return "\n".join(self._header(best, what)) + "\n" + format_tree(parse_tree(best.tree))
 
-    def simplified_text(self) -> str | None:
+    def simplified_text(self) -> str:
         from ..format import format_tree
 
-        try:
-            from ..simplify import simplify
-        except ImportError:  # TEMP until kbt.simplify lands
-            return None
+        from ..simplify import simplify
+
         best = self.best()
         simple = simplify(parse_tree(best.tree))
         head = self._header(best, "fittest individual, simplified by kbt simplify")
