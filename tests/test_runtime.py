@@ -445,3 +445,23 @@ def test_a_missing_compiler_skips_with_the_install_command_or_fails_under_ci(mon
     monkeypatch.setenv("CI", "true")
     with pytest.raises(pytest.fail.Exception, match="CI=true"):
         tool("avr-gcc")
+
+
+def test_runtime_agrees_under_x87_excess_precision(tmp_path):
+    """x87 arithmetic keeps 80-bit intermediates, and gnu99's fast excess precision
+    does not round them on assignment; bt.c must still agree bit for bit (without
+    its volatile probm sum this build disagrees on ties within a thousand trees)."""
+    if not X86:
+        pytest.skip("x87 floating point exists only on x86")
+    flags = [f for f in HOST if f not in ("-std=c99", "-msse2", "-mfpmath=sse", "-fexcess-precision=standard")]
+    flags += ["-std=gnu99", "-mfpmath=387", "-fexcess-precision=fast"]
+    driver = build(tool("gcc"), flags, tmp_path / "driver_x87", RUNTIME / "bt.c", DRIVER)
+    cases = corpus(seed=13, n=1500, ticks=40)
+    check_same(cases, run_driver(driver, cases))
+
+
+@pytest.mark.slow
+def test_runtime_matches_reference_on_many_more_trees(host_driver):
+    for seed in range(100, 110):
+        cases = corpus(seed=seed, n=3000, ticks=60)
+        check_same(cases, run_driver(host_driver, cases))

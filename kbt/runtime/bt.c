@@ -2,11 +2,13 @@
  * (kbt/interp.py, REFERENCE section 1) over a float blackboard, ticking the
  * memory image of bt.h in place.  C99, no malloc.
  *
- * Numbers: every value is a 32-bit float, and the only arithmetic is probm's
- * running sum, which is stored back into a float before each comparison, so
- * results do not depend on excess precision (x87) as long as the compiler
- * rounds on assignment (C99's -fexcess-precision=standard, the default for
- * gcc -std=c99; no -ffast-math).
+ * Numbers: every value is a 32-bit float; comparisons compare stored floats
+ * exactly, and the only arithmetic is probm's running sum, which must be
+ * rounded to single precision after every addition, as kbt.interp.choose
+ * does.  Where the compiler may keep floats in wider registers (x87:
+ * FLT_EVAL_METHOD != 0, and gcc -std=gnu99 does not round on assignment),
+ * the sum lives in a volatile float, which forces the rounding; on the AVR
+ * and with SSE nothing changes.  Do not build with -ffast-math.
  *
  * Stack: tick_node is the only recursive function, and it keeps as few
  * values alive across its recursive call as possible; the leaf work (moves,
@@ -24,6 +26,12 @@
 
 /* The image stores IEEE-754 binary32 constants. */
 typedef char bt_float_is_32_bits[(sizeof(float) == 4 && FLT_MANT_DIG == 24) ? 1 : -1];
+
+#if defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD == 0
+typedef float bt_sum_t;
+#else
+typedef volatile float bt_sum_t; /* a store and a load round to single precision */
+#endif
 
 #if defined(__GNUC__)
 #define BT_NOINLINE __attribute__((noinline))
@@ -55,8 +63,8 @@ static float rdf(const uint8_t *p)
 static BT_NOINLINE uint8_t choose(uint16_t off, uint8_t n)
 {
     const uint8_t *p = bt_base + off + 3;
-    float r = bt_draw(off);
-    float acc = 0.0f;
+    bt_sum_t r = bt_draw(off);
+    bt_sum_t acc = 0.0f;
     uint8_t i;
     for (i = 0; i + 1 < n; i++) {
         acc = acc + rdf(p + 4 * i);
