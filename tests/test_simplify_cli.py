@@ -18,8 +18,8 @@ FIG5 = ROOT / "trees" / "paper_fig5.bt"
 
 def kbt(*args: str, stdin: str | None = None, cwd: Path | None = None) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "kbt", *args], input=stdin, capture_output=True, text=True,
-                          env=env, cwd=cwd or ROOT, timeout=120)
+    return subprocess.run([sys.executable, "-m", "kbt", *args], check=False, input=stdin, capture_output=True,
+                          text=True, env=env, cwd=cwd or ROOT, timeout=120)
 
 
 def test_prints_canonical_form_and_explains_on_stderr():

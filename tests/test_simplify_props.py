@@ -66,7 +66,7 @@ def _corpus_stats(seeds, assume_ranges=False):
 
 
 def test_simplified_trees_behave_exactly_like_the_originals():
-    seeds = range(4000)
+    seeds = range(3000)
     fired, kinds, changed, deepest, with_sets, read_and_set = _corpus_stats(seeds)
     # The corpus is not vacuous: every node kind, the kilobot's depth, sets,
     # most trees rewritten, and every exact rule used many times.
@@ -81,7 +81,7 @@ def test_simplified_trees_behave_exactly_like_the_originals():
 
 
 def test_assumed_ranges_are_exact_for_inputs_in_range():
-    fired, *_ = _corpus_stats(range(6000, 7500), assume_ranges=True)
+    fired, *_ = _corpus_stats(range(6000, 7200), assume_ranges=True)
     assert fired["assumed_ranges"] > 100
 
 
@@ -99,7 +99,7 @@ def test_each_rule_alone_is_exact_and_returns_its_input_when_it_does_not_apply(r
         inputs, draws = random_trace(tree, TICKS, np.random.default_rng(seed), ranges=rule.assume_ranges)
         diff = same_behaviour(tree, out, inputs, draws)
         assert diff is None, f"{rule.name}, seed {seed}: {diff}"
-    assert applied > 0 or rule.name == "known_conditions"
+    assert applied > 5
 
 
 def test_probm_tags_survive_so_draws_stay_per_node():

@@ -30,7 +30,7 @@ from .constant_status import constant_status
 from .dead_conditions import dead_conditions
 from .dead_sets import dead_sets
 from .decorators import decorators
-from .engine import Origin, Rewrite, Rule, origin_of
+from .engine import Rewrite, Rule, origin_of
 from .flatten import flatten
 from .known_conditions import known_conditions
 from .positions import node_positions
@@ -57,8 +57,19 @@ RULES: tuple[Rule, ...] = (
 )
 RANGE_RULES: tuple[Rule, ...] = (assumed_ranges,)
 
-__all__ = ["RULES", "RANGE_RULES", "Explanation", "Rewrite", "Rule", "Size", "explain", "explain_text",
-           "node_positions", "rules", "simplify"]
+__all__ = [
+    "RANGE_RULES",
+    "RULES",
+    "Explanation",
+    "Rewrite",
+    "Rule",
+    "Size",
+    "explain",
+    "explain_text",
+    "node_positions",
+    "rules",
+    "simplify",
+]
 
 
 def rules(assume_ranges: bool = False) -> tuple[Rule, ...]:

@@ -1,4 +1,4 @@
-"""A subtree that never runs, does nothing and always returns the same
+"""A subtree that never returns RUNNING, does nothing and always returns the same
 status is that status: `successl()` or `failurel()`.
 
 Such a subtree is stateless (it never returns RUNNING, so none of its nodes
@@ -9,7 +9,7 @@ motor; only its status is visible, and that status is fixed.
 from __future__ import annotations
 
 from ..nodes import Fixed, Node, Status
-from .analysis import F, S, Analysis, describe, status_text
+from .analysis import Analysis, F, S, describe, status_text
 from .engine import Change, Rule
 
 
@@ -20,7 +20,7 @@ def _rewrite(node: Node, an: Analysis) -> Change | None:
     if not info.pure or info.can not in (S, F):
         return None
     leaf = Fixed(Status.SUCCESS if info.can == S else Status.FAILURE)
-    return Change(leaf, f"{describe(node)} never runs, does nothing and always "
+    return Change(leaf, f"{describe(node)} never returns RUNNING, does nothing and always "
                         f"{status_text(info.can)}: {describe(leaf)}")
 
 

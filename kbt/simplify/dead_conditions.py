@@ -1,7 +1,7 @@
 """A check whose answer cannot change what its parent does is removed.
 
 In a sequence whose last child always fails and does nothing, the child
-before it -- if it never runs and does nothing -- is irrelevant: whether it
+before it -- if it never returns RUNNING and does nothing -- is irrelevant: whether it
 succeeds (and the last child fails) or fails, the sequence fails in that
 same tick with no effect either way.  Selectors are the dual, with a last
 child that always succeeds.  (`seqm(mf(), ifge(x, 0), failurel())` is
@@ -11,7 +11,7 @@ child that always succeeds.  (`seqm(mf(), ifge(x, 0), failurel())` is
 from __future__ import annotations
 
 from ..nodes import Node, Sel, Seq, node_name
-from .analysis import F, S, Analysis, describe
+from .analysis import Analysis, F, S, describe
 from .engine import Change, Rule, collapse_note, rebuild
 
 
@@ -29,8 +29,9 @@ def _rewrite(node: Node, an: Analysis) -> Change | None:
     rest = node.children[:i] + node.children[i + 1:]
     word = "fails" if end == F else "succeeds"
     return Change(rebuild(node, rest),
-                  f"{describe(c)} does nothing and never runs, and {node_name(node)} {word} whatever it "
-                  f"returns (the next child always {word}): dropped" + collapse_note(node, rest), at=(i,))
+                  f"{describe(c)} does nothing and never returns RUNNING, and {node_name(node)} {word} "
+                  f"whatever it returns (the next child always {word}): dropped" + collapse_note(node, rest),
+                  at=(i,))
 
 
 dead_conditions = Rule("dead_conditions", _rewrite,

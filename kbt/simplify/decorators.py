@@ -3,14 +3,14 @@
 successd(c) turns c's SUCCESS and FAILURE into SUCCESS and passes RUNNING
 through, so it is c itself when c never fails; failured(c) likewise when c
 never succeeds.  A decorator over a decorator ignores the inner one's
-result.  A decorator over a child that never runs and does nothing is its
-fixed result.
+result.  A decorator over a child that never returns RUNNING and does
+nothing is its fixed result.
 """
 
 from __future__ import annotations
 
 from ..nodes import Decorator, Fixed, Node, Status, node_name
-from .analysis import F, S, Analysis, describe
+from .analysis import Analysis, F, S, describe
 from .engine import Change, Rule
 
 
@@ -25,8 +25,8 @@ def _rewrite(node: Node, an: Analysis) -> Change | None:
     info = an.info(c)
     if info.pure:
         leaf = Fixed(node.result)
-        return Change(leaf, f"{name} ignores the status of {describe(c)}, which never runs and does "
-                            f"nothing, so it is {node_name(leaf)}()")
+        return Change(leaf, f"{name} ignores the status of {describe(c)}, which never returns RUNNING "
+                            f"and does nothing, so it is {node_name(leaf)}()")
     other = F if node.result == Status.SUCCESS else S
     if not info.can & other:
         verb = "fails" if other == F else "succeeds"

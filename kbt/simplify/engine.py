@@ -14,8 +14,9 @@ object identity within that node), and new nodes take the rewritten node's.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 from ..nodes import Fixed, Node, Sel, Seq, Status, with_children
 from .analysis import Analysis

@@ -12,7 +12,7 @@ is known, so what is known was always established in the same tick.
 from __future__ import annotations
 
 from ..nodes import Compare, Entry, Fixed, Node, Sel, Seq, Status, node_name
-from .analysis import R, Analysis, describe
+from .analysis import Analysis, R, describe
 from .engine import Change, Rule
 
 

@@ -35,8 +35,10 @@ def _rewrite(node: Node, an: Analysis) -> Change | None:
             # Its term adds nothing to the running sum: drop it and its probability.
             kids = node.children[:i] + node.children[i + 1:]
             probs = node.probs[:i] + node.probs[i + 1:]
-            return _done(node, kids, probs, f"{describe(node.children[i])} in {name} has probability "
-                         f"{format_number(node.probs[i])}, too small to change the running sum: never chosen",
+            p = format_number(node.probs[i])
+            why = "" if node.probs[i] == 0 else ", too small to change the running sum"
+            return _done(node, kids, probs,
+                         f"{describe(node.children[i])} in {name} has probability {p}{why}: never chosen",
                          at=(i,))
     cut = next((i for i in range(1, n) if acc[i - 1] > 1.0), None)
     if cut is not None:

@@ -13,7 +13,7 @@ RUNNING (a second move in the same tick) is a status like any other.
 from __future__ import annotations
 
 from ..nodes import Node, Sel, Seq, node_name
-from .analysis import F, S, Analysis, describe
+from .analysis import Analysis, F, S, describe
 from .engine import Change, Rule, collapse_note, rebuild
 
 

@@ -11,7 +11,7 @@ on its failure -- exactly one repeat with the product count.
 from __future__ import annotations
 
 from ..nodes import MAX_REPEAT, Node, Repeat
-from .analysis import S, Analysis, describe
+from .analysis import Analysis, S, describe
 from .engine import Change, Rule
 
 
@@ -27,8 +27,8 @@ def _rewrite(node: Node, an: Analysis) -> Change | None:
                          "and passes its status through")
     if isinstance(c, Repeat) and node.count * c.count <= MAX_REPEAT:
         n = node.count * c.count
-        return Change(Repeat(n, c.child),
-                      f"repeat({node.count}, repeat({c.count}, ...)) needs {n} successes in a row: repeat({n}, ...)")
+        return Change(Repeat(n, c.child), f"repeat({node.count}, repeat({c.count}, ...)) needs {n} "
+                                          f"successes in a row: repeat({n}, ...)")
     return None
 
 
