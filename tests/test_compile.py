@@ -225,6 +225,9 @@ def test_compile_bad_input_exits_2(tmp_path):
     assert res.exit_code == 2 and f"{bad}:1:13:" in res.stderr and "Traceback" not in res.stderr
     assert run().exit_code == 2
     assert run(str(FIG5), "--name", "9lives").exit_code == 2
+    for where in (tmp_path, tmp_path / "no" / "such" / "dir.h"):
+        res = run(str(FIG5), "-o", str(where))
+        assert res.exit_code == 2 and str(where) in res.stderr and "Traceback" not in res.stderr
 
 
 def test_compile_runtime_writes_the_packaged_runtime(tmp_path):

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
 import click
 
 from kbt.compile import c_header, write_runtime
@@ -25,14 +29,28 @@ def compile_(file: str | None, output: str | None, name: str, force: bool, runti
     """Emit a tree as a C header (uint8_t image for the kbt runtime); --runtime DIR writes the runtime."""
     if file is None and runtime_dir is None:
         raise UsageError("give a tree FILE (or '-') to compile, or --runtime DIR to write the runtime")
+    if output not in (None, "-") and Path(output).is_dir():
+        raise UsageError(f"-o {output}: is a directory; give the header's file name, e.g. {output}/bt_tree.h")
+    header = None
+    if file is not None:  # refuse a bad or oversized tree before writing anything
+        tree = read_tree(file)
+        source = "<stdin>" if file == "-" else file
+        header = c_header(tree, source, name, make_budget(tree_budget, stack_budget, stack_per_level), force)
     if runtime_dir is not None:
-        for path in write_runtime(runtime_dir):
-            click.echo(f"wrote {path}", err=True)
-    if file is None:
-        return
-    tree = read_tree(file)
-    source = "<stdin>" if file == "-" else file
-    header = c_header(tree, source, name, make_budget(tree_budget, stack_budget, stack_per_level), force)
-    write_output(output, header)
-    if output not in (None, "-"):
-        click.echo(f"wrote {output}", err=True)
+        with _writing(runtime_dir):
+            for path in write_runtime(runtime_dir):
+                click.echo(f"wrote {path}", err=True)
+    if header is not None:
+        with _writing(output or "-"):
+            write_output(output, header)
+        if output not in (None, "-"):
+            click.echo(f"wrote {output}", err=True)
+
+
+@contextmanager
+def _writing(path: str) -> Iterator[None]:
+    """An OS error while writing `path` as one line and exit 2, not a traceback."""
+    try:
+        yield
+    except OSError as err:
+        raise UsageError(f"{path}: cannot write: {err.strerror or err}") from None
