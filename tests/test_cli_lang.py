@@ -134,3 +134,29 @@ def test_output_to_a_closed_pipe_is_not_an_error():
         cwd=ROOT, timeout=60,
     )
     assert b"Traceback" not in proc.stderr
+
+
+def test_unwritable_outputs_are_one_line_errors(tmp_path):
+    from kbt.errors import UsageError
+    from kbt.io import write_atomic
+
+    with pytest.raises(UsageError, match="cannot write"):
+        write_atomic(tmp_path / "missing" / "x.bt", "mf()\n")
+    with pytest.raises(UsageError, match="is a directory"):
+        write_atomic(tmp_path, "mf()\n")
+
+
+def test_an_interrupted_write_keeps_the_old_file_and_leaves_no_temporary(tmp_path, monkeypatch):
+    import kbt.io as kio
+
+    target = tmp_path / "keep.bt"
+    target.write_text("old\n")
+
+    def interrupted(fd):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(kio.os, "fsync", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        kio.write_atomic(target, "new\n")
+    assert target.read_text() == "old\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["keep.bt"]

@@ -21,7 +21,7 @@ def test_wheel_carries_the_grammar_and_the_installed_package_uses_it(tmp_path):
     with zipfile.ZipFile(wheel) as zf:
         names = set(zf.namelist())
         zf.extractall(tmp_path / "site")
-    assert "kbt/grammars/kbt.lark" in names
+    assert {"kbt/grammars/kbt.lark", "kbt/runtime/bt.c", "kbt/runtime/bt.h"} <= names
     assert (tmp_path / "site/kbt/grammars/kbt.lark").read_text() == (ROOT / "grammars/kbt.lark").read_text()
     # Run from an empty folder with only the unpacked wheel on the path.
     probe = (
