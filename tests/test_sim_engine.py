@@ -218,14 +218,14 @@ def message_setup(xs, reception_prob=1.0):
 
 def test_send_reaches_only_robots_in_range():
     sim, pos = message_setup([0.0, 0.05, 0.116, 0.1161, -0.3])
-    sim.ist[0, K.I_HOPS_F], sim.fst[0, K.F_DIST_F] = 2, 0.2
+    sim.ist[K.I_HOPS_F, 0], sim.fst[K.F_DIST_F, 0] = 2, 0.2
     K.send(0, 10, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
     heard = sim.heard[:, 0]
     assert heard[1] == pytest.approx(0.05) and heard[2] == pytest.approx(0.116)
     assert heard[3] == -1.0 and heard[4] == -1.0 and heard[0] == -1.0
-    assert list(sim.ist[:, K.I_IN_ANY]) == [0, 1, 1, 0, 0]
-    assert sim.ist[1, K.I_IN_HOPS_F] == 2 and sim.fst[1, K.F_IN_DIST_F] == pytest.approx(0.25)
-    assert sim.ist[3, K.I_IN_HOPS_F] == K.NO_HOPS
+    assert list(sim.ist[K.I_IN_ANY, :]) == [0, 1, 1, 0, 0]
+    assert sim.ist[K.I_IN_HOPS_F, 1] == 2 and sim.fst[K.F_IN_DIST_F, 1] == pytest.approx(0.25)
+    assert sim.ist[K.I_IN_HOPS_F, 3] == K.NO_HOPS
 
 
 def test_out_of_range_is_never_received_at_random_positions():
@@ -259,14 +259,14 @@ def test_reception_probability():
 
 def test_best_offer_is_fewest_hops_then_shortest_distance():
     sim, pos = message_setup([0.0, 0.05, 0.1])
-    sim.ist[1, K.I_HOPS_F], sim.fst[1, K.F_DIST_F] = 3, 0.10
-    sim.ist[2, K.I_HOPS_F], sim.fst[2, K.F_DIST_F] = 3, 0.02
+    sim.ist[K.I_HOPS_F, 1], sim.fst[K.F_DIST_F, 1] = 3, 0.10
+    sim.ist[K.I_HOPS_F, 2], sim.fst[K.F_DIST_F, 2] = 3, 0.02
     for s in (1, 2):
         K.send(s, 0, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
-    assert sim.ist[0, K.I_IN_HOPS_F] == 3 and sim.fst[0, K.F_IN_DIST_F] == pytest.approx(0.12)
-    sim.ist[1, K.I_HOPS_F] = 2
+    assert sim.ist[K.I_IN_HOPS_F, 0] == 3 and sim.fst[K.F_IN_DIST_F, 0] == pytest.approx(0.12)
+    sim.ist[K.I_HOPS_F, 1] = 2
     K.send(1, 1, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
-    assert sim.ist[0, K.I_IN_HOPS_F] == 2 and sim.fst[0, K.F_IN_DIST_F] == pytest.approx(0.15)
+    assert sim.ist[K.I_IN_HOPS_F, 0] == 2 and sim.fst[K.F_IN_DIST_F, 0] == pytest.approx(0.15)
 
 
 # --------------------------------------------------------------------------

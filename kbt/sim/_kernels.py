@@ -23,12 +23,12 @@ import math
 import numba
 import numpy as np
 
-# ist: int64 state columns
+# ist: int64 state, one row per quantity (ist[I_PHASE, r] is robot r's phase)
 I_PHASE, I_MOTOR, I_CARRY, I_HOPS_F, I_HOPS_N = 0, 1, 2, 3, 4
 I_IN_HOPS_F, I_IN_HOPS_N, I_IN_SIG, I_IN_ANY, I_SIG = 5, 6, 7, 8, 9
 I_SENSE_K, I_SENSE_NEXT, I_SENSE_PTR, I_HIST_PTR, I_TICKS = 10, 11, 12, 13, 14
 NI = 15
-# fst: float64 state columns
+# fst: float64 state, likewise
 F_CX, F_CY, F_BIAS_V, F_BIAS_W, F_DIST_F, F_DIST_N = 0, 1, 2, 3, 4, 5
 F_IN_DIST_F, F_IN_DIST_N, F_AVG_F, F_AVG_N, F_AVG_D = 6, 7, 8, 9, 10
 F_COS, F_SIN = 11, 12  # the heading as a unit vector (see `turn_heading`)
@@ -36,8 +36,8 @@ NF = 13
 # P: float64 parameters
 P_NEST2, P_FOOD2, P_RANGE2, P_RECEPT, P_HOP_LIMIT, P_FAR = 0, 1, 2, 3, 4, 5
 P_MSG_STEPS, P_SENSE_RATIO, P_FWD, P_TURN, P_PIVOT, P_SIG_V, P_SIG_W = 6, 7, 8, 9, 10, 11, 12
-P_N_LOCAL, P_DT, P_RECORD = 13, 14, 15
-NP = 16
+P_N_LOCAL, P_DT, P_RECORD, P_N_KEYS = 13, 14, 15, 16
+NP = 17
 # Region codes, ordered by distance from the centre so a median is meaningful.
 NEST, GAP, FOOD = 0, 1, 2
 NO_HOPS = 1 << 40  # inbox empty
@@ -53,6 +53,11 @@ _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
 _S27, _S30, _S31, _S32 = np.uint64(27), np.uint64(30), np.uint64(31), np.uint64(32)
 _S11, _S40 = np.uint64(11), np.uint64(40)
+
+
+# 1 / (k (k - 1)): the ratios of consecutive Taylor terms of cos (k even) and sin (k odd).
+_C2, _C4, _C6, _C8, _C10, _C12 = (1.0 / (k * (k - 1)) for k in (2, 4, 6, 8, 10, 12))
+_C3, _C5, _C7, _C9, _C11, _C13 = (1.0 / (k * (k - 1)) for k in (3, 5, 7, 9, 11, 13))
 
 
 def _jit(f):
@@ -122,12 +127,12 @@ def median_region(sense, r):
 
 @_jit
 def clear_inbox(r, ist, fst, heard):
-    ist[r, I_IN_ANY] = 0
-    ist[r, I_IN_SIG] = 0
-    ist[r, I_IN_HOPS_F] = NO_HOPS
-    ist[r, I_IN_HOPS_N] = NO_HOPS
-    fst[r, F_IN_DIST_F] = np.inf
-    fst[r, F_IN_DIST_N] = np.inf
+    ist[I_IN_ANY, r] = 0
+    ist[I_IN_SIG, r] = 0
+    ist[I_IN_HOPS_F, r] = NO_HOPS
+    ist[I_IN_HOPS_N, r] = NO_HOPS
+    fst[F_IN_DIST_F, r] = np.inf
+    fst[F_IN_DIST_N, r] = np.inf
     for j in range(heard.shape[1]):
         heard[r, j] = -1.0
 
@@ -135,18 +140,18 @@ def clear_inbox(r, ist, fst, heard):
 @_jit
 def sense_all(step, pos, ist, fst, sense, P):
     """Take the region samples due at this step (8 Hz on a 10 Hz clock: the latest state)."""
-    n = ist.shape[0]
+    n = ist.shape[1]
     w = sense.shape[1]
     for r in range(n):
-        while ist[r, I_SENSE_NEXT] == step:
-            x = pos[r * POS_STRIDE + 1] - fst[r, F_CX]
-            y = pos[r * POS_STRIDE + 2] - fst[r, F_CY]
-            p = ist[r, I_SENSE_PTR]
+        while ist[I_SENSE_NEXT, r] == step:
+            x = pos[r * POS_STRIDE + 1] - fst[F_CX, r]
+            y = pos[r * POS_STRIDE + 2] - fst[F_CY, r]
+            p = ist[I_SENSE_PTR, r]
             sense[r, p] = region_of(x, y, P[P_NEST2], P[P_FOOD2])
-            ist[r, I_SENSE_PTR] = (p + 1) % w
-            k = ist[r, I_SENSE_K] + 1
-            ist[r, I_SENSE_K] = k
-            ist[r, I_SENSE_NEXT] = ist[r, I_PHASE] + np.int64(math.floor(k * P[P_SENSE_RATIO] + 1e-9))
+            ist[I_SENSE_PTR, r] = (p + 1) % w
+            k = ist[I_SENSE_K, r] + 1
+            ist[I_SENSE_K, r] = k
+            ist[I_SENSE_NEXT, r] = ist[I_PHASE, r] + np.int64(math.floor(k * P[P_SENSE_RATIO] + 1e-9))
 
 
 @_jit
@@ -166,6 +171,7 @@ def before_tick(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys,
     n_local = np.int64(P[P_N_LOCAL])
     hop_limit = np.int64(P[P_HOP_LIMIT])
     far = P[P_FAR]
+    n_keys = np.int64(P[P_N_KEYS])  # the tree's probm streams (draws has at least one column)
     s_win = hist.shape[2]
     for q in range(group.shape[0]):
         r = group[q]
@@ -173,21 +179,21 @@ def before_tick(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys,
         in_food = region == FOOD
         in_nest = region == NEST
         arena = r // n_local
-        carry = ist[r, I_CARRY]
+        carry = ist[I_CARRY, r]
         if carry == 0 and in_food:
             carry = 1
             counts[arena, 1] += 1
         elif carry == 1 and in_nest:
             carry = 0
             counts[arena, 0] += 1
-        ist[r, I_CARRY] = carry
-        any_msg = ist[r, I_IN_ANY] != 0
-        hf, df = gradient(in_food, any_msg, ist[r, I_IN_HOPS_F], fst[r, F_IN_DIST_F], hop_limit, far)
-        hn, dn = gradient(in_nest, any_msg, ist[r, I_IN_HOPS_N], fst[r, F_IN_DIST_N], hop_limit, far)
-        ist[r, I_HOPS_F] = hf
-        ist[r, I_HOPS_N] = hn
-        fst[r, F_DIST_F] = df
-        fst[r, F_DIST_N] = dn
+        ist[I_CARRY, r] = carry
+        any_msg = ist[I_IN_ANY, r] != 0
+        hf, df = gradient(in_food, any_msg, ist[I_IN_HOPS_F, r], fst[F_IN_DIST_F, r], hop_limit, far)
+        hn, dn = gradient(in_nest, any_msg, ist[I_IN_HOPS_N, r], fst[F_IN_DIST_N, r], hop_limit, far)
+        ist[I_HOPS_F, r] = hf
+        ist[I_HOPS_N, r] = hn
+        fst[F_DIST_F, r] = df
+        fst[F_DIST_N, r] = dn
         # Raw density, kilobots per m^2 over distinct senders, in units of 1000 per m^2.
         dens = 0.0
         for j in range(heard.shape[1]):
@@ -196,11 +202,11 @@ def before_tick(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys,
                 d = max(d, 1e-6)
                 dens += 1.0 / (math.pi * d * d)
         dens /= 1000.0
-        p = ist[r, I_HIST_PTR]
+        p = ist[I_HIST_PTR, r]
         hist[r, 0, p] = df
         hist[r, 1, p] = dn
         hist[r, 2, p] = dens
-        ist[r, I_HIST_PTR] = (p + 1) % s_win
+        ist[I_HIST_PTR, r] = (p + 1) % s_win
         # Plain sums in a fixed order (never running sums): a steady input gives a delta of exactly 0.
         sf = 0.0
         sn = 0.0
@@ -212,20 +218,20 @@ def before_tick(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys,
         af = sf / s_win
         an = sn / s_win
         ad = sd / s_win
-        bb[r, 3] = np.float32(ist[r, I_IN_SIG])
+        bb[r, 3] = np.float32(ist[I_IN_SIG, r])
         bb[r, 4] = np.float32(1.0 if in_food else 0.0)
         bb[r, 5] = np.float32(carry)
         bb[r, 6] = np.float32(ad)
-        bb[r, 7] = np.float32(ad - fst[r, F_AVG_D])
-        bb[r, 8] = np.float32(af - fst[r, F_AVG_F])
-        bb[r, 9] = np.float32(an - fst[r, F_AVG_N])
-        fst[r, F_AVG_F] = af
-        fst[r, F_AVG_N] = an
-        fst[r, F_AVG_D] = ad
+        bb[r, 7] = np.float32(ad - fst[F_AVG_D, r])
+        bb[r, 8] = np.float32(af - fst[F_AVG_F, r])
+        bb[r, 9] = np.float32(an - fst[F_AVG_N, r])
+        fst[F_AVG_F, r] = af
+        fst[F_AVG_N, r] = an
+        fst[F_AVG_D, r] = ad
         clear_inbox(r, ist, fst, heard)
-        ticks = ist[r, I_TICKS]
+        ticks = ist[I_TICKS, r]
         local = r % n_local
-        for k in range(draws.shape[1]):
+        for k in range(n_keys):
             draws[r, k] = uniform32(hash_draw(keys[r], S_PROBM, ticks, local, k))
 
 
@@ -244,11 +250,11 @@ def send(r, step, pos, ist, fst, heard, keys, P):
     y = pos[r * POS_STRIDE + 2]
     range2 = P[P_RANGE2]
     recept = P[P_RECEPT]
-    hf = ist[r, I_HOPS_F]
-    hn = ist[r, I_HOPS_N]
-    df = fst[r, F_DIST_F]
-    dn = fst[r, F_DIST_N]
-    sig = ist[r, I_SIG]
+    hf = ist[I_HOPS_F, r]
+    hn = ist[I_HOPS_N, r]
+    df = fst[F_DIST_F, r]
+    dn = fst[F_DIST_N, r]
+    sig = ist[I_SIG, r]
     for other in range(n_local):
         if other == me:
             continue
@@ -262,17 +268,17 @@ def send(r, step, pos, ist, fst, heard, keys, P):
             continue
         d = math.sqrt(d2)
         heard[t, me] = d
-        ist[t, I_IN_ANY] = 1
+        ist[I_IN_ANY, t] = 1
         if sig != 0:
-            ist[t, I_IN_SIG] = 1
+            ist[I_IN_SIG, t] = 1
         cand = df + d
-        if hf < ist[t, I_IN_HOPS_F] or (hf == ist[t, I_IN_HOPS_F] and cand < fst[t, F_IN_DIST_F]):
-            ist[t, I_IN_HOPS_F] = hf
-            fst[t, F_IN_DIST_F] = cand
+        if hf < ist[I_IN_HOPS_F, t] or (hf == ist[I_IN_HOPS_F, t] and cand < fst[F_IN_DIST_F, t]):
+            ist[I_IN_HOPS_F, t] = hf
+            fst[F_IN_DIST_F, t] = cand
         cand = dn + d
-        if hn < ist[t, I_IN_HOPS_N] or (hn == ist[t, I_IN_HOPS_N] and cand < fst[t, F_IN_DIST_N]):
-            ist[t, I_IN_HOPS_N] = hn
-            fst[t, F_IN_DIST_N] = cand
+        if hn < ist[I_IN_HOPS_N, t] or (hn == ist[I_IN_HOPS_N, t] and cand < fst[F_IN_DIST_N, t]):
+            ist[I_IN_HOPS_N, t] = hn
+            fst[F_IN_DIST_N, t] = cand
 
 
 @_jit
@@ -283,23 +289,23 @@ def after_tick(step, group, senders, pos, ist, fst, heard, bb, keys, noise, driv
     for q in range(group.shape[0]):
         r = group[q]
         motor = np.int64(bb[r, 0])
-        ist[r, I_MOTOR] = motor
-        ist[r, I_SIG] = 1 if bb[r, 2] > np.float32(0.5) else 0
-        t = ist[r, I_TICKS]
+        ist[I_MOTOR, r] = motor
+        ist[I_SIG, r] = 1 if bb[r, 2] > np.float32(0.5) else 0
+        t = ist[I_TICKS, r]
         if record:
             rec_f[t, r, 0] = step * dt
-            rec_f[t, r, 1] = pos[r * POS_STRIDE + 1] - fst[r, F_CX]
-            rec_f[t, r, 2] = pos[r * POS_STRIDE + 2] - fst[r, F_CY]
+            rec_f[t, r, 1] = pos[r * POS_STRIDE + 1] - fst[F_CX, r]
+            rec_f[t, r, 2] = pos[r * POS_STRIDE + 2] - fst[F_CY, r]
             rec_f[t, r, 3] = pos[r * POS_STRIDE]
             rec_i[t, r, 0] = motor
-            rec_i[t, r, 1] = ist[r, I_CARRY]
-        ist[r, I_TICKS] = t + 1
+            rec_i[t, r, 1] = ist[I_CARRY, r]
+        ist[I_TICKS, r] = t + 1
         a = pos[r * POS_STRIDE]
-        fst[r, F_COS] = math.cos(a)
-        fst[r, F_SIN] = math.sin(a)
+        fst[F_COS, r] = math.cos(a)
+        fst[F_SIN, r] = math.sin(a)
     for q in range(senders.shape[0]):
         r = senders[q]
-        if step >= ist[r, I_PHASE]:  # a robot's first message follows its first tick
+        if step >= ist[I_PHASE, r]:  # a robot's first message follows its first tick
             send(r, step, pos, ist, fst, heard, keys, P)
     # Commanded (linear, angular) velocity per motor code; a kilobot's noise
     # and bias come from its vibrating motors, so none while stopped.
@@ -308,18 +314,22 @@ def after_tick(step, group, senders, pos, ist, fst, heard, bb, keys, noise, driv
     w_cmd = (0.0, P[P_TURN], -P[P_TURN], 0.0)
     sig_v = P[P_SIG_V]
     sig_w = P[P_SIG_W]
-    for r in range(ist.shape[0]):
-        motor = ist[r, I_MOTOR]
-        if motor == M_OFF:
-            v = 0.0
-            w = 0.0
-        else:
-            v = v_cmd[motor] + sig_v * noise[step, r, 0] + fst[r, F_BIAS_V]
-            w = w_cmd[motor] + sig_w * noise[step, r, 1] + fst[r, F_BIAS_W]
-        c = fst[r, F_COS]
-        s = fst[r, F_SIN]
-        drive_velocity(drive, r, pos, v * c, v * s, w, dt)
-        turn_heading(fst, r, c, s, w * dt)
+    inv_dt = 1.0 / dt
+    n_local = noise.shape[2]
+    for arena in range(noise.shape[0]):
+        for local in range(n_local):
+            r = arena * n_local + local
+            motor = ist[I_MOTOR, r]
+            if motor == M_OFF:
+                v = 0.0
+                w = 0.0
+            else:
+                v = v_cmd[motor] + sig_v * noise[arena, step, local, 0] + fst[F_BIAS_V, r]
+                w = w_cmd[motor] + sig_w * noise[arena, step, local, 1] + fst[F_BIAS_W, r]
+            c = fst[F_COS, r]
+            s = fst[F_SIN, r]
+            drive_velocity(drive, r, pos, v * c, v * s, w, inv_dt)
+            turn_heading(fst, r, c, s, w * dt)
 
 
 @_jit
@@ -329,22 +339,26 @@ def turn_heading(fst, r, c, s, d):
     A body of infinite moment turns by exactly w * dt per step, so the
     heading's cosine and sine can follow without a cos and sin per robot per
     step (they cost as much as the rest of the motion update).  The series
-    is exact to rounding for |d| <= 0.25 (a step turns at most ~0.1 here);
+    is exact to rounding for |d| <= 0.25 (a step turns by about 0.06 here);
     `after_tick` resets the vector from the body's angle at every tick.
     """
     if abs(d) > 0.25:
         cd = math.cos(d)
         sd = math.sin(d)
     else:
+        # Horner forms of the Taylor series to d^12 and d^13, multiplications only
+        # (a division per term costs more than the cos and sin it replaces).
         d2 = d * d
-        cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))))
-        sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0 * (1.0 - d2 / 110.0)))))
-    fst[r, F_COS] = c * cd - s * sd
-    fst[r, F_SIN] = s * cd + c * sd
+        cd = 1.0 - d2 * _C2 * (1.0 - d2 * _C4 * (1.0 - d2 * _C6 * (1.0 - d2 * _C8 * (
+            1.0 - d2 * _C10 * (1.0 - d2 * _C12)))))
+        sd = d * (1.0 - d2 * _C3 * (1.0 - d2 * _C5 * (1.0 - d2 * _C7 * (1.0 - d2 * _C9 * (
+            1.0 - d2 * _C11 * (1.0 - d2 * _C13))))))
+    fst[F_COS, r] = c * cd - s * sd
+    fst[F_SIN, r] = s * cd + c * sd
 
 
 @_jit
-def drive_velocity(drive, r, pos, vx, vy, w, dt):
+def drive_velocity(drive, r, pos, vx, vy, w, inv_dt):
     """Command robot r's velocity through pymunk: a force, so contacts still constrain it.
 
     pymunk moves bodies with the velocities its solver left from the last
@@ -357,5 +371,5 @@ def drive_velocity(drive, r, pos, vx, vy, w, dt):
     """
     base = r * DRIVE_STRIDE
     drive[base] = w
-    drive[base + 1] = (vx - pos[r * POS_STRIDE + 3]) / dt
-    drive[base + 2] = (vy - pos[r * POS_STRIDE + 4]) / dt
+    drive[base + 1] = (vx - pos[r * POS_STRIDE + 3]) * inv_dt
+    drive[base + 2] = (vy - pos[r * POS_STRIDE + 4]) * inv_dt

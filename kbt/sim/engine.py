@@ -104,9 +104,10 @@ class Batch:
         space.collision_slop = w.collision_slop
         self.space = space
 
-        ist = np.zeros((N, K.NI), dtype=np.int64)
-        fst = np.zeros((N, K.NF), dtype=np.float64)
-        noise = np.empty((w.n_steps, N, 2), dtype=np.float64)
+        ist = np.zeros((K.NI, N), dtype=np.int64)  # one row per quantity: loops over robots stream
+        fst = np.zeros((K.NF, N), dtype=np.float64)
+        # Per run, standard normals for (step, robot, linear|angular), drawn in one call.
+        noise = np.empty((B, w.n_steps, n, 2), dtype=np.float32)
         keys = np.empty(N, dtype=np.uint64)
         headings = np.empty(N)
         ts = w.tick_steps
@@ -114,14 +115,14 @@ class Batch:
             rng = run_rng(seed, run)
             sl = slice(b * n, (b + 1) * n)
             headings[sl] = rng.uniform(-math.pi, math.pi, n)
-            ist[sl, K.I_PHASE] = rng.integers(0, ts, n)
-            fst[sl, K.F_BIAS_V] = rng.standard_normal(n) * w.linear_bias
-            fst[sl, K.F_BIAS_W] = rng.standard_normal(n) * w.angular_bias
+            ist[K.I_PHASE, sl] = rng.integers(0, ts, n)
+            fst[K.F_BIAS_V, sl] = rng.standard_normal(n) * w.linear_bias
+            fst[K.F_BIAS_W, sl] = rng.standard_normal(n) * w.angular_bias
             keys[sl] = rng.integers(0, 2**64, dtype=np.uint64, endpoint=False)
-            noise[:, sl, :] = rng.standard_normal((w.n_steps, n, 2))
-            fst[sl, K.F_CX] = b * (w.arena_width + ARENA_GAP)
-            fst[sl, K.F_COS] = np.cos(headings[sl])
-            fst[sl, K.F_SIN] = np.sin(headings[sl])
+            rng.standard_normal(out=noise[b], dtype=np.float32)
+            fst[K.F_CX, sl] = b * (w.arena_width + ARENA_GAP)
+            fst[K.F_COS, sl] = np.cos(headings[sl])
+            fst[K.F_SIN, sl] = np.sin(headings[sl])
 
         hw, hh = w.arena_width / 2, w.arena_height / 2
         start = self.start_positions(w)
@@ -135,24 +136,24 @@ class Batch:
         for r in range(N):
             body = pymunk.Body(1.0, math.inf)  # contacts never spin a robot: only its motors turn it
             x, y = start[r % n]
-            body.position = (fst[r, K.F_CX] + x, y)
+            body.position = (fst[K.F_CX, r] + x, y)
             body.angle = float(headings[r])
             disc = pymunk.Circle(body, w.robot_radius)
             disc.friction = w.friction
             space.add(body, disc)
 
-        ist[:, K.I_HOPS_F] = w.hop_limit
-        ist[:, K.I_HOPS_N] = w.hop_limit
-        ist[:, K.I_SENSE_NEXT] = ist[:, K.I_PHASE]
-        fst[:, K.F_DIST_F] = w.far_distance
-        fst[:, K.F_DIST_N] = w.far_distance
-        fst[:, K.F_AVG_F] = w.far_distance
-        fst[:, K.F_AVG_N] = w.far_distance
+        ist[K.I_HOPS_F, :] = w.hop_limit
+        ist[K.I_HOPS_N, :] = w.hop_limit
+        ist[K.I_SENSE_NEXT, :] = ist[K.I_PHASE, :]
+        fst[K.F_DIST_F, :] = w.far_distance
+        fst[K.F_DIST_N, :] = w.far_distance
+        fst[K.F_AVG_F, :] = w.far_distance
+        fst[K.F_AVG_N, :] = w.far_distance
         heard = np.full((N, n), -1.0)  # empty inboxes, as K.clear_inbox leaves them
-        ist[:, K.I_IN_HOPS_F] = K.NO_HOPS
-        ist[:, K.I_IN_HOPS_N] = K.NO_HOPS
-        fst[:, K.F_IN_DIST_F] = np.inf
-        fst[:, K.F_IN_DIST_N] = np.inf
+        ist[K.I_IN_HOPS_F, :] = K.NO_HOPS
+        ist[K.I_IN_HOPS_N, :] = K.NO_HOPS
+        fst[K.F_IN_DIST_F, :] = np.inf
+        fst[K.F_IN_DIST_N, :] = np.inf
         # The median filter starts full of the start region.
         sense = np.empty((N, w.median_window), dtype=np.int8)
         for r in range(N):
@@ -163,6 +164,7 @@ class Batch:
         hist[:, 0:2, :] = w.far_distance
 
         P = kernel_params(w, record)
+        P[K.P_N_KEYS] = self.vt.n_keys
         n_ticks = -(-w.n_steps // ts)
         self.rec_f = np.zeros((n_ticks if record else 0, N, 4), dtype=np.float64)
         self.rec_i = np.zeros((n_ticks if record else 0, N, 2), dtype=np.int8)
@@ -171,7 +173,7 @@ class Batch:
         self.bb = np.zeros((N, N_ENTRIES), dtype=np.float32)
         self.draws = np.zeros((N, max(self.vt.n_keys, 1)), dtype=np.float32)
         self.counts = np.zeros((B, 2), dtype=np.int64)
-        phase = ist[:, K.I_PHASE]
+        phase = ist[K.I_PHASE, :]
         self.groups = [np.flatnonzero(phase == p).astype(np.int64) for p in range(ts)]
         ms = w.message_steps
         self.senders = [np.flatnonzero(phase % ms == p).astype(np.int64) for p in range(ms)]
@@ -201,7 +203,7 @@ class Batch:
     def poses(self) -> np.ndarray:
         """(N, 3) [angle, x, y] of every robot now, x relative to its arena centre."""
         out = self._read_poses()[: self.N * self.K.POS_STRIDE].reshape(self.N, self.K.POS_STRIDE)[:, :3].copy()
-        out[:, 1] -= self.fst[:, self.K.F_CX]
+        out[:, 1] -= self.fst[self.K.F_CX]
         return out
 
     def advance(self, steps: int | None = None) -> None:
