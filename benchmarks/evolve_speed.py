@@ -23,10 +23,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from kbt.evolve.convert import text_of  # noqa: E402
-from kbt.evolve.evaluate import Evaluator, PoolEvaluator, Task  # noqa: E402
-from kbt.evolve.operators import Variation, new_individual  # noqa: E402
-from kbt.sim import World  # noqa: E402
+from kbt.evolve.convert import text_of
+from kbt.evolve.evaluate import Evaluator, PoolEvaluator, Task
+from kbt.evolve.operators import Variation, new_individual
+from kbt.sim import World
 
 
 def timed(evaluator: Evaluator, tasks: list[Task], repeat: int) -> tuple[float, list]:

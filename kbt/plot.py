@@ -75,7 +75,7 @@ def fig3(runs: list[RunData], every: int = 5, title: str | None = None):
         data = [[c[g] for c in curves if g < len(c)] for g in at]
         ax.boxplot(data, positions=at, widths=max(every * 0.6, 0.8), manage_ticks=False,
                    flierprops={"markersize": 2.5}, medianprops={"color": "tab:orange"})
-        ax.plot([], [], color="tab:orange", label="lineage maxima (box every %d gens)" % every)
+        ax.plot([], [], color="tab:orange", label=f"lineage maxima (box every {every} gens)")
     ax.set_xlim(-1, n_gen)
     ax.set_xlabel("generation")
     ax.set_ylabel("fitness (max of population)")

@@ -48,7 +48,7 @@ def _args(world: Path, out: Path, generations: int = 6) -> list[str]:
 
 def kbt(*args: str, check: bool = True, timeout: float = 120) -> subprocess.CompletedProcess:
     proc = subprocess.run([sys.executable, "-m", "kbt", *args], capture_output=True, text=True,
-                          env=ENV, timeout=timeout)
+                          env=ENV, timeout=timeout, check=False)
     if check and proc.returncode != 0:
         raise AssertionError(f"kbt {' '.join(args)} exited {proc.returncode}:\n{proc.stderr}")
     return proc

@@ -15,17 +15,17 @@ import pytest
 
 from kbt.errors import UsageError
 from kbt.evolve.evaluate import Evaluator, Interrupted
+from kbt.evolve.operators import Variation
 from kbt.evolve.run import (
     CHECKPOINT,
     EVAL,
     HISTORY,
     TIMING_COLUMNS,
-    EvolveConfig,
     Evolution,
+    EvolveConfig,
     Progress,
     seed_for,
 )
-from kbt.evolve.operators import Variation
 from kbt.parse import parse_tree
 
 
@@ -64,11 +64,11 @@ def _state(ckpt: dict) -> dict:
 
 
 def test_same_seed_same_run_and_other_seed_other_run(tmp_path):
-    a, sa, _ = _run(tmp_path, "a")
-    b, sb, _ = _run(tmp_path, "b")
+    a, _, _ = _run(tmp_path, "a")
+    b, _, _ = _run(tmp_path, "b")
     assert _state(a.checkpoint()) == _state(b.checkpoint())
     assert (tmp_path / "a" / "best.bt").read_text() == (tmp_path / "b" / "best.bt").read_text()
-    c, sc, _ = _run(tmp_path, "c", EvolveConfig(**{**CFG.__dict__, "seed": 6}))
+    c, _, _ = _run(tmp_path, "c", EvolveConfig(**{**CFG.__dict__, "seed": 6}))
     assert _state(c.checkpoint())["lineages"] != _state(a.checkpoint())["lineages"]
 
 
@@ -96,7 +96,7 @@ def test_elite_are_not_reevaluated_and_duplicates_run_once(tmp_path):
 
 
 def test_best_fitness_never_drops_and_outputs_agree(tmp_path):
-    ev, summary, _ = _run(tmp_path)
+    _, summary, _ = _run(tmp_path)
     ckpt = json.loads((tmp_path / "run" / CHECKPOINT).read_text())
     for lin in ckpt["lineages"]:
         maxes = [r["max"] for r in lin["history"]]
@@ -151,7 +151,7 @@ def test_interrupted_and_resumed_equals_uninterrupted(tmp_path, stop_after):
 
 
 def test_checkpoint_is_plain_json_with_restorable_rng(tmp_path):
-    ev, _, _ = _run(tmp_path, cfg=EvolveConfig(**{**CFG.__dict__, "final_runs": 0}))
+    _run(tmp_path, cfg=EvolveConfig(**{**CFG.__dict__, "final_runs": 0}))
     ckpt = json.loads((tmp_path / "run" / CHECKPOINT).read_text())
     assert ckpt["format"] == "kbt-evolve-checkpoint" and ckpt["generation"] == CFG.generations - 1
     lin = ckpt["lineages"][0]
@@ -166,7 +166,7 @@ def test_checkpoint_is_plain_json_with_restorable_rng(tmp_path):
 
 
 def test_resume_of_a_finished_run_changes_nothing(tmp_path):
-    ev, summary, _ = _run(tmp_path)
+    _, summary, _ = _run(tmp_path)
     fn = Counting()
     again = Evolution.resume(tmp_path / "run", Evaluator("{}", fn))
     assert again.run() == summary and fn.calls == []

@@ -69,7 +69,7 @@ def test_types_hash_to_fixed_values():
 
     types = [ps.BT, ps.ReadIndex, ps.WriteIndex, ps.Constant, ps.Count, ps.Probability]
     assert [hash(t) for t in types] == [1, 2, 3, 4, 5, 6]
-    assert list(set(reversed(types))) == types
+    assert list(set(reversed(types))) == types  # noqa: C414 (the point: insertion order does not matter)
 
 
 def test_generated_trees_are_typed_valid_and_round_trip():
@@ -185,7 +185,7 @@ def test_default_depth_limit_is_the_stack_budget():
 
 
 def _only(**p) -> Variation:
-    zero = dict(crossover=0.0, mut_subtree=0.0, mut_shrink=0.0, mut_node=0.0, mut_ephemeral=0.0)
+    zero = {"crossover": 0.0, "mut_subtree": 0.0, "mut_shrink": 0.0, "mut_node": 0.0, "mut_ephemeral": 0.0}
     return Variation(**{**zero, **p})
 
 

@@ -18,6 +18,7 @@ EXIT_SIGINT, EXIT_SIGTERM = 130, 143
 
 # Options that define a run; the checkpoint fixes them, so --resume refuses them.
 RUN_OPTIONS = ("output", "generations", "population", "seed", "lineages", "final_runs", "world", "sims",
+               "test_length",
                "elite", "tournament", "crossover", "mut_subtree", "mut_shrink", "mut_node", "mut_ephemeral",
                "max_depth", "init_min_depth", "init_max_depth", "subtree_min_depth", "subtree_max_depth",
                "hof_size")
@@ -141,6 +142,8 @@ _prob = click.FloatRange(0.0, 1.0)
               help="World parameters, as for kbt sim (default: the paper's world).")
 @click.option("--sims", type=click.IntRange(min=1), default=None,
               help="Simulations per fitness evaluation.  [default: the world's `runs`, 10]")
+@click.option("--test-length", type=click.FloatRange(min=0, min_open=True), default=None, metavar="SECONDS",
+              help="Simulated seconds per simulation.  [default: the world's `test_length`, 300]")
 @_opt("--elite", click.IntRange(min=0), 3, "Elite copied unchanged (and not re-evaluated).")
 @_opt("--tournament", click.IntRange(min=1), 3, "Tournament size.")
 @_opt("--crossover", _prob, 0.8, "One-point crossover probability, per pair of non-elite.")
@@ -159,7 +162,7 @@ _prob = click.FloatRange(0.0, 1.0)
 @json_option
 @click.pass_context
 def evolve(ctx: click.Context, **opts) -> None:
-    from kbt.evolve import EvolveConfig, Evolution, Variation, make_evaluator
+    from kbt.evolve import Evolution, EvolveConfig, Variation, make_evaluator
     from kbt.evolve.run import CHECKPOINT
     from kbt.resources import Budget
     from kbt.sim import World
@@ -183,8 +186,10 @@ def evolve(ctx: click.Context, **opts) -> None:
             raise UsageError(f"{out} already holds a run: continue it with --resume {out}, or choose another -o")
         world = World.load(opts["world"]) if opts["world"] else World()
         world_dict = world.to_dict()
-        if opts["sims"] is not None:
-            world_dict = World.from_dict({**world_dict, "runs": opts["sims"]}).to_dict()
+        overrides = {k: v for k, v in (("runs", opts["sims"]), ("test_length", opts["test_length"]))
+                     if v is not None}
+        if overrides:
+            world_dict = World.from_dict({**world_dict, **overrides}, "--sims/--test-length").to_dict()
         config_world = world_dict
         variation = Variation(
             elite=opts["elite"], tournament=opts["tournament"], crossover=opts["crossover"],

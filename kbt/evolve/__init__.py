@@ -12,10 +12,25 @@ from .convert import NotInPrimitiveSet, from_node, from_text, text_of, to_node
 from .evaluate import DaskEvaluator, Evaluator, Interrupted, PoolEvaluator, Task, make_evaluator
 from .operators import Individual, Variation, breed
 from .pset import primitive_set
-from .run import EvolveConfig, Evolution, Progress
+from .run import Evolution, EvolveConfig, Progress
 
 __all__ = [
-    "DaskEvaluator", "Evaluator", "EvolveConfig", "Evolution", "Individual", "Interrupted",
-    "NotInPrimitiveSet", "PoolEvaluator", "Progress", "Task", "Variation", "breed", "from_node",
-    "from_text", "make_evaluator", "primitive_set", "text_of", "to_node",
+    "DaskEvaluator",
+    "Evaluator",
+    "Evolution",
+    "EvolveConfig",
+    "Individual",
+    "Interrupted",
+    "NotInPrimitiveSet",
+    "PoolEvaluator",
+    "Progress",
+    "Task",
+    "Variation",
+    "breed",
+    "from_node",
+    "from_text",
+    "make_evaluator",
+    "primitive_set",
+    "text_of",
+    "to_node",
 ]

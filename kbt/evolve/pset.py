@@ -156,7 +156,7 @@ def primitive_set() -> gp.PrimitiveSetTyped:
     return pset
 
 
-def ephemeral(type_: type, value: int | float) -> gp.Terminal:
+def ephemeral(type_: type, value: float) -> gp.Terminal:
     """The ephemeral terminal of `type_` holding `value`, without drawing a random number."""
     name, _, (lo, hi) = EPHEMERALS[type_]
     if not lo <= value <= hi:

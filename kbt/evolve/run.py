@@ -32,9 +32,9 @@ import json
 import random
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -75,7 +75,7 @@ class EvolveConfig:
     final_runs: int = 200
     seed: int = 0
     hof_size: int = 10
-    variation: Variation = Variation()
+    variation: Variation = field(default_factory=Variation)
     world: dict = field(default_factory=dict, compare=False, hash=False)  # World.to_dict()
     command: str = ""
 
@@ -382,7 +382,6 @@ class Evolution:
 
     def simplified_text(self) -> str:
         from ..format import format_tree
-
         from ..simplify import simplify
 
         best = self.best()
