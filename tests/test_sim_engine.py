@@ -219,13 +219,13 @@ def message_setup(xs, reception_prob=1.0):
 def test_send_reaches_only_robots_in_range():
     sim, pos = message_setup([0.0, 0.05, 0.116, 0.1161, -0.3])
     sim.ist[K.I_HOPS_F, 0], sim.fst[K.F_DIST_F, 0] = 2, 0.2
-    K.send(0, 10, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
-    heard = sim.heard[:, 0]
+    K.send(0, 10, pos, sim.ist, sim.fst, sim.inbox, sim.keys, sim.P)
+    heard = sim.inbox[:, K.B_HEARD]  # from robot 0
     assert heard[1] == pytest.approx(0.05) and heard[2] == pytest.approx(0.116)
     assert heard[3] == -1.0 and heard[4] == -1.0 and heard[0] == -1.0
-    assert list(sim.ist[K.I_IN_ANY, :]) == [0, 1, 1, 0, 0]
-    assert sim.ist[K.I_IN_HOPS_F, 1] == 2 and sim.fst[K.F_IN_DIST_F, 1] == pytest.approx(0.25)
-    assert sim.ist[K.I_IN_HOPS_F, 3] == K.NO_HOPS
+    assert list(sim.inbox[:, K.B_ANY]) == [0, 1, 1, 0, 0]
+    assert sim.inbox[1, K.B_HOPS_F] == 2 and sim.inbox[1, K.B_DIST_F] == pytest.approx(0.25)
+    assert sim.inbox[3, K.B_HOPS_F] == K.NO_HOPS
 
 
 def test_out_of_range_is_never_received_at_random_positions():
@@ -237,13 +237,14 @@ def test_out_of_range_is_never_received_at_random_positions():
         pos[1::K.POS_STRIDE] = xs
         pos[2::K.POS_STRIDE] = rng.uniform(-0.3, 0.3, n)
         for sender in range(n):
-            K.send(sender, trial, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
+            K.send(sender, trial, pos, sim.ist, sim.fst, sim.inbox, sim.keys, sim.P)
         x, y = pos[1::K.POS_STRIDE], pos[2::K.POS_STRIDE]
         d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :])
         far = d > sim.world.message_range
-        assert np.all(sim.heard[far] == -1.0)
+        heard = sim.inbox[:, K.B_HEARD:]
+        assert np.all(heard[far] == -1.0)
         near = ~far & ~np.eye(n, dtype=bool)
-        got = sim.heard[near]
+        got = heard[near]
         assert np.all((got == -1.0) | np.isclose(got, d[near]))
 
 
@@ -251,9 +252,9 @@ def test_reception_probability():
     sim, pos = message_setup([0.0, 0.05], reception_prob=0.95)
     got = 0
     for step in range(4000):
-        sim.heard[:] = -1.0
-        K.send(0, step, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
-        got += sim.heard[1, 0] >= 0
+        K.clear_inbox(sim.inbox, 1)
+        K.send(0, step, pos, sim.ist, sim.fst, sim.inbox, sim.keys, sim.P)
+        got += sim.inbox[1, K.B_HEARD] >= 0
     assert abs(got / 4000 - 0.95) < 0.015
 
 
@@ -262,11 +263,11 @@ def test_best_offer_is_fewest_hops_then_shortest_distance():
     sim.ist[K.I_HOPS_F, 1], sim.fst[K.F_DIST_F, 1] = 3, 0.10
     sim.ist[K.I_HOPS_F, 2], sim.fst[K.F_DIST_F, 2] = 3, 0.02
     for s in (1, 2):
-        K.send(s, 0, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
-    assert sim.ist[K.I_IN_HOPS_F, 0] == 3 and sim.fst[K.F_IN_DIST_F, 0] == pytest.approx(0.12)
+        K.send(s, 0, pos, sim.ist, sim.fst, sim.inbox, sim.keys, sim.P)
+    assert sim.inbox[0, K.B_HOPS_F] == 3 and sim.inbox[0, K.B_DIST_F] == pytest.approx(0.12)
     sim.ist[K.I_HOPS_F, 1] = 2
-    K.send(1, 1, pos, sim.ist, sim.fst, sim.heard, sim.keys, sim.P)
-    assert sim.ist[K.I_IN_HOPS_F, 0] == 2 and sim.fst[K.F_IN_DIST_F, 0] == pytest.approx(0.15)
+    K.send(1, 1, pos, sim.ist, sim.fst, sim.inbox, sim.keys, sim.P)
+    assert sim.inbox[0, K.B_HOPS_F] == 2 and sim.inbox[0, K.B_DIST_F] == pytest.approx(0.15)
 
 
 # --------------------------------------------------------------------------

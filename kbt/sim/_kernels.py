@@ -24,15 +24,19 @@ import numba
 import numpy as np
 
 # ist: int64 state, one row per quantity (ist[I_PHASE, r] is robot r's phase)
-I_PHASE, I_MOTOR, I_CARRY, I_HOPS_F, I_HOPS_N = 0, 1, 2, 3, 4
-I_IN_HOPS_F, I_IN_HOPS_N, I_IN_SIG, I_IN_ANY, I_SIG = 5, 6, 7, 8, 9
-I_SENSE_K, I_SENSE_NEXT, I_SENSE_PTR, I_HIST_PTR, I_TICKS = 10, 11, 12, 13, 14
-NI = 15
+I_PHASE, I_MOTOR, I_CARRY, I_HOPS_F, I_HOPS_N, I_SIG = 0, 1, 2, 3, 4, 5
+I_SENSE_K, I_SENSE_NEXT, I_SENSE_PTR, I_HIST_PTR, I_TICKS = 6, 7, 8, 9, 10
+NI = 11
 # fst: float64 state, likewise
 F_CX, F_CY, F_BIAS_V, F_BIAS_W, F_DIST_F, F_DIST_N = 0, 1, 2, 3, 4, 5
-F_IN_DIST_F, F_IN_DIST_N, F_AVG_F, F_AVG_N, F_AVG_D = 6, 7, 8, 9, 10
-F_COS, F_SIN = 11, 12  # the heading as a unit vector (see `turn_heading`)
-NF = 13
+F_AVG_F, F_AVG_N, F_AVG_D = 6, 7, 8
+F_COS, F_SIN = 9, 10  # the heading as a unit vector (see `turn_heading`)
+NF = 11
+# inbox: float64, one row per robot (a reception touches one row): what it heard
+# since its last tick.  The best hop-count offers, any message, any signal, then
+# per sender the distance it was heard at (-1: not heard).
+B_HOPS_F, B_DIST_F, B_HOPS_N, B_DIST_N, B_ANY, B_SIG = 0, 1, 2, 3, 4, 5
+B_HEARD = 6
 # P: float64 parameters
 P_NEST2, P_FOOD2, P_RANGE2, P_RECEPT, P_HOP_LIMIT, P_FAR = 0, 1, 2, 3, 4, 5
 P_MSG_STEPS, P_SENSE_RATIO, P_FWD, P_TURN, P_PIVOT, P_SIG_V, P_SIG_W = 6, 7, 8, 9, 10, 11, 12
@@ -40,7 +44,7 @@ P_N_LOCAL, P_DT, P_RECORD, P_N_KEYS = 13, 14, 15, 16
 NP = 17
 # Region codes, ordered by distance from the centre so a median is meaningful.
 NEST, GAP, FOOD = 0, 1, 2
-NO_HOPS = 1 << 40  # inbox empty
+NO_HOPS = float(1 << 40)  # no offer yet
 # Hash streams
 S_MESSAGE, S_PROBM = 1, 2
 # Records of pymunk.batch: pos = ANGLE | POSITION | VELOCITY, drive = ANGULAR_VELOCITY | FORCE
@@ -126,15 +130,15 @@ def median_region(sense, r):
 
 
 @_jit
-def clear_inbox(r, ist, fst, heard):
-    ist[I_IN_ANY, r] = 0
-    ist[I_IN_SIG, r] = 0
-    ist[I_IN_HOPS_F, r] = NO_HOPS
-    ist[I_IN_HOPS_N, r] = NO_HOPS
-    fst[F_IN_DIST_F, r] = np.inf
-    fst[F_IN_DIST_N, r] = np.inf
-    for j in range(heard.shape[1]):
-        heard[r, j] = -1.0
+def clear_inbox(inbox, r):
+    inbox[r, B_HOPS_F] = NO_HOPS
+    inbox[r, B_DIST_F] = np.inf
+    inbox[r, B_HOPS_N] = NO_HOPS
+    inbox[r, B_DIST_N] = np.inf
+    inbox[r, B_ANY] = 0.0
+    inbox[r, B_SIG] = 0.0
+    for j in range(B_HEARD, inbox.shape[1]):
+        inbox[r, j] = -1.0
 
 
 @_jit
@@ -160,12 +164,12 @@ def gradient(in_region, any_msg, in_hops, in_dist, hop_limit, far):
     if in_region:
         return 0, 0.0
     if any_msg and in_hops < hop_limit:
-        return in_hops + 1, in_dist
+        return np.int64(in_hops) + 1, in_dist
     return hop_limit, far
 
 
 @_jit
-def before_tick(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys, counts, P):
+def before_tick(step, group, pos, ist, fst, sense, hist, inbox, bb, draws, keys, counts, P):
     """Sense, then build the blackboards of the robots in `group`, which tick this step."""
     sense_all(step, pos, ist, fst, sense, P)
     n_local = np.int64(P[P_N_LOCAL])
@@ -187,17 +191,17 @@ def before_tick(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys,
             carry = 0
             counts[arena, 0] += 1
         ist[I_CARRY, r] = carry
-        any_msg = ist[I_IN_ANY, r] != 0
-        hf, df = gradient(in_food, any_msg, ist[I_IN_HOPS_F, r], fst[F_IN_DIST_F, r], hop_limit, far)
-        hn, dn = gradient(in_nest, any_msg, ist[I_IN_HOPS_N, r], fst[F_IN_DIST_N, r], hop_limit, far)
+        any_msg = inbox[r, B_ANY] != 0.0
+        hf, df = gradient(in_food, any_msg, inbox[r, B_HOPS_F], inbox[r, B_DIST_F], hop_limit, far)
+        hn, dn = gradient(in_nest, any_msg, inbox[r, B_HOPS_N], inbox[r, B_DIST_N], hop_limit, far)
         ist[I_HOPS_F, r] = hf
         ist[I_HOPS_N, r] = hn
         fst[F_DIST_F, r] = df
         fst[F_DIST_N, r] = dn
         # Raw density, kilobots per m^2 over distinct senders, in units of 1000 per m^2.
         dens = 0.0
-        for j in range(heard.shape[1]):
-            d = heard[r, j]
+        for j in range(B_HEARD, inbox.shape[1]):
+            d = inbox[r, j]
             if d >= 0.0:
                 d = max(d, 1e-6)
                 dens += 1.0 / (math.pi * d * d)
@@ -218,7 +222,7 @@ def before_tick(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys,
         af = sf / s_win
         an = sn / s_win
         ad = sd / s_win
-        bb[r, 3] = np.float32(ist[I_IN_SIG, r])
+        bb[r, 3] = np.float32(inbox[r, B_SIG])
         bb[r, 4] = np.float32(1.0 if in_food else 0.0)
         bb[r, 5] = np.float32(carry)
         bb[r, 6] = np.float32(ad)
@@ -228,7 +232,7 @@ def before_tick(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys,
         fst[F_AVG_F, r] = af
         fst[F_AVG_N, r] = an
         fst[F_AVG_D, r] = ad
-        clear_inbox(r, ist, fst, heard)
+        clear_inbox(inbox, r)
         ticks = ist[I_TICKS, r]
         local = r % n_local
         for k in range(n_keys):
@@ -236,7 +240,7 @@ def before_tick(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys,
 
 
 @_jit
-def send(r, step, pos, ist, fst, heard, keys, P):
+def send(r, step, pos, ist, fst, inbox, keys, P):
     """Robot r broadcasts; each robot of its arena in range receives with probability P_RECEPT.
 
     A reception updates the receiver's inbox, which its next tick consumes:
@@ -255,6 +259,8 @@ def send(r, step, pos, ist, fst, heard, keys, P):
     df = fst[F_DIST_F, r]
     dn = fst[F_DIST_N, r]
     sig = ist[I_SIG, r]
+    # One hash per broadcast, then splitmix64's sequence from it: one mix per receiver.
+    h0 = hash_draw(keys[r], S_MESSAGE, step, me, 0)
     for other in range(n_local):
         if other == me:
             continue
@@ -264,25 +270,25 @@ def send(r, step, pos, ist, fst, heard, keys, P):
         d2 = dx * dx + dy * dy
         if d2 > range2:
             continue
-        if not uniform64(hash_draw(keys[r], S_MESSAGE, step, me, other)) < recept:
+        if not uniform64(mix64(h0 + np.uint64(other + 1) * _GOLDEN)) < recept:
             continue
         d = math.sqrt(d2)
-        heard[t, me] = d
-        ist[I_IN_ANY, t] = 1
+        inbox[t, B_HEARD + me] = d
+        inbox[t, B_ANY] = 1.0
         if sig != 0:
-            ist[I_IN_SIG, t] = 1
+            inbox[t, B_SIG] = 1.0
         cand = df + d
-        if hf < ist[I_IN_HOPS_F, t] or (hf == ist[I_IN_HOPS_F, t] and cand < fst[F_IN_DIST_F, t]):
-            ist[I_IN_HOPS_F, t] = hf
-            fst[F_IN_DIST_F, t] = cand
+        if hf < inbox[t, B_HOPS_F] or (hf == inbox[t, B_HOPS_F] and cand < inbox[t, B_DIST_F]):
+            inbox[t, B_HOPS_F] = hf
+            inbox[t, B_DIST_F] = cand
         cand = dn + d
-        if hn < ist[I_IN_HOPS_N, t] or (hn == ist[I_IN_HOPS_N, t] and cand < fst[F_IN_DIST_N, t]):
-            ist[I_IN_HOPS_N, t] = hn
-            fst[F_IN_DIST_N, t] = cand
+        if hn < inbox[t, B_HOPS_N] or (hn == inbox[t, B_HOPS_N] and cand < inbox[t, B_DIST_N]):
+            inbox[t, B_HOPS_N] = hn
+            inbox[t, B_DIST_N] = cand
 
 
 @_jit
-def after_tick(step, group, senders, pos, ist, fst, heard, bb, keys, noise, drive, rec_f, rec_i, P):
+def after_tick(step, group, senders, pos, ist, fst, inbox, bb, keys, noise, drive, rec_f, rec_i, P):
     """Take the ticked robots' motors and signal, let `senders` broadcast, and drive every robot."""
     record = P[P_RECORD] != 0.0
     dt = P[P_DT]
@@ -306,7 +312,7 @@ def after_tick(step, group, senders, pos, ist, fst, heard, bb, keys, noise, driv
     for q in range(senders.shape[0]):
         r = senders[q]
         if step >= ist[I_PHASE, r]:  # a robot's first message follows its first tick
-            send(r, step, pos, ist, fst, heard, keys, P)
+            send(r, step, pos, ist, fst, inbox, keys, P)
     # Commanded (linear, angular) velocity per motor code; a kilobot's noise
     # and bias come from its vibrating motors, so none while stopped.
     v_turn = P[P_TURN] * P[P_PIVOT]

@@ -149,11 +149,9 @@ class Batch:
         fst[K.F_DIST_N, :] = w.far_distance
         fst[K.F_AVG_F, :] = w.far_distance
         fst[K.F_AVG_N, :] = w.far_distance
-        heard = np.full((N, n), -1.0)  # empty inboxes, as K.clear_inbox leaves them
-        ist[K.I_IN_HOPS_F, :] = K.NO_HOPS
-        ist[K.I_IN_HOPS_N, :] = K.NO_HOPS
-        fst[K.F_IN_DIST_F, :] = np.inf
-        fst[K.F_IN_DIST_N, :] = np.inf
+        inbox = np.empty((N, K.B_HEARD + n), dtype=np.float64)
+        for r in range(N):
+            K.clear_inbox(inbox, r)
         # The median filter starts full of the start region.
         sense = np.empty((N, w.median_window), dtype=np.int8)
         for r in range(N):
@@ -169,7 +167,7 @@ class Batch:
         self.rec_f = np.zeros((n_ticks if record else 0, N, 4), dtype=np.float64)
         self.rec_i = np.zeros((n_ticks if record else 0, N, 2), dtype=np.int8)
         self.ist, self.fst, self.noise, self.keys = ist, fst, noise, keys
-        self.sense, self.hist, self.heard, self.P = sense, hist, heard, P
+        self.sense, self.hist, self.inbox, self.P = sense, hist, inbox, P
         self.bb = np.zeros((N, N_ENTRIES), dtype=np.float32)
         self.draws = np.zeros((N, max(self.vt.n_keys, 1)), dtype=np.float32)
         self.counts = np.zeros((B, 2), dtype=np.int64)
@@ -211,22 +209,26 @@ class Batch:
         K, w = self.K, self.world
         end = w.n_steps if steps is None else min(w.n_steps, self.step_index + steps)
         space, gbuf, dbuf, vt = self.space, self._gbuf, self._dbuf, self.vt
-        ist, fst, sense, hist, heard = self.ist, self.fst, self.sense, self.hist, self.heard
+        ist, fst, sense, hist, inbox = self.ist, self.fst, self.sense, self.hist, self.inbox
         bb, draws, keys, counts, P = self.bb, self.draws, self.keys, self.counts, self.P
         noise, drive, rec_f, rec_i = self.noise, self.drive, self.rec_f, self.rec_i
         groups, ts, dt = self.groups, len(self.groups), w.dt
         senders, ms = self.senders, len(self.senders)
         before, after = K.before_tick, K.after_tick
-        get, set_, frombuffer = pb.get_space_bodies, pb.set_space_bodies, np.frombuffer
+        get, set_ = pb.get_space_bodies, pb.set_space_bodies
+        # Every read refills the buffer's storage with the same number of records,
+        # so it is never reallocated and one view of it serves every step (checked).
+        pos = self._read_poses()
         for step in range(self.step_index, end):
             gbuf.clear()
             get(space, _GET, gbuf)
-            pos = frombuffer(gbuf.float_buf(), dtype=np.float64)
+            if step % 128 == 0 and self._read_poses().ctypes.data != pos.ctypes.data:
+                raise RuntimeError("pymunk.batch moved its buffer")
             group = groups[step % ts]
-            before(step, group, pos, ist, fst, sense, hist, heard, bb, draws, keys, counts, P)
+            before(step, group, pos, ist, fst, sense, hist, inbox, bb, draws, keys, counts, P)
             if group.size:
                 vt.tick(bb, draws, group)
-            after(step, group, senders[step % ms], pos, ist, fst, heard, bb, keys, noise, drive, rec_f, rec_i, P)
+            after(step, group, senders[step % ms], pos, ist, fst, inbox, bb, keys, noise, drive, rec_f, rec_i, P)
             set_(space, _SET, dbuf)
             space.step(dt)
         self.step_index = end
