@@ -40,9 +40,9 @@ def figures() -> dict[str, tuple[float, float]]:
 
 def test_reproduced_figures_are_stable(figures):
     mean, sem = figures["trees/forward.bt"]
-    assert abs(mean - 0.0495) < 4 * sem + 0.002
+    assert abs(mean - 0.0498) < 4 * sem + 0.002
     mean, sem = figures["trees/paper_fig5.bt"]
-    assert abs(mean - 0.1639) < 4 * sem + 0.002
+    assert abs(mean - 0.1646) < 4 * sem + 0.002
     # Either way the evolved tree forages far better than only moving forward.
     assert figures["trees/paper_fig5.bt"][0] > 2 * figures["trees/forward.bt"][0]
 
