@@ -47,6 +47,12 @@ def draw_trails(result: RunResult, world: World, fmt: str = "png", title: str | 
         segments.extend(np.stack([pts[:-1], pts[1:]], axis=1))
         colours.extend(np.where(traj.carrying[1:, r] != 0, CARRYING, SEARCHING))
     ax.add_collection(LineCollection(segments, colors=colours, linewidths=0.9, zorder=1))
+    # Region edges again above the paths, which would hide them.
+    for radius, label in ((world.nest_radius, "nest"), (world.food_radius, "food beyond")):
+        ax.add_patch(Circle((0, 0), radius, fill=False, edgecolor="black", linestyle="--", linewidth=0.8,
+                            zorder=3))
+        ax.annotate(label, (radius * 0.7071, -radius * 0.7071), xytext=(4, -4), textcoords="offset points",
+                    fontsize="x-small", zorder=3)
     start = traj.x[0], traj.y[0]
     end = traj.x[-1], traj.y[-1]
     ax.scatter(*start, s=10, color="black", zorder=2, label="start")
