@@ -41,8 +41,9 @@ def time_full(tree, world: World, runs: range) -> tuple[float, float]:
 
 def time_physics(tree, world: World, runs: range) -> float:
     sim = Batch(tree, world, 0, runs)
-    for body in sim.space.bodies:
-        body.velocity = (world.forward_speed * math.cos(body.angle), world.forward_speed * math.sin(body.angle))
+    headings = sim.fst[sim.K.F_ANGLE]
+    for body, a in zip(sim.space.bodies, headings):  # bodies in insertion order: robot r is body r
+        body.velocity = (world.forward_speed * math.cos(a), world.forward_speed * math.sin(a))
     space, dt, steps = sim.space, world.dt, world.n_steps
 
     def run() -> None:

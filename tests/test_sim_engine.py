@@ -212,7 +212,7 @@ def message_setup(xs, reception_prob=1.0):
     w = World(grid_cols=n, grid_rows=1, batch=1, reception_prob=reception_prob)
     sim = Batch(tree("mf()"), w, 0, [0])
     pos = np.zeros(n * K.POS_STRIDE)
-    pos[1::K.POS_STRIDE] = xs
+    pos[K.POS_X::K.POS_STRIDE] = xs
     return sim, pos
 
 
@@ -234,11 +234,11 @@ def test_out_of_range_is_never_received_at_random_positions():
     for trial in range(200):
         xs = rng.uniform(-0.3, 0.3, n)
         sim, pos = message_setup(np.zeros(n), reception_prob=float(rng.choice([0.5, 0.95, 1.0])))
-        pos[1::K.POS_STRIDE] = xs
-        pos[2::K.POS_STRIDE] = rng.uniform(-0.3, 0.3, n)
+        pos[K.POS_X::K.POS_STRIDE] = xs
+        pos[K.POS_Y::K.POS_STRIDE] = rng.uniform(-0.3, 0.3, n)
         for sender in range(n):
             K.send(sender, trial, pos, sim.ist, sim.fst, sim.inbox, sim.keys, sim.P)
-        x, y = pos[1::K.POS_STRIDE], pos[2::K.POS_STRIDE]
+        x, y = pos[K.POS_X::K.POS_STRIDE], pos[K.POS_Y::K.POS_STRIDE]
         d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :])
         far = d > sim.world.message_range
         heard = sim.inbox[:, K.B_HEARD:]

@@ -30,8 +30,8 @@ NI = 11
 # fst: float64 state, likewise
 F_CX, F_CY, F_BIAS_V, F_BIAS_W, F_DIST_F, F_DIST_N = 0, 1, 2, 3, 4, 5
 F_AVG_F, F_AVG_N, F_AVG_D = 6, 7, 8
-F_COS, F_SIN = 9, 10  # the heading as a unit vector (see `turn_heading`)
-NF = 11
+F_ANGLE, F_COS, F_SIN = 9, 10, 11  # the heading, also as a unit vector (see `turn_heading`)
+NF = 12
 # inbox: float64, one row per robot (a reception touches one row): what it heard
 # since its last tick.  The best hop-count offers, any message, any signal, then
 # per sender the distance it was heard at (-1: not heard).
@@ -47,8 +47,11 @@ NEST, GAP, FOOD = 0, 1, 2
 NO_HOPS = float(1 << 40)  # no offer yet
 # Hash streams
 S_MESSAGE, S_PROBM = 1, 2
-# Records of pymunk.batch: pos = ANGLE | POSITION | VELOCITY, drive = ANGULAR_VELOCITY | FORCE
-POS_STRIDE, DRIVE_STRIDE = 5, 3
+# Records of pymunk.batch: pos = POSITION | VELOCITY, drive = FORCE.  Headings are
+# kept here, not in pymunk: a disc with infinite moment and no friction turns only
+# when told, so its pymunk angle would be bookkeeping paid for every step.
+POS_X, POS_Y, POS_VX, POS_VY, POS_STRIDE = 0, 1, 2, 3, 4
+DRIVE_STRIDE = 2
 # Motor codes (kbt.nodes)
 M_OFF, M_LEFT, M_RIGHT, M_FORWARD = 0, 1, 2, 3
 
@@ -148,8 +151,8 @@ def sense_all(step, pos, ist, fst, sense, P):
     w = sense.shape[1]
     for r in range(n):
         while ist[I_SENSE_NEXT, r] == step:
-            x = pos[r * POS_STRIDE + 1] - fst[F_CX, r]
-            y = pos[r * POS_STRIDE + 2] - fst[F_CY, r]
+            x = pos[r * POS_STRIDE + POS_X] - fst[F_CX, r]
+            y = pos[r * POS_STRIDE + POS_Y] - fst[F_CY, r]
             p = ist[I_SENSE_PTR, r]
             sense[r, p] = region_of(x, y, P[P_NEST2], P[P_FOOD2])
             ist[I_SENSE_PTR, r] = (p + 1) % w
@@ -250,8 +253,8 @@ def send(r, step, pos, ist, fst, inbox, keys, P):
     n_local = np.int64(P[P_N_LOCAL])
     arena = r // n_local
     me = r - arena * n_local
-    x = pos[r * POS_STRIDE + 1]
-    y = pos[r * POS_STRIDE + 2]
+    x = pos[r * POS_STRIDE + POS_X]
+    y = pos[r * POS_STRIDE + POS_Y]
     range2 = P[P_RANGE2]
     recept = P[P_RECEPT]
     hf = ist[I_HOPS_F, r]
@@ -265,8 +268,8 @@ def send(r, step, pos, ist, fst, inbox, keys, P):
         if other == me:
             continue
         t = arena * n_local + other
-        dx = pos[t * POS_STRIDE + 1] - x
-        dy = pos[t * POS_STRIDE + 2] - y
+        dx = pos[t * POS_STRIDE + POS_X] - x
+        dy = pos[t * POS_STRIDE + POS_Y] - y
         d2 = dx * dx + dy * dy
         if d2 > range2:
             continue
@@ -300,13 +303,13 @@ def after_tick(step, group, senders, pos, ist, fst, inbox, bb, keys, noise, driv
         t = ist[I_TICKS, r]
         if record:
             rec_f[t, r, 0] = step * dt
-            rec_f[t, r, 1] = pos[r * POS_STRIDE + 1] - fst[F_CX, r]
-            rec_f[t, r, 2] = pos[r * POS_STRIDE + 2] - fst[F_CY, r]
-            rec_f[t, r, 3] = pos[r * POS_STRIDE]
+            rec_f[t, r, 1] = pos[r * POS_STRIDE + POS_X] - fst[F_CX, r]
+            rec_f[t, r, 2] = pos[r * POS_STRIDE + POS_Y] - fst[F_CY, r]
+            rec_f[t, r, 3] = fst[F_ANGLE, r]
             rec_i[t, r, 0] = motor
             rec_i[t, r, 1] = ist[I_CARRY, r]
         ist[I_TICKS, r] = t + 1
-        a = pos[r * POS_STRIDE]
+        a = fst[F_ANGLE, r]
         fst[F_COS, r] = math.cos(a)
         fst[F_SIN, r] = math.sin(a)
     for q in range(senders.shape[0]):
@@ -334,20 +337,22 @@ def after_tick(step, group, senders, pos, ist, fst, inbox, bb, keys, noise, driv
                 w = w_cmd[motor] + sig_w * noise[arena, step, local, 1] + fst[F_BIAS_W, r]
             c = fst[F_COS, r]
             s = fst[F_SIN, r]
-            drive_velocity(drive, r, pos, v * c, v * s, w, inv_dt)
-            turn_heading(fst, r, c, s, w * dt)
+            drive_velocity(drive, r, pos, v * c, v * s, inv_dt)
+            turn_heading(fst, r, c, s, w, dt)
 
 
 @_jit
-def turn_heading(fst, r, c, s, d):
-    """Rotate robot r's heading vector by d, as pymunk's step turns its body.
+def turn_heading(fst, r, c, s, w, dt):
+    """Turn robot r at angular velocity w for one step.
 
-    A body of infinite moment turns by exactly w * dt per step, so the
-    heading's cosine and sine can follow without a cos and sin per robot per
+    The angle integrates as a physics engine would (a += w dt); the unit
+    vector follows by rotation, which spares a cos and a sin per robot per
     step (they cost as much as the rest of the motion update).  The series
     is exact to rounding for |d| <= 0.25 (a step turns by about 0.06 here);
-    `after_tick` resets the vector from the body's angle at every tick.
+    `after_tick` resets the vector from the angle at every tick.
     """
+    d = w * dt
+    fst[F_ANGLE, r] += d
     if abs(d) > 0.25:
         cd = math.cos(d)
         sd = math.sin(d)
@@ -364,7 +369,7 @@ def turn_heading(fst, r, c, s, d):
 
 
 @_jit
-def drive_velocity(drive, r, pos, vx, vy, w, inv_dt):
+def drive_velocity(drive, r, pos, vx, vy, inv_dt):
     """Command robot r's velocity through pymunk: a force, so contacts still constrain it.
 
     pymunk moves bodies with the velocities its solver left from the last
@@ -372,10 +377,8 @@ def drive_velocity(drive, r, pos, vx, vy, w, inv_dt):
     steps would skip the solver and let robots sink into each other.  The
     force that takes the current velocity to (vx, vy) within one step goes
     through the solver instead (the authors' Box2D code drove its robots by
-    forces the same way).  Bodies have unit mass and infinite moment, so the
-    angular velocity is set directly: only the motors turn a robot.
+    forces the same way).  Bodies have unit mass.
     """
     base = r * DRIVE_STRIDE
-    drive[base] = w
-    drive[base + 1] = (vx - pos[r * POS_STRIDE + 3]) * inv_dt
-    drive[base + 2] = (vy - pos[r * POS_STRIDE + 4]) * inv_dt
+    drive[base] = (vx - pos[r * POS_STRIDE + POS_VX]) * inv_dt
+    drive[base + 1] = (vy - pos[r * POS_STRIDE + POS_VY]) * inv_dt

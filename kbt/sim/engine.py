@@ -34,8 +34,8 @@ from ..nodes import N_ENTRIES, Node
 from ..resources import resources
 from .world import World
 
-_GET = pb.BodyFields.ANGLE | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
-_SET = pb.BodyFields.ANGULAR_VELOCITY | pb.BodyFields.FORCE
+_GET = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
+_SET = pb.BodyFields.FORCE
 ARENA_GAP = 1.0  # m of empty floor between neighbouring arenas in a batch
 
 
@@ -71,8 +71,8 @@ def _check_layout() -> None:
     # The kernels index these records directly; fail loudly if pymunk changes its packing.
     F = pb.BodyFields
     g, s = pb.get_body_layout(_GET), pb.get_body_layout(_SET)
-    if (g[F.ANGLE], g[F.POSITION], g[F.VELOCITY], g.float_stride) != ((0, 1), (1, 2), (3, 2), 5) or (
-            s[F.ANGULAR_VELOCITY], s[F.FORCE], s.float_stride) != ((0, 1), (1, 2), 3):
+    if (g[F.POSITION], g[F.VELOCITY], g.float_stride) != ((0, 2), (2, 2), 4) or (
+            s[F.FORCE], s.float_stride) != ((0, 2), 2):
         raise RuntimeError("unexpected pymunk.batch record layout; kbt.sim needs updating")
 
 
@@ -121,6 +121,7 @@ class Batch:
             keys[sl] = rng.integers(0, 2**64, dtype=np.uint64, endpoint=False)
             rng.standard_normal(out=noise[b], dtype=np.float32)
             fst[K.F_CX, sl] = b * (w.arena_width + ARENA_GAP)
+            fst[K.F_ANGLE, sl] = headings[sl]
             fst[K.F_COS, sl] = np.cos(headings[sl])
             fst[K.F_SIN, sl] = np.sin(headings[sl])
 
@@ -134,10 +135,11 @@ class Batch:
                 wall.friction = w.friction
                 space.add(wall)
         for r in range(N):
-            body = pymunk.Body(1.0, math.inf)  # contacts never spin a robot: only its motors turn it
+            # Infinite moment: contacts never spin a robot, only its motors turn it
+            # (the kernels keep the headings; the body's own angle stays 0).
+            body = pymunk.Body(1.0, math.inf)
             x, y = start[r % n]
             body.position = (fst[K.F_CX, r] + x, y)
-            body.angle = float(headings[r])
             disc = pymunk.Circle(body, w.robot_radius)
             disc.friction = w.friction
             space.add(body, disc)
@@ -200,9 +202,9 @@ class Batch:
 
     def poses(self) -> np.ndarray:
         """(N, 3) [angle, x, y] of every robot now, x relative to its arena centre."""
-        out = self._read_poses()[: self.N * self.K.POS_STRIDE].reshape(self.N, self.K.POS_STRIDE)[:, :3].copy()
-        out[:, 1] -= self.fst[self.K.F_CX]
-        return out
+        K = self.K
+        rec = self._read_poses()[: self.N * K.POS_STRIDE].reshape(self.N, K.POS_STRIDE)
+        return np.column_stack([self.fst[K.F_ANGLE], rec[:, K.POS_X] - self.fst[K.F_CX], rec[:, K.POS_Y]])
 
     def advance(self, steps: int | None = None) -> None:
         """Simulate `steps` physics steps (default: to the end of the run)."""
