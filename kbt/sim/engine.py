@@ -13,10 +13,11 @@ headings, control phases, motion biases and per-step motion noise are drawn
 from it up front, plus a 64-bit key for the event draws (message receptions,
 probm choices) that the kernels hash (kbt/sim/_kernels.py).
 
-One physics step (10 Hz): read every body's pose (pymunk.batch), sense and
-build the blackboards of the robots whose control phase is now, tick the
-tree for them (kbt.sim.vtree), take their motors, send messages, set every
-body's velocity, step pymunk.
+One physics step (10 Hz): read every body's position and velocity
+(pymunk.batch), sense and build the blackboards of the robots whose control
+phase is now, tick the tree for them (kbt.sim.vtree), take their motors,
+send messages, drive every body (a force that takes it to its commanded
+velocity, so that contacts still constrain it), step pymunk.
 """
 
 from __future__ import annotations
@@ -44,8 +45,8 @@ class Trajectory:
     """One run's robots at each of their control steps (2 Hz), arrays of shape (ticks, robots).
 
     Robots tick at their own phases, so `time` differs between robots.  x, y
-    are relative to the arena centre (the nest), heading in radians as
-    integrated by the physics (not wrapped), motor the command the tree chose
+    are relative to the arena centre (the nest), heading in radians (a += w dt
+    every physics step, not wrapped), motor the command the tree chose
     at that tick (0 off, 1 left, 2 right, 3 forward), carrying after the
     tick's food update.
     """
