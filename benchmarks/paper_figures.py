@@ -17,10 +17,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from kbt.io import read_tree  # noqa: E402
-from kbt.sim import World  # noqa: E402
-from kbt.sim.parallel import simulate_many  # noqa: E402
-from kbt.sim.report import describe  # noqa: E402
+from kbt.io import read_tree
+from kbt.sim import World
+from kbt.sim.parallel import simulate_many
+from kbt.sim.report import describe
 
 FIGURES = (("trees/forward.bt", 0.03), ("trees/paper_fig5.bt", 0.075))
 

@@ -22,9 +22,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from kbt.io import read_tree  # noqa: E402
-from kbt.sim import World  # noqa: E402
-from kbt.sim.engine import Batch  # noqa: E402
+from kbt.io import read_tree
+from kbt.sim import World
+from kbt.sim.engine import Batch
 
 
 def timed(f) -> tuple[float, float]:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import random
-from itertools import combinations
 
 import numpy as np
 import pytest
@@ -21,7 +20,7 @@ from kbt.sim.engine import Batch
 FIG5 = read_tree("trees/paper_fig5.bt")
 FORWARD = read_tree("trees/forward.bt")
 SHORT = World(test_length=60.0)
-QUIET = dict(linear_noise=0.0, angular_noise=0.0, linear_bias=0.0, angular_bias=0.0)
+QUIET = {"linear_noise": 0.0, "angular_noise": 0.0, "linear_bias": 0.0, "angular_bias": 0.0}
 
 
 def tree(text: str):
@@ -133,7 +132,7 @@ def test_kinematics_without_noise():
     assert np.diff(left.heading[:, 0]) == pytest.approx(w.turn_speed / w.control_rate)
     # Pivoting about a leg beside the centre: the centre circles with radius pivot_offset.
     x, y = left.x[2:, 0], left.y[2:, 0]
-    (cx, cy, c), *_ = np.linalg.lstsq(np.column_stack([x, y, np.ones_like(x)]), x**2 + y**2, rcond=None)
+    (cx, cy, _), *_ = np.linalg.lstsq(np.column_stack([x, y, np.ones_like(x)]), x**2 + y**2, rcond=None)
     cx, cy = cx / 2, cy / 2
     assert np.hypot(x - cx, y - cy) == pytest.approx(w.pivot_offset, rel=1e-3)
     right = simulate(tree("mr()"), w, 0, [0], record=True)[0].trajectory

@@ -9,4 +9,4 @@ workers.
 from .engine import RunResult, Trajectory, evaluate, iter_batches, run_batch, simulate
 from .world import World
 
-__all__ = ["World", "RunResult", "Trajectory", "simulate", "evaluate", "run_batch", "iter_batches"]
+__all__ = ["RunResult", "Trajectory", "World", "evaluate", "iter_batches", "run_batch", "simulate"]

@@ -23,8 +23,8 @@ velocity, so that contacts still constrain it), step pymunk.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 import pymunk
@@ -311,7 +311,7 @@ def iter_batches(tree: Node, world: World, seed: int, runs: Iterable[int], *,
         yield run_batch(tree, world, seed, b, record)
 
 
-def simulate(tree: Node, world: World = World(), seed: int = 0, runs: Sequence[int] = range(10), *,
+def simulate(tree: Node, world: World = World(), seed: int = 0, runs: Sequence[int] = range(10), *,  # noqa: B008
              record: bool = False) -> list[RunResult]:
     """Simulate runs `runs` of `tree`; results in the order of `runs`."""
     wanted = _check_runs(runs, seed)

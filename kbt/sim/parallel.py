@@ -8,8 +8,8 @@ same on any number of workers: each worker simulates exactly what
 from __future__ import annotations
 
 import multiprocessing
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
-from typing import Callable, Iterable
 
 from ..nodes import Node
 from .engine import RunResult, _check_runs, batches_of, run_batch
