@@ -37,6 +37,7 @@ def test_every_rule_has_golden_cases_including_one_it_leaves_alone():
         outcomes = [_tree_text(p) == _tree_text(p.with_name(p.name.replace(".before", ".after")))
                     for p in CASES if p.parent.name == name]
         assert False in outcomes, f"{name}: no case it rewrites"
+        assert True in outcomes, f"{name}: no case it must leave alone"
 
 
 @pytest.mark.parametrize("before", CASES, ids=lambda p: f"{p.parent.name}/{p.name.split('.')[0]}")
