@@ -107,8 +107,7 @@ class Analysis:
     sharp) for the nodes the sweep builds.
     """
 
-    def __init__(self, tree: Node, assume_ranges: bool = False):
-        self.assume_ranges = assume_ranges
+    def __init__(self, tree: Node):
         read: set[int] = set()
         values: dict[int, set[float]] = {w: {0.0} for w in WRITABLE}
         written: set[int] = set()

@@ -70,7 +70,7 @@ class Rule:
         return self.apply(tree, origin_of(tree), [])[0]
 
     def apply(self, tree: Node, origin: Origin, log: list[Rewrite]) -> tuple[Node, Origin]:
-        analysis = Analysis(tree, assume_ranges=self.assume_ranges)
+        analysis = Analysis(tree)
         return self._visit(tree, origin, analysis, log)
 
     def _visit(self, node: Node, origin: Origin, an: Analysis, log: list[Rewrite]) -> tuple[Node, Origin]:
