@@ -71,17 +71,18 @@ def test_record(tmp_path, short_world):
     out = tmp_path / "rec.npz"
     r = run("trees/paper_fig5.bt", "--runs", "3", "--world", short_world, "--record", str(out), "--json")
     assert r.exit_code == 0, r.output
-    d = np.load(out)
-    assert str(d["format"]) == FORMAT and "selm3" in str(d["tree"])
-    n = 3 * 60 * 25  # runs x ticks (30 s at 2 Hz) x robots
-    assert all(d[c].shape == (n,) for c in COLUMNS)
-    assert list(np.unique(d["run"])) == [0, 1, 2]
-    assert set(np.unique(d["motor"])) <= {0, 1, 2, 3} and set(np.unique(d["carrying"])) <= {0, 1}
-    assert np.all(np.abs(d["x"]) < 1.5) and np.all(np.abs(d["y"]) < 1.0)
-    per_run = json.loads(r.stdout)["per_run"]
-    assert list(d["summary_food"]) == [p["food"] for p in per_run]
-    first = (d["run"] == 0) & (d["robot"] == 0)
-    assert np.all(np.diff(d["time"][first]) == pytest.approx(0.5))
+    with np.load(out) as npz:
+        d = {k: npz[k] for k in npz.files}
+        assert str(d["format"]) == FORMAT and "selm3" in str(d["tree"])
+        n = 3 * 60 * 25  # runs x ticks (30 s at 2 Hz) x robots
+        assert all(d[c].shape == (n,) for c in COLUMNS)
+        assert list(np.unique(d["run"])) == [0, 1, 2]
+        assert set(np.unique(d["motor"])) <= {0, 1, 2, 3} and set(np.unique(d["carrying"])) <= {0, 1}
+        assert np.all(np.abs(d["x"]) < 1.5) and np.all(np.abs(d["y"]) < 1.0)
+        per_run = json.loads(r.stdout)["per_run"]
+        assert list(d["summary_food"]) == [p["food"] for p in per_run]
+        first = (d["run"] == 0) & (d["robot"] == 0)
+        assert np.all(np.diff(d["time"][first]) == pytest.approx(0.5))
 
 
 @pytest.mark.parametrize("args, message", [
