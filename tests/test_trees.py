@@ -27,3 +27,24 @@ def test_example_parses_validates_and_is_canonical(path):
     header, inner = split_header(text)
     assert inner == [], "comments inside a tree are not canonical"
     assert with_header(header, format_tree(tree)) == text
+
+
+@pytest.mark.parametrize("path", TREES, ids=[p.name for p in TREES])
+def test_example_simplifies_sizes_compiles_and_simulates(path):
+    """Every example goes through every command's library call."""
+    from kbt.compile import c_header
+    from kbt.nodes import tree_bytes
+    from kbt.resources import resources
+    from kbt.sim import World, simulate
+    from kbt.simplify import simplify
+    from kbt.size import size_report
+
+    tree = parse_tree(path.read_text(encoding="utf-8"), str(path))
+    simple = simplify(tree)
+    assert validate(simple) == [] and tree_bytes(simple) <= tree_bytes(tree)
+    report = size_report(tree, str(path))
+    assert report.ok and report.resources == resources(tree)
+    header = c_header(tree, str(path))
+    assert f"{tree_bytes(tree)}u" in header
+    (run,) = simulate(tree, World(test_length=20, batch=1), seed=1, runs=[0])
+    assert 0 <= run.food <= run.pickups and run.fitness >= 0
