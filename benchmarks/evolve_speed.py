@@ -46,6 +46,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=2)
     args = ap.parse_args()
 
+    load_before = os.getloadavg()[0]
     world = World.load(args.world) if args.world else World()
     world_json = json.dumps(world.to_dict(), sort_keys=True)
     random.seed(args.seed)
@@ -61,7 +62,7 @@ def main() -> None:
         t2, r2 = timed(pool, tasks, args.repeat)
     robot_seconds = world.n_robots * world.test_length * world.runs * len(tasks)
     print(f"{len(tasks)} evaluations of {world.runs} simulations ({world.n_robots} robots, "
-          f"{world.test_length:g} s); load average before: {os.getloadavg()[0]:.2f}")
+          f"{world.test_length:g} s); load average before: {load_before:.2f}")
     print(f"{'':14}{'seconds':>9}{'evals/s':>10}{'r_acc':>10}")
     for name, t in (("1 process", t1), ("2 workers", t2)):
         print(f"{name:14}{t:9.2f}{len(tasks) / t:10.2f}{robot_seconds / t:10.3g}")

@@ -7,6 +7,7 @@ subprocess, so signals are real signals.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -185,44 +186,51 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture
-def cluster(tmp_path):
-    """A real Dask cluster on 127.0.0.1: a scheduler and two single-thread workers without nannies."""
+@contextlib.contextmanager
+def _cluster(logs: Path, workers: int, env: dict):
+    """A real Dask cluster on 127.0.0.1: a scheduler and single-thread workers without nannies."""
     address = f"tcp://127.0.0.1:{_free_port()}"
-    logs = tmp_path / "dask"
     logs.mkdir()
     procs: dict[str, subprocess.Popen] = {}
 
     def start(name: str, *args: str) -> None:
         with open(logs / f"{name}.log", "w") as log:
-            procs[name] = subprocess.Popen(["dask", *args], stdout=log, stderr=subprocess.STDOUT, env=ENV,
+            procs[name] = subprocess.Popen(["dask", *args], stdout=log, stderr=subprocess.STDOUT, env=env,
                                            cwd=logs)
 
     start("scheduler", "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1],
           "--no-dashboard")
-    for i in (1, 2):
+    for i in range(1, workers + 1):
         start(f"worker{i}", "worker", address, "--name", f"worker{i}", "--nthreads", "1", "--no-nanny",
               "--no-dashboard",
               "--local-directory", str(logs))
     end = time.monotonic() + 60
     while time.monotonic() < end:
         joined = (logs / "scheduler.log").read_text().count("Register worker")
-        if joined >= 2:
+        if joined >= workers:
             break
         time.sleep(0.1)
     else:
         raise AssertionError("the Dask workers did not join")
-    yield address, procs, logs
-    # Workers first, so none waits to reconnect to a scheduler that is gone.
-    for name in sorted(procs, key=lambda n: n == "scheduler"):
-        p = procs[name]
-        if p.poll() is None:
-            p.terminate()
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+    try:
+        yield address, procs, logs
+    finally:
+        # Workers first, so none waits to reconnect to a scheduler that is gone.
+        for name in sorted(procs, key=lambda n: n == "scheduler"):
+            p = procs[name]
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    with _cluster(tmp_path / "dask", 2, ENV) as c:
+        yield c
 
 
 def _kill_when_busy(address: str, name: str, worker: subprocess.Popen) -> None:
@@ -250,3 +258,13 @@ def test_dask_cluster_gives_the_same_run_and_survives_a_killed_worker(reference,
     log = (logs / "scheduler.log").read_text()
     assert "Remove worker" in log
     assert state(run) == reference[1]
+
+
+def test_a_cluster_without_kbt_is_a_clear_error(world, tmp_path):
+    bare = {k: v for k, v in ENV.items() if k != "PYTHONPATH"}
+    bare["PYTHONSAFEPATH"] = "1"  # the cluster's working directory must not be on sys.path either
+    with _cluster(tmp_path / "dask", 1, bare) as (address, _, _):
+        proc = kbt("evolve", "-o", str(tmp_path / "run"), "--world", str(world), "--generations", "2",
+                   "--population", "4", "--final-runs", "0", "--scheduler", address, "-q", check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "cannot import 'kbt'; install kbt where they run" in proc.stderr

@@ -159,7 +159,8 @@ class PoolEvaluator(Evaluator):
 class DaskEvaluator(Evaluator):
     """Runs tasks on a Dask distributed cluster (`dask scheduler` + `dask worker`s).
 
-    Workers need kbt installed.  If a worker dies mid-task the scheduler runs
+    The scheduler and the workers need kbt installed: tasks name the function
+    `simulate_task` by reference, and the scheduler unpickles task graphs.  If a worker dies mid-task the scheduler runs
     the task again elsewhere; results do not depend on where a task ran.
     """
 
@@ -197,12 +198,28 @@ class DaskEvaluator(Evaluator):
                 else:
                     time.sleep(0.05)
             return [list(f.result()) for f in futures]
+        except Exception as err:
+            self.client.cancel(futures)
+            missing = _missing_module(err)
+            if missing:
+                raise UsageError(f"--scheduler {self.address}: the Dask scheduler or a worker cannot import "
+                                 f"{missing!r}; install kbt where they run") from None
+            raise
         except BaseException:
             self.client.cancel(futures)
             raise
 
     def close(self) -> None:
         self.client.close()
+
+
+def _missing_module(err: BaseException | None) -> str | None:
+    """The module a remote unpickling failed to import, if that is what went wrong."""
+    while err is not None:
+        if isinstance(err, ModuleNotFoundError):
+            return err.name
+        err = err.__cause__ or err.__context__
+    return None
 
 
 def make_evaluator(world_json: str, workers: int = 1, scheduler: str | None = None,
