@@ -147,7 +147,8 @@ def test_interrupted_and_resumed_equals_uninterrupted(tmp_path, stop_after):
     assert summary["best"] == ref_summary["best"] and summary["final"] == ref_summary["final"]
     for name in ("best.bt", "hall_of_fame.json", "final.json", "best.simplified.bt"):
         assert (tmp_path / "cut" / name).read_text() == (tmp_path / "ref" / name).read_text()
-    assert _no_timing((tmp_path / "cut" / HISTORY).read_text()) == _no_timing((tmp_path / "ref" / HISTORY).read_text())
+    history = [_no_timing((tmp_path / d / HISTORY).read_text()) for d in ("cut", "ref")]
+    assert history[0] == history[1]
 
 
 def test_checkpoint_is_plain_json_with_restorable_rng(tmp_path):

@@ -42,7 +42,8 @@ def test_load_run_reads_lineage_curves(tmp_path):
 
 
 def test_figure_shows_the_max_across_lineages_and_a_box_every_five_generations(tmp_path):
-    runs = [load_run(_run_dir(tmp_path / "a")), load_run(_run_dir(tmp_path / "b", lineages=2, seed=1, final=0))]
+    runs = [load_run(_run_dir(tmp_path / "a")),
+            load_run(_run_dir(tmp_path / "b", lineages=2, seed=1, final=0))]
     fig = fig3(runs, every=5)
     left, right = fig.axes
     curves = [c for r in runs for c in r.lineages.values()]

@@ -132,10 +132,12 @@ _prob = click.FloatRange(0.0, 1.0)
 @_opt("--workers", click.IntRange(min=1), 1, "Local worker processes for the simulations.")
 @click.option("--scheduler", metavar="ADDRESS", default=None,
               help="Evaluate on a Dask cluster: the scheduler's address, e.g. tcp://10.0.0.5:8786.")
-@click.option("--scheduler-timeout", type=click.FloatRange(min=0, min_open=True), default=20.0, show_default=True,
-              metavar="SECONDS", help="How long to wait for the Dask scheduler and its first worker.")
+@click.option("--scheduler-timeout", type=click.FloatRange(min=0, min_open=True), default=20.0,
+              show_default=True, metavar="SECONDS",
+              help="How long to wait for the Dask scheduler and its first worker.")
 @_opt("--lineages", click.IntRange(min=1), 1, "Independent lineages (the paper ran 25).")
-@_opt("--final-runs", click.IntRange(min=0), 200, "Simulations re-evaluating the overall best at the end (0: skip).")
+@_opt("--final-runs", click.IntRange(min=0), 200,
+      "Simulations re-evaluating the overall best at the end (0: skip).")
 @click.option("--resume", "resume", type=click.Path(file_okay=False), default=None, metavar="RUN_DIR",
               help="Continue the run in RUN_DIR from its checkpoint (its settings are kept).")
 @click.option("--world", type=click.Path(dir_okay=False), default=None, metavar="FILE.toml",
@@ -183,7 +185,8 @@ def evolve(ctx: click.Context, **opts) -> None:
     else:
         out = Path(opts["output"] or f"runs/seed{opts['seed']}")
         if (out / CHECKPOINT).exists():
-            raise UsageError(f"{out} already holds a run: continue it with --resume {out}, or choose another -o")
+            raise UsageError(f"{out} already holds a run: continue it with --resume {out}, "
+                             "or choose another -o")
         world = World.load(opts["world"]) if opts["world"] else World()
         world_dict = world.to_dict()
         overrides = {k: v for k, v in (("runs", opts["sims"]), ("test_length", opts["test_length"]))
@@ -225,8 +228,8 @@ def evolve(ctx: click.Context, **opts) -> None:
         print_json(summary)
         return
     best = summary["best"]
-    click.echo(f"best fitness {best['fitness']:.6g} (lineage {best['lineage']}, generation {best['generation']}): "
-               f"{out / 'best.bt'}")
+    click.echo(f"best fitness {best['fitness']:.6g} (lineage {best['lineage']}, "
+               f"generation {best['generation']}): {out / 'best.bt'}")
     if "final" in summary:
         f = summary["final"]
         click.echo(f"re-evaluated over {f['runs']} simulations: {f['mean']:.6g} (sd {f['std']:.3g})")

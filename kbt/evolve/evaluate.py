@@ -95,7 +95,8 @@ class Evaluator:
         self.world_json = world_json
         self.fn = fn
 
-    def map(self, tasks: Sequence[Task], should_stop: Poll = _never, on_result: OnResult = _ignore) -> list[list[float]]:
+    def map(self, tasks: Sequence[Task], should_stop: Poll = _never,
+            on_result: OnResult = _ignore) -> list[list[float]]:
         out = []
         for i, t in enumerate(tasks):
             if should_stop():
@@ -137,7 +138,8 @@ class PoolEvaluator(Evaluator):
         self.pool = cf.ProcessPoolExecutor(
             max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
 
-    def map(self, tasks: Sequence[Task], should_stop: Poll = _never, on_result: OnResult = _ignore) -> list[list[float]]:
+    def map(self, tasks: Sequence[Task], should_stop: Poll = _never,
+            on_result: OnResult = _ignore) -> list[list[float]]:
         futures = [self.pool.submit(self.fn, t.text, self.world_json, t.seed, t.start, t.stop) for t in tasks]
         pending = set(futures)
         try:
@@ -160,8 +162,9 @@ class DaskEvaluator(Evaluator):
     """Runs tasks on a Dask distributed cluster (`dask scheduler` + `dask worker`s).
 
     The scheduler and the workers need kbt installed: tasks name the function
-    `simulate_task` by reference, and the scheduler unpickles task graphs.  If a worker dies mid-task the scheduler runs
-    the task again elsewhere; results do not depend on where a task ran.
+    `simulate_task` by reference, and the scheduler unpickles task graphs.
+    If a worker dies mid-task the scheduler runs the task again elsewhere;
+    results do not depend on where a task ran.
     """
 
     def __init__(self, world_json: str, address: str, fn: TaskFn = simulate_task, timeout: float = 20.0):
@@ -181,7 +184,8 @@ class DaskEvaluator(Evaluator):
                              f"start some with: dask worker {address}") from None
         self.description = f"Dask scheduler {address}"
 
-    def map(self, tasks: Sequence[Task], should_stop: Poll = _never, on_result: OnResult = _ignore) -> list[list[float]]:
+    def map(self, tasks: Sequence[Task], should_stop: Poll = _never,
+            on_result: OnResult = _ignore) -> list[list[float]]:
         # pure=True: a task's key is a hash of its arguments, so a repeated
         # task is computed once; results are pure functions of the arguments.
         futures = [self.client.submit(self.fn, t.text, self.world_json, t.seed, t.start, t.stop, pure=True)

@@ -317,7 +317,8 @@ class Evolution:
         seed = seed_for(cfg.seed, FINAL_STREAM)
         # The simulator runs whole batches of `world.batch` runs: one task a batch.
         step = int(cfg.world.get("batch", 10))
-        tasks = [Task(best.tree, seed, i, min(i + step, cfg.final_runs)) for i in range(0, cfg.final_runs, step)]
+        tasks = [Task(best.tree, seed, i, min(i + step, cfg.final_runs))
+                 for i in range(0, cfg.final_runs, step)]
         t0 = time.perf_counter()
         runs = [f for chunk in self._map(tasks, self.progress.final) for f in chunk]
         self.elapsed += time.perf_counter() - t0
@@ -344,7 +345,8 @@ class Evolution:
         # checkpoint is one generation behind and resuming redoes (identically)
         # what the other files already show.
         write_atomic(self.out / HISTORY, self.history_csv())
-        write_atomic(self.out / HALL_OF_FAME, json.dumps([b.as_dict() for b in self.hall_of_fame], indent=1) + "\n")
+        hof = [b.as_dict() for b in self.hall_of_fame]
+        write_atomic(self.out / HALL_OF_FAME, json.dumps(hof, indent=1) + "\n")
         write_atomic(self.out / BEST, self.best_text())
         if self.final is not None:
             write_atomic(self.out / FINAL, json.dumps(self.final, indent=1) + "\n")
@@ -426,7 +428,8 @@ class Evolution:
             ev.hall_of_fame = [Best(**b) for b in data["hall_of_fame"]]
             ev.final = data["final"]
         except (KeyError, TypeError, ValueError) as err:
-            raise UsageError(f"{path}: not a valid kbt evolve checkpoint ({type(err).__name__}: {err})") from None
+            raise UsageError(f"{path}: not a valid kbt evolve checkpoint "
+                             f"({type(err).__name__}: {err})") from None
         if len(ev.lineages) != (config.lineages if ev.generation >= 0 else 0) or not (
                 -1 <= ev.generation < config.generations):
             raise UsageError(f"{path}: checkpoint does not match its own configuration")
