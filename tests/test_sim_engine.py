@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 
 import numpy as np
+import pymunk
 import pytest
 
 from kbt.io import read_tree
@@ -122,28 +124,131 @@ def test_robots_stay_in_the_arena_and_apart(t):
 # Motion
 
 
-def test_kinematics_without_noise():
+def lone_mover(text: str, **kw) -> Batch:
+    """One robot, noise and bias off, ticking at phase 0."""
+    sim = Batch(tree(text), World(grid_cols=1, grid_rows=1, batch=1, **QUIET, **kw), 0, [0])
+    sim.ist[K.I_PHASE, 0] = 0
+    sim.groups = [np.array([0]) if p == 0 else np.array([], dtype=np.int64) for p in range(len(sim.groups))]
+    return sim
+
+
+def body_frame_velocity(sim: Batch) -> tuple[float, float, float]:
+    """(ahead, to the left, angular) velocity of robot 0 now."""
+    (body, *_) = sim.space.bodies
+    c, s = math.cos(body.angle), math.sin(body.angle)
+    vx, vy = body.velocity
+    return vx * c + vy * s, -vx * s + vy * c, body.angular_velocity
+
+
+def test_forward_kinematics_and_velocity_lag():
     w = World(grid_cols=1, grid_rows=1, batch=1, test_length=50.0, **QUIET)
     fwd = simulate(tree("mf()"), w, 0, [0], record=True)[0].trajectory
     steps = np.hypot(np.diff(fwd.x[:, 0]), np.diff(fwd.y[:, 0]))
-    assert steps[2:] == pytest.approx(w.forward_speed / w.control_rate)
+    # The motors pull the velocity halfway to its goal each step: settled after 20 steps.
+    assert steps[5:] == pytest.approx(w.forward_speed / w.control_rate)
     assert np.ptp(fwd.heading) == 0.0
-    left = simulate(tree("ml()"), w, 0, [0], record=True)[0].trajectory
-    assert np.diff(left.heading[:, 0]) == pytest.approx(w.turn_speed / w.control_rate)
-    # Pivoting about a leg beside the centre: the centre circles with radius pivot_offset.
-    x, y = left.x[2:, 0], left.y[2:, 0]
+    sim = lone_mover("mf()")
+    for k in range(1, 5):  # velocity_damping x dt = 0.5: the error halves every step, from rest
+        sim.advance(1)
+        ahead, side, omega = body_frame_velocity(sim)
+        assert ahead == pytest.approx(w.forward_speed * (1 - 0.5**k), rel=1e-9)
+        assert abs(side) < 1e-15 and omega == 0.0
+
+
+@pytest.mark.parametrize("text, sign", [("ml()", 1.0), ("mr()", -1.0)])
+def test_turn_kinematics(text, sign):
+    # velocity_damping = physics_rate reaches the goal in one step: the goal itself is seen.
+    sim = lone_mover(text, velocity_damping=10.0)
+    w = sim.world
+    sim.advance(3)
+    ahead, side, omega = body_frame_velocity(sim)
+    # Two-wheel kinematics: half the forward speed ahead, and the centre swinging
+    # sideways about the turning point turn_centre_offset behind it.
+    assert ahead == pytest.approx(w.turn_forward_speed, rel=1e-9)
+    assert ahead == pytest.approx(w.forward_speed / 2)
+    assert side == pytest.approx(sign * w.turn_centre_offset * w.turn_speed, rel=1e-9)
+    assert omega == pytest.approx(sign * w.turn_speed, rel=1e-12)
+    # So the centre circles a point to that side, at radius speed / turn_speed.
+    speed = math.hypot(w.turn_forward_speed, w.turn_centre_offset * w.turn_speed)
+    (body, *_) = sim.space.bodies
+    a, (x0, y0) = body.angle, body.position
+    xs, ys = [], []
+    for _ in range(40):
+        sim.advance(1)
+        xs.append(body.position.x)
+        ys.append(body.position.y)
+    x, y = np.array(xs), np.array(ys)
     (cx, cy, _), *_ = np.linalg.lstsq(np.column_stack([x, y, np.ones_like(x)]), x**2 + y**2, rcond=None)
     cx, cy = cx / 2, cy / 2
-    assert np.hypot(x - cx, y - cy) == pytest.approx(w.pivot_offset, rel=1e-3)
-    right = simulate(tree("mr()"), w, 0, [0], record=True)[0].trajectory
-    assert np.diff(right.heading[:, 0]) == pytest.approx(-w.turn_speed / w.control_rate)
+    assert np.hypot(x - cx, y - cy) == pytest.approx(speed / w.turn_speed, rel=1e-3)
+    # Where that circle's centre lies, in the robot's frame: each step moves the body
+    # by dt u (u the body-frame velocity) and turns it by d, so the path is a regular
+    # polygon whose centre is dt u / 2 ahead plus dt u turned left by 90 degrees over
+    # 2 tan(d / 2); that tends to (-offset, v / omega), the point that stands still.
+    dt, d = w.dt, sign * w.turn_speed * w.dt
+    ux, uy = w.turn_forward_speed, sign * w.turn_centre_offset * w.turn_speed
+    k = dt / (2 * math.tan(d / 2))
+    c, s = math.cos(a), math.sin(a)
+    dx, dy = cx - x0, cy - y0
+    assert (dx * c + dy * s, -dx * s + dy * c) == pytest.approx((dt * ux / 2 - k * uy, dt * uy / 2 + k * ux), abs=1e-7)
+    assert (-k * uy, k * ux) == pytest.approx((-w.turn_centre_offset, sign * w.turn_forward_speed / w.turn_speed),
+                                              rel=1e-3)
+
+
+def test_default_turn_settles_to_the_same_circle():
+    w = World(grid_cols=1, grid_rows=1, batch=1, test_length=50.0, **QUIET)
+    left = simulate(tree("ml()"), w, 0, [0], record=True)[0].trajectory
+    assert np.diff(left.heading[5:, 0]) == pytest.approx(w.turn_speed / w.control_rate)
+    x, y = left.x[5:, 0], left.y[5:, 0]
+    (cx, cy, _), *_ = np.linalg.lstsq(np.column_stack([x, y, np.ones_like(x)]), x**2 + y**2, rcond=None)
+    radius = math.hypot(w.turn_forward_speed, w.turn_centre_offset * w.turn_speed) / w.turn_speed
+    # The lag shrinks a velocity that turns 0.055 rad a step by 0.3%.
+    assert np.hypot(x - cx / 2, y - cy / 2) == pytest.approx(radius, rel=5e-3)
 
 
 def test_bias_makes_a_forward_robot_circle():
-    w = World(grid_cols=1, grid_rows=1, batch=1, test_length=300.0, linear_noise=0.0, angular_noise=0.0)
+    # (In a big arena: at a wall, friction would hold it facing the wall.)
+    w = World(grid_cols=1, grid_rows=1, batch=1, test_length=300.0, linear_noise=0.0, angular_noise=0.0,
+              arena_width=6.0, arena_height=6.0)
     t = simulate(tree("mf()"), w, 0, [0], record=True)[0].trajectory
+    assert np.abs(t.x).max() < 2.9 and np.abs(t.y).max() < 2.9
     turn_rate = np.diff(t.heading[:, 0]) * w.control_rate
-    assert np.ptp(turn_rate[2:]) < 1e-9 and abs(turn_rate[5]) > 0
+    assert np.ptp(turn_rate[10:]) < 1e-9 and abs(turn_rate[50]) > 0
+
+
+def head_on(offset: float, **kw) -> Batch:
+    """Two robots driving at each other, their paths `offset` apart sideways."""
+    w = World(grid_cols=2, grid_rows=1, batch=1, grid_spacing=0.04, **QUIET, **kw)
+    sim = Batch(tree("mf()"), w, 0, [0])
+    for r, (body, y, a) in enumerate(zip(sim.space.bodies, (0.0, offset), (0.0, math.pi))):
+        body.position, body.angle = (-0.02 + 0.04 * r, y), a
+        sim.fst[K.F_ANGLE, r], sim.fst[K.F_COS, r], sim.fst[K.F_SIN, r] = a, math.cos(a), math.sin(a)
+    return sim
+
+
+def test_friction_lets_contacts_turn_robots():
+    # Their motors never turn them, so only the contact can: with friction it
+    # locks the pair, which spins as one body; without, they slide past.
+    sim = head_on(0.008)
+    sim.advance(100)
+    a0, a1 = (b.angle for b in list(sim.space.bodies)[:2])
+    assert abs(a0) > 0.3 and abs(a1 - math.pi) > 0.3
+    assert math.dist(*(b.position for b in list(sim.space.bodies)[:2])) < 2 * sim.world.robot_radius + 1e-3
+    slippery = head_on(0.008, robot_friction=0.0, wall_friction=0.0)
+    slippery.advance(100)
+    # (A contact on a disc acts through its centre; pymunk's rounding leaves 1e-17.)
+    assert [b.angle for b in list(slippery.space.bodies)[:2]] == pytest.approx([0.0, math.pi], abs=1e-12)
+    assert math.dist(*(b.position for b in list(slippery.space.bodies)[:2])) > 0.05  # slid past
+
+
+def test_shape_frictions_give_the_pair_coefficients():
+    w = World(robot_friction=0.7, wall_friction=0.3)
+    sim = Batch(FORWARD, dataclasses.replace(w, grid_cols=1, grid_rows=1, batch=1), 0, [0])
+    (robot,) = [s for s in sim.space.shapes if s.body.body_type == pymunk.Body.DYNAMIC]
+    walls = [s for s in sim.space.shapes if s.body.body_type == pymunk.Body.STATIC]
+    assert len(walls) == 4 and robot.friction**2 == pytest.approx(0.7)
+    assert all(robot.friction * s.friction == pytest.approx(0.3) for s in walls)
+    assert robot.body.moment == pytest.approx(robot.body.mass * w.robot_radius**2 / 2)
 
 
 # --------------------------------------------------------------------------

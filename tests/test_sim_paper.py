@@ -1,17 +1,26 @@
 """The paper's reference figures (REFERENCE section 8) over 200 simulations each (slow).
 
-`kbt sim` gives about 0.050 for trees/forward.bt and 0.164 for
-trees/paper_fig5.bt, against the paper's 0.03 and 0.075.  The difference is
-the move nodes' semantics, not a world parameter: kbt.interp (REFERENCE
-section 1, from the authors' code) makes a move succeed on the tick it sets
-the motors, so a robot whose tree reaches a move every tick drives every
-tick; the paper's text has a move "returning running for one cycle, then
-success", and if the motors are off on that success tick a forward-moving
-robot drives only every other tick.  Simulated with that reading (an
-experiment outside the code base, 100 runs), paper_fig5.bt gives
-0.069 +- 0.001 against the paper's 0.075, and forward.bt 0.018 (the paper's
-"about 0.03" is the best tree of generation 1, which may drive more often).  The paper-value test is an expected failure until the semantics
-question is settled; the regression test pins what this simulator gives.
+Paper: trees/forward.bt about 0.03 (the best tree of generation 1, which only
+moves forward), trees/paper_fig5.bt 0.075 (mean over 200 simulations).  kbt
+gives 0.0308 +- 0.0008 and 0.0812 +- 0.0013 (seed 0, runs 0..199, mean +- its
+standard error).
+
+The motion model follows the paper's text (two-wheel kinematics, 8 mm/s,
+0.55 rad/s, noise every step, Box2D contacts) and, where the text is silent,
+the authors' own simulator (kilobox): a turning robot moves ahead at half
+the forward speed and turns about a point 5 mm behind its centre; the motors
+pull velocities toward their goals by force and torque (damping 5 /s);
+robots are discs with a disc's moment of inertia, friction 0.8 between
+robots and 0.4 against the walls.  Contact friction is what brings both
+figures down to the paper's: robots that meet lock together and turn each
+other instead of sliding past (0.0498 and 0.1429 without it).  The move
+nodes are not a cause: kbt.interp's moves succeed on the tick they set the
+motors, exactly as the authors' tree engine (bts.c) does.
+
+Fig 5's figure stays 0.006 (8%) above the paper's, about five standard
+errors; what remains is not explained by the stored code (see the README).
+The regression test pins what this simulator gives; the paper test checks
+both figures against the paper with the tolerances set before they were met.
 """
 
 from __future__ import annotations
@@ -39,16 +48,16 @@ def figures() -> dict[str, tuple[float, float]]:
 
 
 def test_reproduced_figures_are_stable(figures):
+    # The runs are deterministic, so any change in the model moves these; the
+    # slack is for rounding differences between platforms and pymunk builds.
     mean, sem = figures["trees/forward.bt"]
-    assert abs(mean - 0.0498) < 4 * sem + 0.002
+    assert abs(mean - 0.0308) < 3 * sem + 0.001
     mean, sem = figures["trees/paper_fig5.bt"]
-    assert abs(mean - 0.1646) < 4 * sem + 0.002
+    assert abs(mean - 0.0812) < 3 * sem + 0.001
     # Either way the evolved tree forages far better than only moving forward.
     assert figures["trees/paper_fig5.bt"][0] > 2 * figures["trees/forward.bt"][0]
 
 
-@pytest.mark.xfail(reason="move semantics: kbt.interp moves succeed at once, the paper's run for a cycle "
-                          "first (see the module docstring)", strict=True)
 def test_figures_match_the_paper(figures):
     assert abs(figures["trees/forward.bt"][0] - 0.03) < 0.01
     assert abs(figures["trees/paper_fig5.bt"][0] - 0.075) < 0.015

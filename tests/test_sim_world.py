@@ -23,6 +23,15 @@ def test_defaults_are_the_papers_values():
     assert (w.n_steps, w.tick_steps, w.message_steps) == (3000, 5, 5)
 
 
+def test_defaults_where_the_paper_is_silent_are_the_authors_simulators():
+    # kilobox (the authors' Box2D simulator): one wheel stopped halves the speed, turning
+    # centre 5 mm behind, damping 5 /s, robot friction 0.8, walls Box2D's 0.2 (mixed: 0.4).
+    w = World()
+    assert w.turn_forward_speed == pytest.approx(w.forward_speed / 2)
+    assert (w.turn_centre_offset, w.velocity_damping) == (0.005, 5.0)
+    assert w.robot_friction == 0.8 and w.wall_friction == pytest.approx((0.8 * 0.2) ** 0.5)
+
+
 def test_dict_round_trip_is_json_safe():
     w = World(nest_radius=0.25, hop_limit=5, batch=3)
     d = json.loads(json.dumps(w.to_dict()))
@@ -56,6 +65,9 @@ def test_load_overrides_flat_and_grouped(tmp_path):
     ("food_radius = 0.1\n", "world parameter 'food_radius' must be at least nest_radius"),
     ("grid_spacing = 0.02\n", "world parameter 'grid_spacing' must be at least the robot diameter"),
     ("nest_radius = 0.2\n[x]\nnest_radius = 0.3\n", "world parameter 'nest_radius' given twice"),
+    ("velocity_damping = 11\n", "world parameter 'velocity_damping' must be at most physics_rate (10)"),
+    ("robot_friction = 0\n", "world parameter 'wall_friction' needs robot_friction > 0"),
+    ("robot_friction = -1\n", "world parameter 'robot_friction' must not be negative"),
     ("nest_radius = \n", "not valid TOML"),
 ])
 def test_load_errors_name_file_and_parameter(tmp_path, text, message):

@@ -30,7 +30,7 @@ NI = 11
 # fst: float64 state, likewise
 F_CX, F_CY, F_BIAS_V, F_BIAS_W, F_DIST_F, F_DIST_N = 0, 1, 2, 3, 4, 5
 F_AVG_F, F_AVG_N, F_AVG_D = 6, 7, 8
-F_ANGLE, F_COS, F_SIN = 9, 10, 11  # the heading, also as a unit vector (see `turn_heading`)
+F_ANGLE, F_COS, F_SIN = 9, 10, 11  # the heading the last drive used, and as a unit vector (`follow_heading`)
 NF = 12
 # inbox: float64, one row per robot (a reception touches one row): what it heard
 # since its last tick.  The best hop-count offers, any message, any signal, then
@@ -39,19 +39,19 @@ B_HOPS_F, B_DIST_F, B_HOPS_N, B_DIST_N, B_ANY, B_SIG = 0, 1, 2, 3, 4, 5
 B_HEARD = 6
 # P: float64 parameters
 P_NEST2, P_FOOD2, P_RANGE2, P_RECEPT, P_HOP_LIMIT, P_FAR = 0, 1, 2, 3, 4, 5
-P_MSG_STEPS, P_SENSE_RATIO, P_FWD, P_TURN, P_PIVOT, P_SIG_V, P_SIG_W = 6, 7, 8, 9, 10, 11, 12
-P_N_LOCAL, P_DT, P_RECORD, P_N_KEYS = 13, 14, 15, 16
-NP = 17
+P_MSG_STEPS, P_SENSE_RATIO, P_FWD, P_TURN, P_TURN_FWD, P_SIG_V, P_SIG_W = 6, 7, 8, 9, 10, 11, 12
+P_N_LOCAL, P_DT, P_RECORD, P_N_KEYS, P_OFFSET, P_DAMP, P_INERTIA = 13, 14, 15, 16, 17, 18, 19
+NP = 20
 # Region codes, ordered by distance from the centre so a median is meaningful.
 NEST, GAP, FOOD = 0, 1, 2
 NO_HOPS = float(1 << 40)  # no offer yet
 # Hash streams
 S_MESSAGE, S_PROBM = 1, 2
-# Records of pymunk.batch: pos = POSITION | VELOCITY, drive = FORCE.  Headings are
-# kept here, not in pymunk: a disc with infinite moment and no friction turns only
-# when told, so its pymunk angle would be bookkeeping paid for every step.
-POS_X, POS_Y, POS_VX, POS_VY, POS_STRIDE = 0, 1, 2, 3, 4
-DRIVE_STRIDE = 2
+# Records of pymunk.batch: pos = ANGLE | POSITION | VELOCITY | ANGULAR_VELOCITY,
+# drive = FORCE | TORQUE (kbt.sim.engine checks pymunk's packing).  Headings are
+# pymunk's: contacts (friction) turn robots as well as their motors do.
+POS_A, POS_X, POS_Y, POS_VX, POS_VY, POS_W, POS_STRIDE = 0, 1, 2, 3, 4, 5, 6
+DRIVE_FX, DRIVE_FY, DRIVE_T, DRIVE_STRIDE = 0, 1, 2, 3
 # Motor codes (kbt.nodes)
 M_OFF, M_LEFT, M_RIGHT, M_FORWARD = 0, 1, 2, 3
 
@@ -305,25 +305,33 @@ def after_tick(step, group, senders, pos, ist, fst, inbox, bb, keys, noise, driv
             rec_f[t, r, 0] = step * dt
             rec_f[t, r, 1] = pos[r * POS_STRIDE + POS_X] - fst[F_CX, r]
             rec_f[t, r, 2] = pos[r * POS_STRIDE + POS_Y] - fst[F_CY, r]
-            rec_f[t, r, 3] = fst[F_ANGLE, r]
+            rec_f[t, r, 3] = pos[r * POS_STRIDE + POS_A]
             rec_i[t, r, 0] = motor
             rec_i[t, r, 1] = ist[I_CARRY, r]
         ist[I_TICKS, r] = t + 1
-        a = fst[F_ANGLE, r]
+        # Once a tick, the heading vector afresh from the angle (`follow_heading` between ticks).
+        a = pos[r * POS_STRIDE + POS_A] + pos[r * POS_STRIDE + POS_W] * dt
+        fst[F_ANGLE, r] = a
         fst[F_COS, r] = math.cos(a)
         fst[F_SIN, r] = math.sin(a)
     for q in range(senders.shape[0]):
         r = senders[q]
         if step >= ist[I_PHASE, r]:  # a robot's first message follows its first tick
             send(r, step, pos, ist, fst, inbox, keys, P)
-    # Commanded (linear, angular) velocity per motor code; a kilobot's noise
-    # and bias come from its vibrating motors, so none while stopped.
-    v_turn = P[P_TURN] * P[P_PIVOT]
-    v_cmd = (0.0, v_turn, v_turn, P[P_FWD])
+    # Goal velocities per motor code, in the robot's frame (x ahead, y to its left):
+    # two-wheel kinematics, as the authors' simulator (kilobox) had them.  Both
+    # motors: forward.  One motor: half the forward speed ahead while turning.
+    # The body turns about a point P_OFFSET behind its centre, so the centre also
+    # moves sideways at offset x omega, for whatever omega the motors give (noise
+    # and bias included, as in kilobox).  A kilobot's noise and bias come from its
+    # vibrating motors, so none while stopped.
+    v_cmd = (0.0, P[P_TURN_FWD], P[P_TURN_FWD], P[P_FWD])
     w_cmd = (0.0, P[P_TURN], -P[P_TURN], 0.0)
+    offset = P[P_OFFSET]
     sig_v = P[P_SIG_V]
     sig_w = P[P_SIG_W]
-    inv_dt = 1.0 / dt
+    damp = P[P_DAMP]
+    damp_i = damp * P[P_INERTIA]
     n_local = noise.shape[2]
     for arena in range(noise.shape[0]):
         for local in range(n_local):
@@ -335,24 +343,28 @@ def after_tick(step, group, senders, pos, ist, fst, inbox, bb, keys, noise, driv
             else:
                 v = v_cmd[motor] + sig_v * noise[arena, step, local, 0] + fst[F_BIAS_V, r]
                 w = w_cmd[motor] + sig_w * noise[arena, step, local, 1] + fst[F_BIAS_W, r]
-            c = fst[F_COS, r]
-            s = fst[F_SIN, r]
-            drive_velocity(drive, r, pos, v * c, v * s, inv_dt)
-            turn_heading(fst, r, c, s, w, dt)
+            # The heading the body will have when the force acts: pymunk integrates
+            # positions at the start of its step, Box2D (the authors') at the end.
+            c, s = follow_heading(fst, r, pos[r * POS_STRIDE + POS_A] + pos[r * POS_STRIDE + POS_W] * dt)
+            side = offset * w
+            drive_velocity(drive, r, pos, v * c - side * s, v * s + side * c, w, damp, damp_i)
 
 
 @_jit
-def turn_heading(fst, r, c, s, w, dt):
-    """Turn robot r at angular velocity w for one step.
+def follow_heading(fst, r, a):
+    """Robot r's heading vector (cos a, sin a), updated from the angle it had at the last step.
 
-    The angle integrates as a physics engine would (a += w dt); the unit
-    vector follows by rotation, which spares a cos and a sin per robot per
-    step (they cost as much as the rest of the motion update).  The series
-    is exact to rounding for |d| <= 0.25 (a step turns by about 0.06 here);
-    `after_tick` resets the vector from the angle at every tick.
+    Rotating the vector by the step's change of angle spares a cos and a sin
+    per robot per step (they cost as much as the rest of the motion update).
+    The series is exact to rounding for |d| <= 0.25 (a step turns by about
+    0.06 here); `after_tick` resets the vector from the angle at every tick.
     """
-    d = w * dt
-    fst[F_ANGLE, r] += d
+    c = fst[F_COS, r]
+    s = fst[F_SIN, r]
+    d = a - fst[F_ANGLE, r]
+    if d == 0.0:
+        return c, s
+    fst[F_ANGLE, r] = a
     if abs(d) > 0.25:
         cd = math.cos(d)
         sd = math.sin(d)
@@ -364,21 +376,28 @@ def turn_heading(fst, r, c, s, w, dt):
             1.0 - d2 * _C10 * (1.0 - d2 * _C12)))))
         sd = d * (1.0 - d2 * _C3 * (1.0 - d2 * _C5 * (1.0 - d2 * _C7 * (1.0 - d2 * _C9 * (
             1.0 - d2 * _C11 * (1.0 - d2 * _C13))))))
-    fst[F_COS, r] = c * cd - s * sd
-    fst[F_SIN, r] = s * cd + c * sd
+    c, s = c * cd - s * sd, s * cd + c * sd
+    fst[F_COS, r] = c
+    fst[F_SIN, r] = s
+    return c, s
 
 
 @_jit
-def drive_velocity(drive, r, pos, vx, vy, inv_dt):
-    """Command robot r's velocity through pymunk: a force, so contacts still constrain it.
+def drive_velocity(drive, r, pos, vx, vy, w, damp, damp_i):
+    """Pull robot r toward velocity (vx, vy) and angular velocity w: a force and a torque.
 
-    pymunk moves bodies with the velocities its solver left from the last
-    step before it solves this step's contacts: a velocity written between
-    steps would skip the solver and let robots sink into each other.  The
-    force that takes the current velocity to (vx, vy) within one step goes
-    through the solver instead (the authors' Box2D code drove its robots by
-    forces the same way).  Bodies have unit mass.
+    As in the authors' Box2D code: force = m x damp x (goal - v), torque =
+    I x damp x (goal - omega), so one step removes the fraction damp x dt of
+    each error (kilobox: 5 /s at 10 Hz, half).  Through forces, not by
+    writing velocities: pymunk moves bodies with the velocities its solver
+    leaves, so a velocity written between steps would skip the contacts and
+    let robots sink into each other, and an angular velocity written so would
+    turn a robot against the friction that holds it (two robots pressed
+    together would slip apart where Box2D's would stay locked).  Bodies have
+    unit mass; damp_i = damp x I.
     """
-    base = r * DRIVE_STRIDE
-    drive[base] = (vx - pos[r * POS_STRIDE + POS_VX]) * inv_dt
-    drive[base + 1] = (vy - pos[r * POS_STRIDE + POS_VY]) * inv_dt
+    base = r * POS_STRIDE
+    out = r * DRIVE_STRIDE
+    drive[out + DRIVE_FX] = (vx - pos[base + POS_VX]) * damp
+    drive[out + DRIVE_FY] = (vy - pos[base + POS_VY]) * damp
+    drive[out + DRIVE_T] = (w - pos[base + POS_W]) * damp_i

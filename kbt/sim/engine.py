@@ -13,11 +13,14 @@ headings, control phases, motion biases and per-step motion noise are drawn
 from it up front, plus a 64-bit key for the event draws (message receptions,
 probm choices) that the kernels hash (kbt/sim/_kernels.py).
 
-One physics step (10 Hz): read every body's position and velocity
+One physics step (10 Hz): read every body's pose and velocities
 (pymunk.batch), sense and build the blackboards of the robots whose control
 phase is now, tick the tree for them (kbt.sim.vtree), take their motors,
-send messages, drive every body (a force that takes it to its commanded
-velocity, so that contacts still constrain it), step pymunk.
+send messages, drive every body (a force and a torque that pull it toward
+its motors' goal velocities, so that contacts still constrain it), step pymunk.
+
+Robots are discs of unit mass with a disc's moment of inertia and friction,
+as in the authors' Box2D simulator: contacts can push and turn them.
 """
 
 from __future__ import annotations
@@ -35,8 +38,9 @@ from ..nodes import N_ENTRIES, Node
 from ..resources import resources
 from .world import World
 
-_GET = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
-_SET = pb.BodyFields.FORCE
+_F = pb.BodyFields
+_GET = _F.ANGLE | _F.POSITION | _F.VELOCITY | _F.ANGULAR_VELOCITY
+_SET = _F.FORCE | _F.TORQUE
 ARENA_GAP = 1.0  # m of empty floor between neighbouring arenas in a batch
 
 
@@ -45,8 +49,8 @@ class Trajectory:
     """One run's robots at each of their control steps (2 Hz), arrays of shape (ticks, robots).
 
     Robots tick at their own phases, so `time` differs between robots.  x, y
-    are relative to the arena centre (the nest), heading in radians (a += w dt
-    every physics step, not wrapped), motor the command the tree chose
+    are relative to the arena centre (the nest), heading the body's angle in
+    radians (as pymunk integrates it, not wrapped), motor the command the tree chose
     at that tick (0 off, 1 left, 2 right, 3 forward), carrying after the
     tick's food update.
     """
@@ -70,10 +74,14 @@ class RunResult:
 
 def _check_layout() -> None:
     # The kernels index these records directly; fail loudly if pymunk changes its packing.
-    F = pb.BodyFields
+    from . import _kernels as K
+
     g, s = pb.get_body_layout(_GET), pb.get_body_layout(_SET)
-    if (g[F.POSITION], g[F.VELOCITY], g.float_stride) != ((0, 2), (2, 2), 4) or (
-            s[F.FORCE], s.float_stride) != ((0, 2), 2):
+    got = (g[_F.ANGLE], g[_F.POSITION], g[_F.VELOCITY], g[_F.ANGULAR_VELOCITY], g.float_stride,
+           s[_F.FORCE], s[_F.TORQUE], s.float_stride)
+    want = ((K.POS_A, 1), (K.POS_X, 2), (K.POS_VX, 2), (K.POS_W, 1), K.POS_STRIDE,
+            (K.DRIVE_FX, 2), (K.DRIVE_T, 1), K.DRIVE_STRIDE)
+    if got != want:
         raise RuntimeError("unexpected pymunk.batch record layout; kbt.sim needs updating")
 
 
@@ -128,21 +136,21 @@ class Batch:
 
         hw, hh = w.arena_width / 2, w.arena_height / 2
         start = self.start_positions(w)
+        robot_f, wall_f = shape_frictions(w)
         for b in range(B):
             cx = b * (w.arena_width + ARENA_GAP)
             corners = [(cx - hw, -hh), (cx + hw, -hh), (cx + hw, hh), (cx - hw, hh)]
             for i in range(4):
                 wall = pymunk.Segment(space.static_body, corners[i], corners[(i + 1) % 4], 0.0)
-                wall.friction = w.friction
+                wall.friction = wall_f
                 space.add(wall)
         for r in range(N):
-            # Infinite moment: contacts never spin a robot, only its motors turn it
-            # (the kernels keep the headings; the body's own angle stays 0).
-            body = pymunk.Body(1.0, math.inf)
+            body = pymunk.Body(1.0, robot_moment(w))
             x, y = start[r % n]
             body.position = (fst[K.F_CX, r] + x, y)
+            body.angle = float(headings[r])
             disc = pymunk.Circle(body, w.robot_radius)
-            disc.friction = w.friction
+            disc.friction = robot_f
             space.add(body, disc)
 
         ist[K.I_HOPS_F, :] = w.hop_limit
@@ -205,7 +213,7 @@ class Batch:
         """(N, 3) [angle, x, y] of every robot now, x relative to its arena centre."""
         K = self.K
         rec = self._read_poses()[: self.N * K.POS_STRIDE].reshape(self.N, K.POS_STRIDE)
-        return np.column_stack([self.fst[K.F_ANGLE], rec[:, K.POS_X] - self.fst[K.F_CX], rec[:, K.POS_Y]])
+        return np.column_stack([rec[:, K.POS_A], rec[:, K.POS_X] - self.fst[K.F_CX], rec[:, K.POS_Y]])
 
     def advance(self, steps: int | None = None) -> None:
         """Simulate `steps` physics steps (default: to the end of the run)."""
@@ -252,6 +260,24 @@ class Batch:
                           i[..., 0].copy(), i[..., 1].copy())
 
 
+def robot_moment(w: World) -> float:
+    """A uniform disc's moment of inertia, m r^2 / 2, for unit mass (Box2D's for a circle)."""
+    return 0.5 * w.robot_radius**2
+
+
+def shape_frictions(w: World) -> tuple[float, float]:
+    """(robot shape, wall shape) frictions giving the world's pair coefficients.
+
+    pymunk takes the product of two shapes' frictions (Box2D, the square root
+    of the product), so a robot shape gets sqrt(robot_friction), which makes
+    robot-robot contacts robot_friction and robot-wall contacts robot shape x
+    wall shape = wall_friction.  (The authors' values: 0.8 for robots, Box2D's
+    default 0.2 for walls, mixing to sqrt(0.8 x 0.2) = 0.4.)
+    """
+    robot = math.sqrt(w.robot_friction)
+    return robot, (w.wall_friction / robot if robot > 0 else 0.0)
+
+
 def kernel_params(w: World, record: bool = False) -> np.ndarray:
     """The world's constants as the kernels read them (kbt/sim/_kernels.py, P_*)."""
     from . import _kernels as K
@@ -267,7 +293,10 @@ def kernel_params(w: World, record: bool = False) -> np.ndarray:
     P[K.P_SENSE_RATIO] = w.physics_rate / w.sensing_rate
     P[K.P_FWD] = w.forward_speed
     P[K.P_TURN] = w.turn_speed
-    P[K.P_PIVOT] = w.pivot_offset
+    P[K.P_TURN_FWD] = w.turn_forward_speed
+    P[K.P_OFFSET] = w.turn_centre_offset
+    P[K.P_DAMP] = w.velocity_damping
+    P[K.P_INERTIA] = robot_moment(w)
     P[K.P_SIG_V] = w.linear_noise
     P[K.P_SIG_W] = w.angular_noise
     P[K.P_N_LOCAL] = w.n_robots

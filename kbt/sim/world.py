@@ -1,6 +1,8 @@
 """The foraging world: every parameter of the model in one frozen dataclass.
 
-Defaults are the paper's values (REFERENCE sections 3 to 5).  `World.load`
+Defaults are the paper's values (REFERENCE sections 3 to 5); where the paper
+is silent (turn kinematics, contacts, the motors' velocity control) they are
+those of the authors' own Box2D simulator, kilobox.  `World.load`
 reads a TOML file that overrides any of them; `to_dict`/`from_dict` carry a
 world through JSON (checkpoints, cluster workers).  Every way in goes through
 one check, so an unknown key or a bad value is always an error that names it.
@@ -44,10 +46,14 @@ class World:
     sensing_rate: float = _p(8.0, "region sensor samples per second", "Hz")
     median_window: int = _p(7, "region reading: median over this many samples")
     # Motion: two-wheel kinematics, noise and per-robot bias.
-    forward_speed: float = _p(8e-3, "forward speed", "m/s")
-    turn_speed: float = _p(0.55, "turning rate of ml/mr", "rad/s")
-    pivot_offset: float = _p(
-        0.015, "a turn pivots about the stationary leg this far beside the centre", "m", "nonnegative")
+    forward_speed: float = _p(8e-3, "forward speed (both motors on)", "m/s")
+    turn_speed: float = _p(0.55, "turning rate of ml/mr (one motor on)", "rad/s")
+    turn_forward_speed: float = _p(
+        4e-3, "speed along the heading while turning: one wheel stopped, so half of forward_speed", "m/s",
+        "nonnegative")
+    turn_centre_offset: float = _p(
+        0.005, "a robot turns about a point this far behind its centre: sideways velocity = offset x angular "
+        "velocity", "m", "nonnegative")
     linear_noise: float = _p(1e-3, "sigma of Gaussian noise on linear velocity, every physics step", "m/s",
                              "nonnegative")
     angular_noise: float = _p(0.2, "sigma of Gaussian noise on angular velocity, every physics step", "rad/s",
@@ -66,7 +72,11 @@ class World:
     fitness_distance: float = _p(0.1, "fn_dist of equation 1 (nest edge to food edge)", "m")
     runs: int = _p(10, "simulations per fitness evaluation")
     # Physics engine and batching.
-    friction: float = _p(0.0, "friction between bodies (robots and walls)", "", "nonnegative")
+    velocity_damping: float = _p(
+        5.0, "motors pull velocity and angular velocity toward their goals: force m x this x (goal - v), "
+        "torque likewise (at most physics_rate, which reaches the goal in one step)", "1/s")
+    robot_friction: float = _p(0.8, "friction coefficient between two robots", "", "nonnegative")
+    wall_friction: float = _p(0.4, "friction coefficient between a robot and a wall", "", "nonnegative")
     collision_slop: float = _p(5e-4, "overlap pymunk allows before pushing bodies apart", "m", "nonnegative")
     solver_iterations: int = _p(10, "pymunk solver iterations per step")
     batch: int = _p(10, "arenas per physics space: run i always runs in batch i // batch, slot i % batch")
@@ -211,5 +221,11 @@ def _check_relations(w: World, where: str) -> None:
     if w.n_robots > 4096:
         raise UsageError(f"{where}world parameter 'grid_cols' x 'grid_rows' must be at most 4096 robots, "
                          f"got {w.n_robots}")
+    if w.velocity_damping > w.physics_rate * (1 + 1e-12):
+        raise UsageError(f"{where}world parameter 'velocity_damping' must be at most physics_rate "
+                         f"({w.physics_rate:g}): more overshoots the goal every step, got {w.velocity_damping:g}")
+    if w.wall_friction > 0 and w.robot_friction == 0:
+        raise UsageError(f"{where}world parameter 'wall_friction' needs robot_friction > 0 (pymunk multiplies "
+                         "the two shapes' coefficients)")
     if w.n_steps < 1:
         raise UsageError(f"{where}world parameter 'test_length' must be at least one physics step")
