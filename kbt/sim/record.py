@@ -7,7 +7,8 @@ Format `kbt-record-1` (numpy's .npz: a zip of named arrays, no pickles):
     time                      float64 s since the start of the run (robots tick at
                                       their own phases, so times differ by robot)
     x, y                      float64 m, relative to the arena centre (the nest)
-    heading                   float64 rad (integrated, not wrapped)
+    heading                   float64 rad, the body's angle as pymunk integrates it
+                                      (motors and contacts; not wrapped)
     motor                     int8    the tree's command that tick: 0 off, 1 left,
                                       2 right, 3 forward
     carrying                  int8    1 if carrying food after that tick's update

@@ -49,11 +49,11 @@ class World:
     forward_speed: float = _p(8e-3, "forward speed (both motors on)", "m/s")
     turn_speed: float = _p(0.55, "turning rate of ml/mr (one motor on)", "rad/s")
     turn_forward_speed: float = _p(
-        4e-3, "speed along the heading while turning: one wheel stopped, so half of forward_speed", "m/s",
+        4e-3, "speed along the heading while turning (one wheel stopped: half of forward_speed)", "m/s",
         "nonnegative")
     turn_centre_offset: float = _p(
-        0.005, "a robot turns about a point this far behind its centre: sideways velocity = offset x angular "
-        "velocity", "m", "nonnegative")
+        0.005, "a robot turns about a point this far behind its centre, so the centre also moves sideways at "
+        "offset x angular velocity (kilobox: 5 mm)", "m", "nonnegative")
     linear_noise: float = _p(1e-3, "sigma of Gaussian noise on linear velocity, every physics step", "m/s",
                              "nonnegative")
     angular_noise: float = _p(0.2, "sigma of Gaussian noise on angular velocity, every physics step", "rad/s",
@@ -73,10 +73,14 @@ class World:
     runs: int = _p(10, "simulations per fitness evaluation")
     # Physics engine and batching.
     velocity_damping: float = _p(
-        5.0, "motors pull velocity and angular velocity toward their goals: force m x this x (goal - v), "
-        "torque likewise (at most physics_rate, which reaches the goal in one step)", "1/s")
-    robot_friction: float = _p(0.8, "friction coefficient between two robots", "", "nonnegative")
-    wall_friction: float = _p(0.4, "friction coefficient between a robot and a wall", "", "nonnegative")
+        5.0, "the motors pull velocity and angular velocity toward their goals by a force m x this x "
+        "(goal - v) and a torque I x this x (goal - w) (kilobox: 5; physics_rate, the most, reaches the goal "
+        "in one step)", "1/s")
+    robot_friction: float = _p(0.8, "friction coefficient of robot-robot contacts (kilobox: 0.8)", "",
+                               "nonnegative")
+    wall_friction: float = _p(
+        0.4, "friction coefficient of robot-wall contacts (Box2D mixes kilobox's 0.8 with its default 0.2 "
+        "for walls: sqrt(0.8 x 0.2))", "", "nonnegative")
     collision_slop: float = _p(5e-4, "overlap pymunk allows before pushing bodies apart", "m", "nonnegative")
     solver_iterations: int = _p(10, "pymunk solver iterations per step")
     batch: int = _p(10, "arenas per physics space: run i always runs in batch i // batch, slot i % batch")
