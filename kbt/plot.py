@@ -79,12 +79,14 @@ def fig3(runs: list[RunData], every: int = 5, title: str | None = None):
     ax.set_xlim(-1, n_gen)
     ax.set_xlabel("generation")
     ax.set_ylabel("fitness (max of population)")
-    ax.set_ylim(bottom=0)
+    top = max([*best, *(x for _, f in finals for x in f)]) * 1.05 or 1.0
+    ax.set_ylim(0, top)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(title or "Evolution", fontsize=10)
     if finals:
-        ax2 = fig.add_subplot(grid[0, 1], sharey=ax)
+        ax2 = fig.add_subplot(grid[0, 1])
+        ax2.set_ylim(0, top)
         ax2.boxplot([f for _, f in finals], tick_labels=[f"{_short(n)}\nn={len(f)}" for n, f in finals],
                     flierprops={"markersize": 2.5}, medianprops={"color": "tab:orange"})
         means = [sum(f) / len(f) for _, f in finals]
