@@ -261,7 +261,12 @@ def test_dask_cluster_gives_the_same_run_and_survives_a_killed_worker(reference,
 
 
 def test_a_cluster_without_kbt_is_a_clear_error(world, tmp_path):
-    bare = {k: v for k, v in ENV.items() if k != "PYTHONPATH"}
+    # The cluster's Python must not find kbt, even where kbt is installed (as in CI): a package
+    # first on its path that fails to import the way an absent one does.
+    shadow = tmp_path / "shadow" / "kbt"
+    shadow.mkdir(parents=True)
+    (shadow / "__init__.py").write_text('raise ModuleNotFoundError("No module named \'kbt\'", name="kbt")\n')
+    bare = {**ENV, "PYTHONPATH": str(shadow.parent)}
     bare["PYTHONSAFEPATH"] = "1"  # the cluster's working directory must not be on sys.path either
     with _cluster(tmp_path / "dask", 1, bare) as (address, _, _):
         proc = kbt("evolve", "-o", str(tmp_path / "run"), "--world", str(world), "--generations", "2",
