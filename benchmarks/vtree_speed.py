@@ -23,11 +23,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from kbt.interp import Interpreter  # noqa: E402
-from kbt.io import read_tree  # noqa: E402
-from kbt.nodes import N_ENTRIES, count_nodes  # noqa: E402
-from kbt.randtree import random_inputs, random_tree  # noqa: E402
-from kbt.sim.vtree import VectorTree  # noqa: E402
+from kbt.interp import Interpreter
+from kbt.io import read_tree
+from kbt.nodes import N_ENTRIES, count_nodes
+from kbt.randtree import random_inputs, random_tree
+from kbt.sim.vtree import VectorTree
 
 N_ROBOTS, PHASES = 250, 5
 

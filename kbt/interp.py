@@ -12,7 +12,7 @@ once per tick, so a probm draws at most once per tick.
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 

@@ -39,6 +39,24 @@ def read_text(path: str) -> tuple[str, str]:
         raise TreeError(source, text, [Problem(line, col, f"not UTF-8 text: byte 0x{data[err.start]:02x}")]) from None
 
 
+def read_file(path: str | os.PathLike, missing: str | None = None) -> str:
+    """The text of a UTF-8 file that is not a tree (a world, a checkpoint, a history).
+
+    Every way of failing is one UsageError line naming the file; `missing`
+    replaces the message for a file that does not exist.
+    """
+    try:
+        return Path(path).read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise UsageError(missing or f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise UsageError(f"{path}: is a directory, not a file") from None
+    except UnicodeDecodeError as err:
+        raise UsageError(f"{path}: not UTF-8 text ({err.reason} at byte {err.start})") from None
+    except OSError as err:
+        raise UsageError(f"{path}: cannot read: {err.strerror}") from None
+
+
 def read_tree(path: str) -> Node:
     """Parse and validate the tree in `path` ('-' for stdin)."""
     source, text = read_text(path)

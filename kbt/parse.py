@@ -377,7 +377,7 @@ def _leaf_hint(item: lark.Tree) -> str:
 
 
 def _what(item: lark.Tree) -> str:
-    return f"{'constant' if item.data == 'number' else 'name'} {str(item.children[0])}"
+    return f"{'constant' if item.data == 'number' else 'name'} {item.children[0]!s}"
 
 
 # --------------------------------------------------------------------------

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import UsageError
-from .io import write_atomic
+from .io import read_file, write_atomic
 
 FORMATS = ("png", "svg", "pdf")
 
@@ -31,12 +31,7 @@ class RunData:
 def load_run(run_dir: str | Path) -> RunData:
     d = Path(run_dir)
     path = d / "history.csv"
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UsageError(f"{d}: no history.csv here (not a kbt evolve run directory)") from None
-    except OSError as err:
-        raise UsageError(f"{path}: cannot read: {err.strerror}") from None
+    text = read_file(path, missing=f"{d}: no history.csv here (not a kbt evolve run directory)")
     lineages: dict[int, dict[int, float]] = {}
     for n, row in enumerate(csv.DictReader(io.StringIO(text)), start=2):
         try:

@@ -13,7 +13,7 @@ import zlib
 
 import pytest
 
-from kbt.errors import UsageError
+from kbt.errors import TreeError, UsageError
 from kbt.evolve.evaluate import Evaluator, Interrupted
 from kbt.evolve.operators import Variation
 from kbt.evolve.run import (
@@ -179,9 +179,13 @@ def test_resume_of_a_finished_run_changes_nothing(tmp_path):
     ('{"format": "other"}', "not a kbt evolve checkpoint"),
     ('{"format": "kbt-evolve-checkpoint", "version": 99}', "checkpoint version 99"),
     ('{"format": "kbt-evolve-checkpoint", "version": 1, "config": {}}', "not a valid kbt evolve checkpoint"),
+    (b'{"format": "kbt-evolve-checkpoint", "\xff\xfe\x00', "not UTF-8 text"),
+    ('{"format": "kbt-evolve-checkpoint", "vers', "not valid JSON"),  # truncated
 ])
 def test_bad_checkpoints_are_clear_errors(tmp_path, content, message):
-    if content is not None:
+    if isinstance(content, bytes):
+        (tmp_path / CHECKPOINT).write_bytes(content)
+    elif content is not None:
         (tmp_path / CHECKPOINT).write_text(content)
     with pytest.raises(UsageError, match=message):
         Evolution.resume(tmp_path, Evaluator("{}", Counting()))
@@ -193,7 +197,7 @@ def test_corrupt_tree_in_checkpoint_names_the_file(tmp_path):
     ckpt = json.loads(path.read_text())
     ckpt["lineages"][0]["population"][0]["tree"] = "seqm2(mf())"
     path.write_text(json.dumps(ckpt))
-    with pytest.raises(Exception, match="checkpoint.json"):
+    with pytest.raises(TreeError, match="checkpoint.json"):
         Evolution.resume(tmp_path / "run", Evaluator("{}", Counting()))
 
 

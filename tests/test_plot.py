@@ -78,6 +78,8 @@ def test_png_and_svg_are_written_and_svg_is_reproducible(tmp_path):
     (lambda d: None, "f.png", "no history.csv here"),
     (lambda d: (d / "history.csv").write_text("a,b\n1,2\n"), "f.png", "history.csv:2: expected lineage"),
     (lambda d: (d / "history.csv").write_text(COLUMNS + "\n"), "f.png", "no generations yet"),
+    (lambda d: (d / "history.csv").write_bytes(b"lineage,\xff\n"), "f.png", "history.csv: not UTF-8 text"),
+    (lambda d: (d / "history.csv").mkdir(), "f.png", "history.csv: is a directory"),
     (lambda d: _run_dir(d / "r") and None, "f.gif", "format comes from its name"),
 ])
 def test_bad_inputs_are_clear_errors(tmp_path, setup, out, message):

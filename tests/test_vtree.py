@@ -27,7 +27,6 @@ from kbt.nodes import (
     Const,
     Decorator,
     Entry,
-    Fixed,
     Move,
     Node,
     Prob,

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UsageError
-from ..io import write_atomic
+from ..io import read_file, write_atomic
 from ..nodes import tree_bytes
 from ..parse import parse_tree
 from .convert import from_node, text_of, to_node
@@ -437,12 +437,7 @@ class Evolution:
 
 
 def load_checkpoint(path: Path) -> dict:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise UsageError(f"{path.parent}: no {CHECKPOINT} here, nothing to resume") from None
-    except OSError as err:
-        raise UsageError(f"{path}: cannot read: {err.strerror}") from None
+    text = read_file(path, missing=f"{path.parent}: no {CHECKPOINT} here, nothing to resume")
     try:
         data = json.loads(text)
     except json.JSONDecodeError as err:

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import UsageError
+from ..io import read_file
 
 
 def _p(default: Any, doc: str, unit: str = "", check: str = "positive") -> Any:
@@ -147,14 +148,7 @@ class World:
     def load(cls, path: str | Path) -> World:
         """A world from a TOML file of overrides (flat keys, or grouped in tables)."""
         source = str(path)
-        try:
-            text = Path(path).read_bytes().decode("utf-8")
-        except FileNotFoundError:
-            raise UsageError(f"{source}: no such file") from None
-        except UnicodeDecodeError as err:
-            raise UsageError(f"{source}: not UTF-8 text ({err.reason} at byte {err.start})") from None
-        except OSError as err:
-            raise UsageError(f"{source}: cannot read: {err.strerror}") from None
+        text = read_file(path)
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as err:
