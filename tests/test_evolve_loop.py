@@ -153,6 +153,11 @@ def test_interrupted_and_resumed_equals_uninterrupted(tmp_path, stop_after):
 
 def test_checkpoint_is_plain_json_with_restorable_rng(tmp_path):
     _run(tmp_path, cfg=EvolveConfig(**{**CFG.__dict__, "final_runs": 0}))
+    from kbt.simplify import simplify
+
+    # Without a final re-evaluation the simplified best is still written beside best.bt.
+    best = parse_tree((tmp_path / "run" / "best.bt").read_text())
+    assert parse_tree((tmp_path / "run" / "best.simplified.bt").read_text()) == simplify(best)
     ckpt = json.loads((tmp_path / "run" / CHECKPOINT).read_text())
     assert ckpt["format"] == "kbt-evolve-checkpoint" and ckpt["generation"] == CFG.generations - 1
     lin = ckpt["lineages"][0]

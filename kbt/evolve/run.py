@@ -348,9 +348,9 @@ class Evolution:
         hof = [b.as_dict() for b in self.hall_of_fame]
         write_atomic(self.out / HALL_OF_FAME, json.dumps(hof, indent=1) + "\n")
         write_atomic(self.out / BEST, self.best_text())
+        write_atomic(self.out / BEST_SIMPLIFIED, self.simplified_text())
         if self.final is not None:
             write_atomic(self.out / FINAL, json.dumps(self.final, indent=1) + "\n")
-            write_atomic(self.out / BEST_SIMPLIFIED, self.simplified_text())
         write_atomic(self.out / CHECKPOINT, json.dumps(self.checkpoint(), indent=1) + "\n")
 
     def history_csv(self) -> str:
@@ -388,7 +388,8 @@ class Evolution:
 
         best = self.best()
         simple = simplify(parse_tree(best.tree))
-        head = self._header(best, "fittest individual, simplified by kbt simplify")
+        what = "fittest individual" if self.done else "fittest individual so far"
+        head = self._header(best, f"{what}, simplified by kbt simplify")
         return "\n".join(head) + "\n" + format_tree(simple)
 
     # ------------------------------------------------------------------ checkpoints
