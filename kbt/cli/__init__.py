@@ -32,6 +32,8 @@ COMMANDS = {
     "simplify": "kbt.cli.simplify:simplify",
     "size": "kbt.cli.size:size",
     "compile": "kbt.cli.compile:compile_",
+    "convert": "kbt.cli.convert:convert",
+    "trace": "kbt.cli.trace:trace",
 }
 
 

@@ -32,8 +32,19 @@ def _write(path: str, data: bytes, what: str) -> None:
 @click.option("--trails", metavar="FILE.png|.svg", help="Draw run 0's robot paths (the paper's Fig 4).")
 @click.option("--record", "record_file", metavar="FILE.npz",
               help="Write every robot's pose, motor and carrying state per control step (columnar .npz).")
+@click.option("--animate", metavar="FILE.gif|.mp4",
+              help="Animate run 0: robots as discs with heading, coloured by carrying, time and food delivered.")
+@click.option("--fps", type=click.FloatRange(min=1, max=60), default=10, show_default=True,
+              help="Animation frames per second.")
+@click.option("--speed", type=click.FloatRange(min=0, min_open=True),
+              help="Animation speed, simulated seconds per second of video [default: a frame every control "
+                   "step, fps x 0.5 s]; higher speeds skip control steps.")
+@click.option("--coverage", is_flag=True,
+              help="Count, per node, ticks and SUCCESS/FAILURE/RUNNING over all runs and robots (replayed "
+                   "through the reference interpreter); nodes never ticked are marked.")
 def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, as_json: bool,
-        trails: str | None, record_file: str | None) -> None:
+        trails: str | None, record_file: str | None, animate: str | None, fps: float, speed: float | None,
+        coverage: bool) -> None:
     """Simulate a tree over many runs and print its fitness."""
     from kbt.resources import resources
     from kbt.sim.parallel import simulate_many
@@ -46,13 +57,35 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         from kbt.sim.trails import trails_format
 
         fmt = trails_format(trails)
-    for out in (trails, record_file):
+    if animate:
+        from kbt.animate import animation_format, timing
+
+        anim_fmt = animation_format(animate)
+        timing(world.tick_steps * world.dt, fps, speed)  # refuse a bad --speed before simulating
+    for out in (trails, record_file, animate):
         if out and not Path(out).resolve().parent.is_dir():
             raise UsageError(f"{out}: no such folder to write into")
     first_batch = 0  # run 0's batch: the one --trails draws from
 
     def want_record(batch: int) -> bool:
-        return record_file is not None or (trails is not None and batch == first_batch)
+        return record_file is not None or coverage or ((trails or animate) is not None and batch == first_batch)
+
+    cov = None
+    if coverage:
+        from kbt.coverage import Coverage
+
+        cov = Coverage.empty(tree)
+
+    def count(batch_results) -> None:
+        if cov is not None:
+            from kbt.trace import ReplayError
+
+            try:
+                for r in batch_results:
+                    if r.run < runs:
+                        cov.add_run(r)
+            except ReplayError as err:
+                raise UsageError(f"--coverage: {err}") from None
 
     console = stderr_console()
     n_batches = -(-runs // world.batch)
@@ -67,14 +100,19 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         with progress:
             task = progress.add_task("sim", total=n_batches * world.batch)
             results = simulate_many(tree, world, seed, range(runs), workers=workers, record=want_record,
-                                    on_batch=lambda rs: progress.advance(task, len(rs)))
+                                    on_batch=lambda rs: (count(rs), progress.advance(task, len(rs))))
     else:
-        results = simulate_many(tree, world, seed, range(runs), workers=workers, record=want_record)
+        results = simulate_many(tree, world, seed, range(runs), workers=workers, record=want_record,
+                                on_batch=count if cov is not None else None)
 
     if trails:
         from kbt.sim.trails import draw_trails
 
         _write(trails, draw_trails(results[0], world, fmt), "trails figure")
+    if animate:
+        from kbt.animate import animation_bytes
+
+        _write(animate, animation_bytes(results[0], world, anim_fmt, fps=fps, speed=speed), "animation")
     if record_file:
         from kbt.sim.record import record_bytes
 
@@ -83,10 +121,19 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
     res = resources(tree)
     report = {"tree": "<stdin>" if file == "-" else file, "runs": runs, "seed": seed, "k": res.k,
               "r_usage": res.r_usage, "food_max": world.food_max} | summary(results)
+    if cov is not None:
+        report["coverage"] = cov.to_json()
     if as_json:
         print_json(report)
         return
     _print_table(report)
+    if cov is not None:
+        from kbt.show import rich_tree
+
+        c = report["coverage"]
+        stdout_console().print(f"coverage: {c['robot_ticks']:,} robot ticks ({c['runs']} runs x {c['robots']} robots); "
+                               f"{c['never_ticked']} of {len(c['nodes'])} nodes never ticked")
+        stdout_console().print(rich_tree(tree, cov.notes(), missing="[bold red]never ticked[/]"))
 
 
 def _print_table(report: dict) -> None:
