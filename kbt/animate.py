@@ -74,7 +74,7 @@ def frames(traj, world, stride: int = 1, width: int = 600) -> Iterator[object]:
     from PIL import Image, ImageDraw
 
     scale = width / world.arena_width
-    height = int(round(world.arena_height * scale))
+    height = round(world.arena_height * scale)
     size = (width + 2, height + BAR + 2)
 
     def px(x, y):
@@ -132,7 +132,7 @@ def animation_bytes(result, world, fmt: str, fps: float = 10.0, speed: float | N
         first = next(images)
         palette = first.quantize(colors=32)
         rest = [im.quantize(palette=palette, dither=0) for im in images]
-        palette.save(out, format="GIF", save_all=True, append_images=rest, duration=int(round(1000 / tm.fps)),
+        palette.save(out, format="GIF", save_all=True, append_images=rest, duration=round(1000 / tm.fps),
                      loop=0, optimize=False, disposal=1)
         return out.getvalue()
     return _mp4(images, tm.fps, out)

@@ -81,7 +81,7 @@ def add_robot(tree: Node, blackboard: np.ndarray, draws: np.ndarray, motor: np.n
         bb[0] = 0.0
         row = draws[t]
 
-        def draw(key: int, row=row) -> float:
+        def draw(key: int, row=row, t=t) -> float:
             if key >= n_keys:
                 raise ReplayError(f"{where}: tick {t}: no recorded draw for probm stream {key}")
             return float(row[key])

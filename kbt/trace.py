@@ -26,7 +26,7 @@ import numpy as np
 from .errors import Problem, TreeError
 from .format import format_tree
 from .interp import Draw, Interpreter
-from .nodes import ENTRIES, ENTRY_BY_NAME, MOTORS, N_ENTRIES, SENSOR_ENTRIES, Node, Status, f32
+from .nodes import ENTRIES, ENTRY_BY_NAME, MOTORS, N_ENTRIES, SENSOR_ENTRIES, Node, Prob, Repeat, Status, f32
 from .show import label
 
 TRACE_FORMAT = "kbt-trace-1"
@@ -137,7 +137,7 @@ def replay(tree: Node, blackboard: np.ndarray, draws: np.ndarray, motor: np.ndar
         before = list(bb)
         row = draws[t] if n_keys else None
 
-        def draw(key: int, row=row) -> float:
+        def draw(key: int, row=row, t=t) -> float:
             if row is None or key >= n_keys:
                 raise ReplayError(f"tick {t}: no recorded draw for probm stream {key}")
             return float(row[key])
@@ -301,7 +301,6 @@ def btcpp_transitions(tree: Node, records: Sequence[TickRecord]) -> Iterator[tup
     interp = Interpreter(tree)
     kids, nodes = interp._kids, interp.nodes
     status = [IDLE] * len(nodes)
-    from .nodes import Prob, Repeat  # noqa: PLC0415 -- local: only this function needs them
 
     def set_status(t: int, i: int, code: int):
         if status[i] != code:

@@ -9,6 +9,8 @@ KbtProbm (a custom control) can be checked by BT.CPP's XML verifier only.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from kbt.convert import MOVE_IDS, to_btcpp
@@ -71,6 +73,24 @@ class BtcppRobot:
         if self.logger is not None:
             self.logger.flush()
             self.logger = None
+
+
+def wait_for_log(robot: BtcppRobot, path, records: int, polls: int = 500):
+    """BT.CPP's FileLogger writes from a background thread: flush until `records` are on disk (or give up)."""
+    import time
+
+    from kbt.trace import read_btlog
+
+    for _ in range(polls):
+        robot.logger.flush()
+        try:
+            if len(read_btlog(Path(path).read_bytes()).records) >= records:
+                break
+        except ValueError:  # caught mid-record
+            pass
+        time.sleep(0.01)
+    robot.close()
+    return read_btlog(Path(path).read_bytes())
 
 
 def run_btcpp(tree: Node, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -46,6 +46,15 @@ def _walk(n):
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
+def test_examples_round_trip(path):
+    tree = parse_tree(path.read_text(encoding="utf-8"))
+    assert from_btcpp(to_btcpp(tree)) == tree and from_json(to_json(tree)) == tree
+
+
+PIPED = [ROOT / "trees" / "paper_fig5.bt", ROOT / "trees" / "random_walk.bt"]
+
+
+@pytest.mark.parametrize("path", PIPED, ids=[p.name for p in PIPED])
 def test_examples_round_trip_on_the_command_line(path):
     want = format_tree(parse_tree(path.read_text(encoding="utf-8")))
     xml = kbt("convert", str(path), "--to", "btcpp")
