@@ -101,6 +101,7 @@ def _replay_run(tree, run: int, robot: int, seed: int, world_file: str | None):
 
 def _tick_view(tree, rec):
     from rich.console import Group
+    from rich.padding import Padding
     from rich.text import Text
 
     from kbt.format import format_number
@@ -117,5 +118,6 @@ def _tick_view(tree, rec):
         a, b = rec.before[i], rec.after[i]
         wrote.append(f"{ENTRIES[i].name} {format_number(a)}" + (f" -> {format_number(b)}" if a != b else ""))
     notes = [status_note(s) if s != NOT_TICKED else None for s in rec.nodes]
-    return Group(head, Text(f"  sensed: {sensed}", style="dim"), Text(f"  memory: {'  '.join(wrote)}", style="dim"),
+    return Group(head, Padding(Text(f"sensed: {sensed}", style="dim"), (0, 0, 0, 2)),
+                 Padding(Text(f"memory: {'  '.join(wrote)}", style="dim"), (0, 0, 0, 2)),
                  rich_tree(tree, notes, prune=True), Text(""))
