@@ -47,7 +47,7 @@ def terminal_png(renderable, path: Path, width: int = 100) -> None:
     img = Image.new("RGB", (int(width * cw) + 20, len(text_lines) * ch + 20), (24, 24, 28))
     d = ImageDraw.Draw(img)
     for row, segs in enumerate(text_lines):
-        x = 10
+        x = 10.0
         for text, style in segs:
             colour = (220, 220, 220)
             font = regular

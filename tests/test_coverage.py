@@ -140,3 +140,15 @@ def test_cli_sim_coverage_and_trace_run(tmp_path):
                         str(world), "--json"], capture_output=True, timeout=300, check=False)
     assert r.returncode == 0, r.stderr
     assert len(r.stdout.splitlines()) > 10
+
+
+@pytest.mark.skipif(HAS_BB, reason="the simulator records blackboards: the real tests above run instead")
+def test_without_recorded_blackboards_coverage_and_trace_run_are_one_line_errors(tmp_path):
+    world = tmp_path / "w.toml"
+    world.write_text("test_length = 5.0\n")
+    tree = str(ROOT / "trees" / "forward.bt")
+    for args in (["sim", tree, "--runs", "1", "--coverage"], ["trace", tree, "--run", "0"]):
+        r = subprocess.run([sys.executable, "-m", "kbt", *args, "--world", str(world)], capture_output=True,
+                           timeout=120, check=False)
+        assert r.returncode == 2
+        assert len(r.stderr.decode().strip().splitlines()) == 1 and b"blackboard" in r.stderr

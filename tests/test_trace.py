@@ -207,3 +207,11 @@ def test_cli_trace_errors(tmp_path):
     assert r.returncode == 2 and r.stderr.decode().startswith(f"{bad}:2:3: density: 'zero' is not a number")
     r = kbt("trace", str(FIG5), "--inputs", str(bad), "--ticks", "x")
     assert r.returncode == 2
+
+
+def test_cli_ticks_select_by_the_csvs_tick_numbers(tmp_path):
+    csv = tmp_path / "in.csv"
+    csv.write_text("tick,density\n10,0\n11,1\n12,0\n")
+    r = kbt("trace", str(ROOT / "trees" / "forward.bt"), "--inputs", str(csv), "--json", "--ticks", "11:")
+    assert r.returncode == 0, r.stderr
+    assert [json.loads(s)["tick"] for s in r.stdout.decode().splitlines()[1:]] == [11, 12]

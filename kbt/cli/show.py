@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from kbt.errors import UsageError
 from kbt.io import read_tree, write_output
 from kbt.show import rich_tree, to_dot
 
@@ -22,20 +23,19 @@ def show(file: str, dot: bool, status_file: str | None, tick: int | None) -> Non
     tree = read_tree(file)
     if dot:
         if status_file:
-            from kbt.errors import UsageError
-
             raise UsageError("--dot and --status: choose one")
         write_output(None, to_dot(tree))
         return
     if status_file is None:
         if tick is not None:
-            from kbt.errors import UsageError
-
             raise UsageError("--tick needs --status TRACE.jsonl")
         stdout_console().print(rich_tree(tree))
         return
     from kbt.io import read_text
     from kbt.status import notes_from_file
+
+    if file == "-" and status_file == "-":
+        raise UsageError("the tree and --status cannot both be '-' (stdin)")
 
     source, text = read_text(status_file)
     notes, missing, title = notes_from_file(tree, text, source, tick)

@@ -36,7 +36,8 @@ def _ticks_range(value: str | None) -> tuple[int, int | None]:
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Simulation seed with --run; with --inputs, the seed of probm's draws.")
 @click.option("--world", "world_file", metavar="FILE.toml", help="World parameters, with --run (as kbt sim).")
-@click.option("--ticks", "ticks", metavar="START:END", help="Show only these ticks (END excluded), or one tick.")
+@click.option("--ticks", "ticks", metavar="START:END",
+              help="Show only these ticks (END excluded; the CSV's tick numbers if it has them), or one tick.")
 @json_option
 @click.option("--btlog", metavar="FILE.btlog", help="Also write the trace as a Groot2 log (replay it in Groot2).")
 def trace(file: str, inputs_file: str | None, run: int | None, robot: int, seed: int, world_file: str | None,
@@ -70,7 +71,8 @@ def trace(file: str, inputs_file: str | None, run: int | None, robot: int, seed:
         about = {"run": run, "robot": robot, "seed": seed}
     if btlog:
         write_atomic(btlog, btlog_bytes(tree, records))
-    shown = records[start:end]
+    shown = [r for r in records if start <= (r.tick if r.label is None else r.label) and
+             (end is None or (r.tick if r.label is None else r.label) < end)]
     if as_json:
         for line in jsonl_lines(tree, shown, about):
             sys.stdout.write(line + "\n")
