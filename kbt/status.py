@@ -40,6 +40,8 @@ def notes_from_file(tree: Node, text: str, source: str, tick: int | None) -> tup
         lines = []
     else:
         head = _loads(first, source, first_line)
+    if isinstance(head.get("coverage"), dict):  # a `kbt sim --coverage --json` report
+        head = head["coverage"]
     fmt = head.get("format")
     n = count_nodes(tree)
     if fmt == COVERAGE_FORMAT:

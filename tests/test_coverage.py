@@ -104,8 +104,8 @@ def test_show_status_draws_a_coverage(tmp_path):
     tree = parse_tree(tree_path.read_text())
     cov = Coverage.empty(tree)
     cov.add_run(_recorded_run(tree, 1)[0])
-    f = tmp_path / "cov.json"
-    f.write_text(json.dumps({"runs": 1} | cov.to_json(), indent=2))
+    f = tmp_path / "cov.json"  # as `kbt sim --coverage --json` writes it
+    f.write_text(json.dumps({"tree": str(tree_path), "runs": 1, "coverage": cov.to_json()}, indent=2))
     r = subprocess.run([sys.executable, "-m", "kbt", "show", str(tree_path), "--status", str(f)],
                        capture_output=True, timeout=60, check=False)
     assert r.returncode == 0, r.stderr
@@ -136,6 +136,11 @@ def test_cli_sim_coverage_and_trace_run(tmp_path):
     assert r.returncode == 0, r.stderr
     cov = json.loads(r.stdout)["coverage"]
     assert cov["runs"] == 2 and cov["nodes"][0]["ticks"] == cov["robot_ticks"]
+    (tmp_path / "cov.json").write_bytes(r.stdout)
+    r = subprocess.run([sys.executable, "-m", "kbt", "show", tree, "--status", str(tmp_path / "cov.json")],
+                       capture_output=True, timeout=300, check=False)
+    assert r.returncode == 0, r.stderr
+    assert "coverage: 2 runs x 25 robots" in r.stdout.decode()
     r = subprocess.run([sys.executable, "-m", "kbt", "trace", tree, "--run", "1", "--robot", "3", "--world",
                         str(world), "--json"], capture_output=True, timeout=300, check=False)
     assert r.returncode == 0, r.stderr
