@@ -196,3 +196,17 @@ def test_cli_writes_output_file(tmp_path):
     r = kbt("convert", str(ROOT / "trees" / "homing.bt"), "--to", "btcpp", "-o", str(out))
     assert r.returncode == 0 and r.stdout == b""
     assert format_tree(from_btcpp(out.read_text())) == format_tree(parse_tree((ROOT / "trees" / "homing.bt").read_text()))
+
+
+def test_json_exports_follow_the_documented_schema():
+    jsonschema = pytest.importorskip("jsonschema")
+    schema = json.loads((ROOT / "docs" / "kbt-tree-1.schema.json").read_text())
+    validator = jsonschema.Draft202012Validator(schema)
+    rng = random.Random(99)
+    for _ in range(60):
+        validator.validate(json.loads(to_json(random_tree(rng))))
+    for bad in ('{"node": "seqm", "children": [{"node": "mf"}]}', '{"node": "set", "entry": "density", "value": 1}',
+                '{"node": "repeat", "count": 0, "children": [{"node": "mf"}]}', '{"node": "mf", "x": 1}'):
+        assert not validator.is_valid(json.loads(bad))
+        with pytest.raises(TreeError):
+            from_json(bad)
