@@ -30,17 +30,12 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import pymunk
-import pymunk.batch as pb
 
 from ..errors import UsageError
 from ..nodes import N_ENTRIES, Node
 from ..resources import resources
 from .world import World
 
-_F = pb.BodyFields
-_GET = _F.ANGLE | _F.POSITION | _F.VELOCITY | _F.ANGULAR_VELOCITY
-_SET = _F.FORCE | _F.TORQUE
 ARENA_GAP = 1.0  # m of empty floor between neighbouring arenas in a batch
 
 
@@ -50,9 +45,17 @@ class Trajectory:
 
     Robots tick at their own phases, so `time` differs between robots.  x, y
     are relative to the arena centre (the nest), heading the body's angle in
-    radians (as pymunk integrates it, not wrapped), motor the command the tree chose
+    radians (as the physics integrates it, not wrapped), motor the command the tree chose
     at that tick (0 off, 1 left, 2 right, 3 forward), carrying after the
     tick's food update.
+
+    For replaying ticks through the interpreter (`kbt.interp`): `blackboard`,
+    float32 (ticks, robots, 10), is the blackboard the robot's tree saw at the
+    start of each of its ticks (entries 0..2 as the tree left them, 3..9 just
+    sensed), and `draws`, float32 (ticks, robots, n_keys), the probm draws of
+    that tick, column k for draw stream k (a probm's tag, else its pre-order
+    ordinal: `kbt.encode.probm_offsets`); n_keys is 0 for a tree without
+    probm.  Rows past a robot's last tick are zero.
     """
 
     time: np.ndarray
@@ -61,6 +64,8 @@ class Trajectory:
     heading: np.ndarray
     motor: np.ndarray
     carrying: np.ndarray
+    blackboard: np.ndarray | None = None
+    draws: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -72,9 +77,20 @@ class RunResult:
     trajectory: Trajectory | None = None
 
 
+def _pymunk():
+    """pymunk, pymunk.batch and the record layouts (imported only by the pymunk engine)."""
+    import pymunk
+    import pymunk.batch as pb
+
+    F = pb.BodyFields
+    return pymunk, pb, F, F.ANGLE | F.POSITION | F.VELOCITY | F.ANGULAR_VELOCITY, F.FORCE | F.TORQUE
+
+
 def _check_layout() -> None:
     # The kernels index these records directly; fail loudly if pymunk changes its packing.
     from . import _kernels as K
+
+    _, pb, _F, _GET, _SET = _pymunk()
 
     g, s = pb.get_body_layout(_GET), pb.get_body_layout(_SET)
     got = (g[_F.ANGLE], g[_F.POSITION], g[_F.VELOCITY], g[_F.ANGULAR_VELOCITY], g.float_stride,
@@ -98,6 +114,8 @@ class Batch:
         from .vtree import VectorTree
 
         _check_layout()
+        pymunk, pb, _, self._GET, self._SET = _pymunk()
+        self._pb = pb
         self.tree, self.world, self.seed, self.runs = tree, world, seed, list(runs)
         self.record = record
         self.K = K
@@ -177,6 +195,8 @@ class Batch:
         n_ticks = -(-w.n_steps // ts)
         self.rec_f = np.zeros((n_ticks if record else 0, N, 4), dtype=np.float64)
         self.rec_i = np.zeros((n_ticks if record else 0, N, 2), dtype=np.int8)
+        self.rec_bb = np.zeros((n_ticks if record else 0, N, N_ENTRIES), dtype=np.float32)
+        self.rec_draws = np.zeros((n_ticks if record else 0, N, self.vt.n_keys), dtype=np.float32)
         self.ist, self.fst, self.noise, self.keys = ist, fst, noise, keys
         self.sense, self.hist, self.inbox, self.P = sense, hist, inbox, P
         self.bb = np.zeros((N, N_ENTRIES), dtype=np.float32)
@@ -200,7 +220,7 @@ class Batch:
         # (A buffer set with set_float_buf would save the frombuffer, but pymunk 7.4
         # overwrites its first element when reading into it.)
         self._gbuf.clear()
-        pb.get_space_bodies(self.space, _GET, self._gbuf)
+        self._pb.get_space_bodies(self.space, self._GET, self._gbuf)
         return np.frombuffer(self._gbuf.float_buf(), dtype=np.float64)
 
     @staticmethod
@@ -226,7 +246,8 @@ class Batch:
         groups, ts, dt = self.groups, len(self.groups), w.dt
         senders, ms = self.senders, len(self.senders)
         before, after = K.before_tick, K.after_tick
-        get, set_ = pb.get_space_bodies, pb.set_space_bodies
+        get, set_ = self._pb.get_space_bodies, self._pb.set_space_bodies
+        _GET, _SET = self._GET, self._SET
         # Every read refills the buffer's storage with the same number of records,
         # so it is never reallocated and one view of it serves every step (checked).
         pos = self._read_poses()
@@ -237,6 +258,10 @@ class Batch:
                 raise RuntimeError("pymunk.batch moved its buffer")
             group = groups[step % ts]
             before(step, group, pos, ist, fst, sense, hist, inbox, bb, draws, keys, counts, P)
+            if self.record and group.size:
+                t = ist[K.I_TICKS, group]
+                self.rec_bb[t, group] = bb[group]
+                self.rec_draws[t, group] = draws[group, : self.vt.n_keys]
             if group.size:
                 vt.tick(bb, draws, group)
             after(step, group, senders[step % ms], pos, ist, fst, inbox, bb, keys, noise, drive, rec_f, rec_i, P)
@@ -257,7 +282,12 @@ class Batch:
         sl = slice(b * self.n, (b + 1) * self.n)
         f, i = self.rec_f[:, sl], self.rec_i[:, sl]
         return Trajectory(f[..., 0].copy(), f[..., 1].copy(), f[..., 2].copy(), f[..., 3].copy(),
-                          i[..., 0].copy(), i[..., 1].copy())
+                          i[..., 0].copy(), i[..., 1].copy(), self.rec_bb[:, sl].copy(), self.rec_draws[:, sl].copy())
+
+
+def start_positions(w: World) -> list[tuple[float, float]]:
+    """The start grid, centred on the nest, row by row."""
+    return Batch.start_positions(w)
 
 
 def robot_moment(w: World) -> float:
@@ -333,25 +363,45 @@ def run_batch(tree: Node, world: World, seed: int, batch: int, record: bool = Fa
     return sim.results()
 
 
+def units_of(world: World, runs: Iterable[int]) -> list[list[int]]:
+    """The units of work that simulate `runs`, in order: each is simulated whole by `run_unit`.
+
+    pymunk: a unit is a whole batch (`world.batch` arenas in one space), so
+    runs outside `runs` may be simulated too; kbt's engine: one run each.
+    """
+    if world.physics == "pymunk":
+        return [list(batch_runs(world, b)) for b in batches_of(world, runs)]
+    return [[r] for r in dict.fromkeys(runs)]
+
+
+def run_unit(tree: Node, world: World, seed: int, unit: Sequence[int], record: bool = False) -> list[RunResult]:
+    """Simulate one unit of `units_of`: the results of its runs."""
+    if world.physics == "pymunk":
+        return run_batch(tree, world, seed, unit[0] // world.batch, record)
+    from . import native
+
+    return [native.run(tree, world, int(seed), r, record) for r in unit]
+
+
 def iter_batches(tree: Node, world: World, seed: int, runs: Iterable[int], *,
                  record: bool = False) -> Iterator[list[RunResult]]:
-    """Simulate the batches holding `runs`, yielding each batch's results as it finishes."""
-    for b in batches_of(world, _check_runs(runs, seed)):
-        yield run_batch(tree, world, seed, b, record)
+    """Simulate the units holding `runs` (`units_of`), yielding each unit's results as it finishes."""
+    for unit in units_of(world, _check_runs(runs, seed)):
+        yield run_unit(tree, world, seed, unit, record)
 
 
-def simulate(tree: Node, world: World = World(), seed: int = 0, runs: Sequence[int] = range(10), *,  # noqa: B008
+def simulate(tree: Node, world: World = World(), seed: int = 0, runs: Sequence[int] | None = None, *,  # noqa: B008
              record: bool = False) -> list[RunResult]:
-    """Simulate runs `runs` of `tree`; results in the order of `runs`."""
-    wanted = _check_runs(runs, seed)
+    """Simulate runs `runs` (default: range(world.runs)) of `tree`; results in the order of `runs`."""
+    wanted = _check_runs(range(world.runs) if runs is None else runs, seed)
     done: dict[int, RunResult] = {}
     for results in iter_batches(tree, world, seed, wanted, record=record):
         done.update((res.run, res) for res in results)
     return [done[r] for r in wanted]
 
 
-def evaluate(tree: Node, world: World, seed: int, runs: Sequence[int] = range(10)) -> float:
-    """The tree's fitness: mean over the runs."""
+def evaluate(tree: Node, world: World, seed: int, runs: Sequence[int] | None = None) -> float:
+    """The tree's fitness: mean over the runs (default: range(world.runs))."""
     results = simulate(tree, world, seed, runs)
     if not results:
         raise UsageError("evaluate needs at least one run")

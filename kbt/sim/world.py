@@ -84,7 +84,10 @@ class World:
         "for walls: sqrt(0.8 x 0.2))", "", "nonnegative")
     collision_slop: float = _p(5e-4, "overlap pymunk allows before pushing bodies apart", "m", "nonnegative")
     solver_iterations: int = _p(10, "pymunk solver iterations per step")
-    batch: int = _p(10, "arenas per physics space: run i always runs in batch i // batch, slot i % batch")
+    batch: int = _p(10, "pymunk engine: arenas per physics space (run i always runs in batch i // batch, slot "
+                    "i % batch)")
+    physics: str = _p("pymunk", "physics engine: \"kbt\" (kbt's own, in C: one arena per run) or \"pymunk\" "
+                      "(the reference: batches of arenas in one pymunk space)", "", "choice:kbt,pymunk")
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -172,6 +175,13 @@ class World:
 def _check(f: dataclasses.Field, value: Any, where: str) -> Any:
     """The value for field `f`, or a `UsageError` naming the field."""
     name = f.name
+    check = f.metadata["check"]
+    if check.startswith("choice:"):
+        choices = check[len("choice:"):].split(",")
+        if value not in choices:
+            listed = ", ".join(f'"{c}"' for c in choices)
+            raise UsageError(f"{where}world parameter '{name}' must be one of {listed}, got {value!r}")
+        return value
     if f.type in ("int", int):
         if isinstance(value, bool) or not isinstance(value, int):
             raise UsageError(f"{where}world parameter '{name}' must be an integer, got {value!r}")
@@ -181,7 +191,6 @@ def _check(f: dataclasses.Field, value: Any, where: str) -> Any:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise UsageError(f"{where}world parameter '{name}' must be a number, got {value!r}")
     value = float(value)
-    check = f.metadata["check"]
     if not math.isfinite(value):
         raise UsageError(f"{where}world parameter '{name}' must be finite, got {value}")
     if check == "positive" and not value > 0:

@@ -1,0 +1,925 @@
+/* kbt's simulator core: see ksim.h for what it computes and why.
+ *
+ * The controller (sensing, messages, gradients, density, moving averages,
+ * food, motion) follows kbt/sim/_kernels.py, the pymunk engine's numba
+ * kernels, step for step; the event draws use the same counter-based hash,
+ * so a robot's probm draws and message receptions are the same functions
+ * of (run key, step, robot) in both engines.
+ */
+#include "ksim.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "bt.h"
+
+#if defined(__FAST_MATH__)
+#error "ksim.c must be built without -ffast-math (results must be IEEE-deterministic)"
+#endif
+
+/* ------------------------------------------------------------------ */
+/* Physics                                                             */
+
+#if defined(__GNUC__)
+#define HOT static inline __attribute__((always_inline))
+#else
+#define HOT static inline
+#endif
+/* Chipmunk's cpfmax/cpfmin (plain comparisons: no libm call) */
+#define MAX(a, b) ((a) > (b) ? (a) : (b))
+#define MIN(a, b) ((a) < (b) ? (a) : (b))
+
+#define CACHE_SLOTS 12  /* remembered contacts per robot (partners above it, walls) */
+#define PERSIST 3       /* Chipmunk's collisionPersistence */
+#define WALL(k) (-1 - (k))
+
+typedef struct {
+    int other;  /* robot index > owner, or WALL(k); INT32_MIN: empty */
+    int stamp;  /* last step it touched */
+    double jn, jt;
+} cache_t;
+
+typedef struct {
+    int a, b;  /* b < 0: wall -1-b */
+    int warm;  /* apply the cached impulse before iterating */
+    double nx, ny, r1x, r1y, r2x, r2y, nmass, tmass, bias, jbias, jn, jt, mu;
+    cache_t *slot;
+} contact_t;
+
+struct ksim_arena {
+    int n, stamp, iters, n_contacts, cap_contacts;
+    double hw, hh, r, dt, slop, bias_coef, mu_rr, mu_rw, i_inv, inertia, damp, prev_dt;
+    double *x, *y, *a, *vx, *vy, *w, *vbx, *vby, *wb, *fx, *fy, *t;
+    /* uniform grid over the arena (cells of P_CELL), rebuilt at every step */
+    int gx, gy;
+    double cell;
+    int *head, *gstamp, *next, *cell_of;
+    int build;
+    cache_t *cache;
+    contact_t *contacts;
+};
+
+static void arena_free(ksim_arena *s)
+{
+    if (!s) {
+        return;
+    }
+    free(s->x);
+    free(s->head);
+    free(s->gstamp);
+    free(s->next);
+    free(s->cell_of);
+    free(s->cache);
+    free(s->contacts);
+    free(s);
+}
+
+static ksim_arena *arena_new(const double *P, int n)
+{
+    ksim_arena *s = calloc(1, sizeof *s);
+    int i, ncell;
+    if (!s) {
+        return NULL;
+    }
+    s->n = n;
+    s->hw = P[P_HALF_W];
+    s->hh = P[P_HALF_H];
+    s->r = P[P_RADIUS];
+    s->dt = P[P_DT];
+    s->slop = P[P_SLOP];
+    s->bias_coef = P[P_BIAS_COEF];
+    s->iters = (int)P[P_ITERS];
+    s->mu_rr = P[P_MU_RR];
+    s->mu_rw = P[P_MU_RW];
+    s->inertia = P[P_INERTIA];
+    s->i_inv = 1.0 / P[P_INERTIA];
+    s->damp = P[P_DAMP];
+    s->cell = P[P_CELL];
+    s->gx = (int)ceil(2.0 * s->hw / s->cell) + 1;
+    s->gy = (int)ceil(2.0 * s->hh / s->cell) + 1;
+    ncell = s->gx * s->gy;
+    s->x = calloc((size_t)12 * n + 1, sizeof(double));
+    s->head = malloc(sizeof(int) * (size_t)ncell);
+    s->gstamp = malloc(sizeof(int) * (size_t)ncell);
+    s->next = malloc(sizeof(int) * ((size_t)n + 1));
+    s->cell_of = malloc(sizeof(int) * ((size_t)n + 1));
+    s->cache = malloc(sizeof(cache_t) * (size_t)CACHE_SLOTS * (n + 1));
+    s->cap_contacts = 4 * n + 16;
+    s->contacts = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
+    if (!s->x || !s->head || !s->gstamp || !s->next || !s->cell_of || !s->cache || !s->contacts) {
+        arena_free(s);
+        return NULL;
+    }
+    s->y = s->x + n;
+    s->a = s->y + n;
+    s->vx = s->a + n;
+    s->vy = s->vx + n;
+    s->w = s->vy + n;
+    s->vbx = s->w + n;
+    s->vby = s->vbx + n;
+    s->wb = s->vby + n;
+    s->fx = s->wb + n;
+    s->fy = s->fx + n;
+    s->t = s->fy + n;
+    for (i = 0; i < ncell; i++) {
+        s->gstamp[i] = -1;
+    }
+    for (i = 0; i < CACHE_SLOTS * n; i++) {
+        s->cache[i].other = INT32_MIN;
+        s->cache[i].stamp = -1000;
+    }
+    return s;
+}
+
+static int cell_index(const ksim_arena *s, double x, double y)
+{
+    int cx = (int)floor((x + s->hw) / s->cell);
+    int cy = (int)floor((y + s->hh) / s->cell);
+    cx = cx < 0 ? 0 : cx >= s->gx ? s->gx - 1 : cx;
+    cy = cy < 0 ? 0 : cy >= s->gy ? s->gy - 1 : cy;
+    return cy * s->gx + cx;
+}
+
+/* The grid of the current positions; each cell lists its robots, highest index first. */
+static void grid_build(ksim_arena *s)
+{
+    int i, c;
+    s->build++;
+    for (i = 0; i < s->n; i++) {
+        c = cell_index(s, s->x[i], s->y[i]);
+        s->cell_of[i] = c;
+        if (s->gstamp[c] != s->build) {
+            s->gstamp[c] = s->build;
+            s->head[c] = -1;
+        }
+        s->next[i] = s->head[c];
+        s->head[c] = i;
+    }
+}
+
+HOT int cell_head(const ksim_arena *s, int cx, int cy)
+{
+    int c;
+    if (cx < 0 || cy < 0 || cx >= s->gx || cy >= s->gy) {
+        return -1;
+    }
+    c = cy * s->gx + cx;
+    return s->gstamp[c] == s->build ? s->head[c] : -1;
+}
+
+/* The cache slot of pair (i, other): found (with its impulses), or a fresh one. */
+static cache_t *cache_slot(ksim_arena *s, int i, int other, int *age)
+{
+    cache_t *c = s->cache + (size_t)CACHE_SLOTS * i;
+    cache_t *victim = c;
+    int k;
+    for (k = 0; k < CACHE_SLOTS; k++) {
+        if (c[k].other == other && s->stamp - c[k].stamp <= PERSIST) {
+            *age = s->stamp - c[k].stamp;
+            return c + k;
+        }
+        if (c[k].stamp < victim->stamp) {
+            victim = c + k;
+        }
+    }
+    victim->other = other;
+    victim->jn = 0.0;
+    victim->jt = 0.0;
+    *age = -1;
+    return victim;
+}
+
+static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, double r1x, double r1y, double r2x,
+                        double r2y, double dist, double mu)
+{
+    contact_t *c;
+    double kn, kt, cr1, cr2, bi_inv, age_jn, age_jt;
+    int age;
+    cache_t *slot;
+    if (s->n_contacts == s->cap_contacts) {
+        return; /* cannot happen for discs (at most 6 robots and 2 walls touch one) */
+    }
+    c = s->contacts + s->n_contacts++;
+    c->a = a;
+    c->b = b;
+    c->nx = nx;
+    c->ny = ny;
+    c->r1x = r1x;
+    c->r1y = r1y;
+    c->r2x = r2x;
+    c->r2y = r2y;
+    c->mu = mu;
+    slot = cache_slot(s, a, b, &age);
+    age_jn = slot->jn;
+    age_jt = slot->jt;
+    /* Chipmunk: a pair touching last step is warm started; one that touched two
+     * or three steps ago starts from its old impulses without the warm start. */
+    c->warm = age == 1;
+    c->jn = age > 0 ? age_jn : 0.0;
+    c->jt = age > 0 ? age_jt : 0.0;
+    slot->stamp = s->stamp;
+    c->slot = slot;
+    /* Prestep: effective masses along the normal and the tangent, bias velocity. */
+    bi_inv = b >= 0 ? s->i_inv : 0.0;
+    cr1 = r1x * ny - r1y * nx;
+    cr2 = r2x * ny - r2y * nx;
+    kn = 1.0 + s->i_inv * cr1 * cr1 + (b >= 0 ? 1.0 + bi_inv * cr2 * cr2 : 0.0);
+    cr1 = r1x * nx + r1y * ny; /* cross(r, perp(n)) = dot(r, n) */
+    cr2 = r2x * nx + r2y * ny;
+    kt = 1.0 + s->i_inv * cr1 * cr1 + (b >= 0 ? 1.0 + bi_inv * cr2 * cr2 : 0.0);
+    c->nmass = 1.0 / kn;
+    c->tmass = 1.0 / kt;
+    c->bias = -s->bias_coef * MIN(0.0, dist + s->slop) / s->dt;
+    c->jbias = 0.0;
+}
+
+/* Contacts at the current positions: robot i's walls, then its partners above it. */
+static void collide(ksim_arena *s)
+{
+    int i, j, k, cx, cy, dx, dy;
+    double r = s->r, md2 = 4.0 * r * r, xi, yi, ddx, ddy, d2, d, nx, ny;
+    s->n_contacts = 0;
+    for (i = 0; i < s->n; i++) {
+        xi = s->x[i];
+        yi = s->y[i];
+        /* walls: segments (-hw,-hh)-(hw,-hh), (hw,-hh)-(hw,hh), (hw,hh)-(-hw,hh), (-hw,hh)-(-hw,-hh) */
+        for (k = 0; k < 4; k++) {
+            double ax, ay, bx, by, sx, sy, tt, px, py;
+            ax = (k == 0 || k == 3) ? -s->hw : s->hw;
+            ay = (k == 0 || k == 1) ? -s->hh : s->hh;
+            bx = (k == 0 || k == 1) ? s->hw : -s->hw;
+            by = (k == 0 || k == 3) ? -s->hh : s->hh;
+            sx = bx - ax;
+            sy = by - ay;
+            tt = (sx * (xi - ax) + sy * (yi - ay)) / (sx * sx + sy * sy);
+            tt = tt < 0.0 ? 0.0 : tt > 1.0 ? 1.0 : tt;
+            px = ax + sx * tt;
+            py = ay + sy * tt;
+            ddx = px - xi;
+            ddy = py - yi;
+            d2 = ddx * ddx + ddy * ddy;
+            if (d2 < r * r) {
+                d = sqrt(d2);
+                if (d != 0.0) {
+                    nx = ddx * (1.0 / d);
+                    ny = ddy * (1.0 / d);
+                } else { /* the segment's normal, pointing out of the arena */
+                    nx = sy / sqrt(sx * sx + sy * sy);
+                    ny = -sx / sqrt(sx * sx + sy * sy);
+                }
+                add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r, s->mu_rw);
+            }
+        }
+        cx = s->cell_of[i] % s->gx;
+        cy = s->cell_of[i] / s->gx;
+        for (dy = -1; dy <= 1; dy++) {
+            for (dx = -1; dx <= 1; dx++) {
+                for (j = cell_head(s, cx + dx, cy + dy); j >= 0; j = s->next[j]) {
+                    if (j <= i) {
+                        continue;
+                    }
+                    ddx = s->x[j] - xi;
+                    ddy = s->y[j] - yi;
+                    d2 = ddx * ddx + ddy * ddy;
+                    if (d2 < md2) {
+                        d = sqrt(d2);
+                        if (d != 0.0) {
+                            nx = ddx * (1.0 / d);
+                            ny = ddy * (1.0 / d);
+                        } else {
+                            nx = 1.0;
+                            ny = 0.0;
+                        }
+                        add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r, s->mu_rr);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/* j on body b at r, -j on body a at r1 (b < 0: a wall, immovable). */
+HOT void apply(ksim_arena *s, const contact_t *c, double jx, double jy)
+{
+    int a = c->a, b = c->b;
+    s->vx[a] -= jx;
+    s->vy[a] -= jy;
+    s->w[a] -= s->i_inv * (c->r1x * jy - c->r1y * jx);
+    if (b >= 0) {
+        s->vx[b] += jx;
+        s->vy[b] += jy;
+        s->w[b] += s->i_inv * (c->r2x * jy - c->r2y * jx);
+    }
+}
+
+HOT void apply_bias(ksim_arena *s, const contact_t *c, double jx, double jy)
+{
+    int a = c->a, b = c->b;
+    s->vbx[a] -= jx;
+    s->vby[a] -= jy;
+    s->wb[a] -= s->i_inv * (c->r1x * jy - c->r1y * jx);
+    if (b >= 0) {
+        s->vbx[b] += jx;
+        s->vby[b] += jy;
+        s->wb[b] += s->i_inv * (c->r2x * jy - c->r2y * jx);
+    }
+}
+
+HOT void solve(ksim_arena *s, contact_t *c)
+{
+    int a = c->a, b = c->b;
+    double nx = c->nx, ny = c->ny;
+    double vb1x = s->vbx[a] - c->r1y * s->wb[a], vb1y = s->vby[a] + c->r1x * s->wb[a];
+    double vr1x = s->vx[a] - c->r1y * s->w[a], vr1y = s->vy[a] + c->r1x * s->w[a];
+    double vb2x = 0.0, vb2y = 0.0, vr2x = 0.0, vr2y = 0.0;
+    double vbn, vrx, vry, vrn, vrt, jbn, jbn_old, jn, jn_old, jt, jt_old, jt_max, djn, djt;
+    if (b >= 0) {
+        vb2x = s->vbx[b] - c->r2y * s->wb[b];
+        vb2y = s->vby[b] + c->r2x * s->wb[b];
+        vr2x = s->vx[b] - c->r2y * s->w[b];
+        vr2y = s->vy[b] + c->r2x * s->w[b];
+    }
+    vbn = (vb2x - vb1x) * nx + (vb2y - vb1y) * ny;
+    vrx = vr2x - vr1x;
+    vry = vr2y - vr1y;
+    vrn = vrx * nx + vry * ny;
+    vrt = -vrx * ny + vry * nx;
+    jbn = (c->bias - vbn) * c->nmass;
+    jbn_old = c->jbias;
+    c->jbias = MAX(jbn_old + jbn, 0.0);
+    jn = -vrn * c->nmass;
+    jn_old = c->jn;
+    c->jn = MAX(jn_old + jn, 0.0);
+    jt_max = c->mu * c->jn;
+    jt = -vrt * c->tmass;
+    jt_old = c->jt;
+    c->jt = MIN(MAX(jt_old + jt, -jt_max), jt_max);
+    apply_bias(s, c, nx * (c->jbias - jbn_old), ny * (c->jbias - jbn_old));
+    djn = c->jn - jn_old;
+    djt = c->jt - jt_old;
+    apply(s, c, nx * djn - ny * djt, nx * djt + ny * djn);
+}
+
+/* One physics step with the forces and torques in fx, fy, t (then cleared). */
+static void phys_step(ksim_arena *s)
+{
+    int i, k, n = s->n;
+    double dt = s->dt, dt_coef;
+    contact_t *c;
+    s->stamp++;
+    for (i = 0; i < n; i++) {
+        s->x[i] += (s->vx[i] + s->vbx[i]) * dt;
+        s->y[i] += (s->vy[i] + s->vby[i]) * dt;
+        s->a[i] += (s->w[i] + s->wb[i]) * dt;
+        s->vbx[i] = 0.0;
+        s->vby[i] = 0.0;
+        s->wb[i] = 0.0;
+    }
+    grid_build(s);
+    collide(s);
+    for (i = 0; i < n; i++) {
+        s->vx[i] += s->fx[i] * dt;
+        s->vy[i] += s->fy[i] * dt;
+        s->w[i] += s->t[i] * s->i_inv * dt;
+        s->fx[i] = 0.0;
+        s->fy[i] = 0.0;
+        s->t[i] = 0.0;
+    }
+    dt_coef = s->prev_dt == 0.0 ? 0.0 : dt / s->prev_dt;
+    s->prev_dt = dt;
+    for (k = 0; k < s->n_contacts; k++) {
+        c = s->contacts + k;
+        if (c->warm) {
+            apply(s, c, (c->nx * c->jn - c->ny * c->jt) * dt_coef, (c->nx * c->jt + c->ny * c->jn) * dt_coef);
+        }
+    }
+    for (i = 0; i < s->iters; i++) {
+        for (k = 0; k < s->n_contacts; k++) {
+            solve(s, s->contacts + k);
+        }
+    }
+    for (k = 0; k < s->n_contacts; k++) {
+        c = s->contacts + k;
+        c->slot->jn = c->jn;
+        c->slot->jt = c->jt;
+    }
+}
+
+static void drive(ksim_arena *s, int i, double gvx, double gvy, double gw)
+{
+    s->fx[i] = (gvx - s->vx[i]) * s->damp;
+    s->fy[i] = (gvy - s->vy[i]) * s->damp;
+    s->t[i] = (gw - s->w[i]) * s->damp * s->inertia;
+}
+
+ksim_arena *ksim_arena_new(const double *P, int n, const double *xy, const double *a)
+{
+    ksim_arena *s = arena_new(P, n);
+    int i;
+    if (!s) {
+        return NULL;
+    }
+    for (i = 0; i < n; i++) {
+        s->x[i] = xy[2 * i];
+        s->y[i] = xy[2 * i + 1];
+        s->a[i] = a[i];
+    }
+    grid_build(s);
+    return s;
+}
+
+void ksim_arena_step(ksim_arena *s, const double *goal)
+{
+    int i;
+    for (i = 0; i < s->n; i++) {
+        drive(s, i, goal[3 * i], goal[3 * i + 1], goal[3 * i + 2]);
+    }
+    phys_step(s);
+}
+
+void ksim_arena_get(const ksim_arena *s, double *state)
+{
+    int i;
+    for (i = 0; i < s->n; i++) {
+        double *o = state + 6 * i;
+        o[0] = s->x[i];
+        o[1] = s->y[i];
+        o[2] = s->a[i];
+        o[3] = s->vx[i];
+        o[4] = s->vy[i];
+        o[5] = s->w[i];
+    }
+}
+
+int ksim_arena_contacts(const ksim_arena *s)
+{
+    return s->n_contacts;
+}
+
+void ksim_arena_free(ksim_arena *s)
+{
+    arena_free(s);
+}
+
+/* ------------------------------------------------------------------ */
+/* Event draws (kbt/sim/_kernels.py: mix64, hash_draw, uniform64/32)   */
+
+#define GOLDEN 0x9E3779B97F4A7C15ull
+#define S_MESSAGE 1
+#define S_PROBM 2
+
+static uint64_t mix64(uint64_t z)
+{
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+}
+
+static uint64_t hash_draw(uint64_t key, uint64_t stream, uint64_t a, uint64_t b, uint64_t c)
+{
+    uint64_t h = mix64(key ^ (stream * GOLDEN));
+    h = mix64(h ^ a);
+    return mix64(h ^ ((b << 32) | c));
+}
+
+static double uniform64(uint64_t h)
+{
+    return (double)(h >> 11) * (1.0 / 9007199254740992.0);
+}
+
+static float uniform32(uint64_t h)
+{
+    return (float)((double)(h >> 40) * (1.0 / 16777216.0));
+}
+
+/* ------------------------------------------------------------------ */
+/* The controller                                                      */
+
+enum { NEST, GAP, FOOD };
+enum { M_OFF, M_LEFT, M_RIGHT, M_FORWARD };
+#define NO_HOPS 1099511627776.0 /* 2^40: no offer yet */
+#define KSIM_PI 3.141592653589793
+
+typedef struct {
+    /* what a robot heard since its last tick */
+    double hops_f, dist_f, hops_n, dist_n, dens;
+    int any, sig, n_heard;
+} inbox_t;
+
+typedef struct {
+    int phase, motor, carry, hops_f, hops_n, sig, sense_k, sense_next, sense_ptr, hist_ptr, ticks;
+    double bias_v, bias_w, dist_f, dist_n, avg_f, avg_n, avg_d, angle, cos_a, sin_a;
+} robot_t;
+
+/* bt.c's draw hook: the draw of the probm at byte offset `node` for the robot ticking. */
+static struct {
+    uint64_t key;
+    const int32_t *key_of;
+    const float *draws; /* precomputed (recording), or NULL: hash on demand */
+    uint64_t ticks, local;
+} g_draw;
+
+static float draw_hook(uint16_t node)
+{
+    int k = g_draw.key_of[node];
+    if (g_draw.draws) {
+        return g_draw.draws[k];
+    }
+    return uniform32(hash_draw(g_draw.key, S_PROBM, g_draw.ticks, g_draw.local, (uint64_t)k));
+}
+
+static int region_of(double x, double y, const double *P)
+{
+    double r2 = x * x + y * y;
+    return r2 < P[P_NEST2] ? NEST : r2 > P[P_FOOD2] ? FOOD : GAP;
+}
+
+static void clear_inbox(inbox_t *b, int window)
+{
+    b->hops_f = NO_HOPS;
+    b->dist_f = INFINITY;
+    b->hops_n = NO_HOPS;
+    b->dist_n = INFINITY;
+    b->dens = 0.0;
+    b->any = 0;
+    b->sig = 0;
+    b->n_heard = 0;
+    (void)window;
+}
+
+static void gradient(int in_region, int any, double in_hops, double in_dist, int hop_limit, double far, int *hops,
+                     double *dist)
+{
+    if (in_region) {
+        *hops = 0;
+        *dist = 0.0;
+    } else if (any && in_hops < hop_limit) {
+        *hops = (int)in_hops + 1;
+        *dist = in_dist;
+    } else {
+        *hops = hop_limit;
+        *dist = far;
+    }
+}
+
+/* 1 / (k (k - 1)): ratios of consecutive Taylor terms of cos (k even) and sin (k odd). */
+#define TC(k) (1.0 / ((k) * ((k) - 1.0)))
+
+/* The heading vector at angle a, rotated from the last one (kbt/sim/_kernels.py follow_heading). */
+static void follow_heading(robot_t *rb, double a, double *c, double *s)
+{
+    double d = a - rb->angle, cd, sd, d2, c0, s0;
+    if (d == 0.0) {
+        *c = rb->cos_a;
+        *s = rb->sin_a;
+        return;
+    }
+    rb->angle = a;
+    if (fabs(d) > 0.25) {
+        cd = cos(d);
+        sd = sin(d);
+    } else {
+        d2 = d * d;
+        cd = 1.0 - d2 * TC(2) * (1.0 - d2 * TC(4) * (1.0 - d2 * TC(6) * (1.0 - d2 * TC(8) * (
+                 1.0 - d2 * TC(10) * (1.0 - d2 * TC(12))))));
+        sd = d * (1.0 - d2 * TC(3) * (1.0 - d2 * TC(5) * (1.0 - d2 * TC(7) * (1.0 - d2 * TC(9) * (
+                 1.0 - d2 * TC(11) * (1.0 - d2 * TC(13)))))));
+    }
+    c0 = rb->cos_a;
+    s0 = rb->sin_a;
+    rb->cos_a = c0 * cd - s0 * sd;
+    rb->sin_a = s0 * cd + c0 * sd;
+    *c = rb->cos_a;
+    *s = rb->sin_a;
+}
+
+/* Robot `me` broadcasts: each robot in range receives with probability P_RECEPT. */
+static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int step, uint64_t key,
+                 const double *P, int dedup, int32_t *heard_id, double *heard_d, int cap)
+{
+    const robot_t *sr = rob + me;
+    double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2], recept = P[P_RECEPT];
+    double ddx, ddy, d2, d, cand, hf = sr->hops_f, hn = sr->hops_n;
+    uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0);
+    int cx = s->cell_of[me] % s->gx, cy = s->cell_of[me] / s->gx, dx, dy, t, k, reach;
+    inbox_t *b;
+    reach = (int)ceil(sqrt(range2) / s->cell);
+    for (dy = -reach; dy <= reach; dy++) {
+        for (dx = -reach; dx <= reach; dx++) {
+            for (t = cell_head(s, cx + dx, cy + dy); t >= 0; t = s->next[t]) {
+                if (t == me) {
+                    continue;
+                }
+                ddx = s->x[t] - x;
+                ddy = s->y[t] - y;
+                d2 = ddx * ddx + ddy * ddy;
+                if (d2 > range2) {
+                    continue;
+                }
+                if (!(uniform64(mix64(h0 + (uint64_t)(t + 1) * GOLDEN)) < recept)) {
+                    continue;
+                }
+                d = sqrt(d2);
+                b = inbox + t;
+                if (dedup) {
+                    /* a sender may be heard twice between ticks: density counts it once, at its latest distance */
+                    int32_t *ids = heard_id + (size_t)t * cap;
+                    double *ds = heard_d + (size_t)t * cap;
+                    for (k = 0; k < b->n_heard && ids[k] != me; k++) {
+                    }
+                    if (k == b->n_heard) {
+                        if (k < cap) {
+                            ids[k] = me;
+                            ds[k] = d;
+                            b->n_heard++;
+                        }
+                    } else {
+                        ds[k] = d;
+                    }
+                } else {
+                    double dd = d > 1e-6 ? d : 1e-6;
+                    b->dens += 1.0 / (KSIM_PI * dd * dd);
+                    b->n_heard++;
+                }
+                b->any = 1;
+                if (sr->sig) {
+                    b->sig = 1;
+                }
+                cand = sr->dist_f + d;
+                if (hf < b->hops_f || (hf == b->hops_f && cand < b->dist_f)) {
+                    b->hops_f = hf;
+                    b->dist_f = cand;
+                }
+                cand = sr->dist_n + d;
+                if (hn < b->hops_n || (hn == b->hops_n && cand < b->dist_n)) {
+                    b->hops_n = hn;
+                    b->dist_n = cand;
+                }
+            }
+        }
+    }
+}
+
+int ksim_run(const double *P, int n, const double *xy, const double *heading, const int32_t *phase,
+             const double *bias, const float *noise, uint64_t key, const uint8_t *image, int image_len,
+             const int32_t *key_of, int n_keys, int64_t *counts, const ksim_records *rec)
+{
+    int n_steps = (int)P[P_N_STEPS], ts = (int)P[P_TICK_STEPS], ms = (int)P[P_MSG_STEPS];
+    int mw = (int)P[P_MEDIAN], sw = (int)P[P_SMOOTH], hop_limit = (int)P[P_HOP_LIMIT];
+    int dedup = ms < ts, cap, status = 0;
+    double far = P[P_FAR], dt = P[P_DT], offset = P[P_OFFSET], sig_v = P[P_SIG_V], sig_w = P[P_SIG_W];
+    double v_cmd[4], w_cmd[4];
+    ksim_arena *s = arena_new(P, n);
+    robot_t *rob = calloc((size_t)n, sizeof(robot_t));
+    inbox_t *inbox = calloc((size_t)n, sizeof(inbox_t));
+    int8_t *sense = malloc((size_t)n * mw);
+    double *hist = malloc(sizeof(double) * (size_t)n * 3 * sw);
+    uint8_t *trees = malloc((size_t)n * image_len);
+    float *bbs = calloc((size_t)n * BT_ENTRIES, sizeof(float));
+    int32_t *order = malloc(sizeof(int32_t) * ((size_t)n + 1)); /* robots by phase, then index */
+    int32_t *start = malloc(sizeof(int32_t) * ((size_t)ts + 1));
+    int32_t *sorder = malloc(sizeof(int32_t) * ((size_t)n + 1));
+    int32_t *sstart = malloc(sizeof(int32_t) * ((size_t)ms + 1));
+    int32_t *heard_id = NULL;
+    double *heard_d = NULL;
+    int i, j, r, step, p, q;
+    v_cmd[0] = 0.0;
+    v_cmd[1] = v_cmd[2] = P[P_TURN_FWD];
+    v_cmd[3] = P[P_FWD];
+    w_cmd[0] = w_cmd[3] = 0.0;
+    w_cmd[1] = P[P_TURN];
+    w_cmd[2] = -P[P_TURN];
+    /* Distinct senders a robot can hear: discs overlapping by at most half a radius, within range. */
+    {
+        double rr = 0.75 * P[P_RADIUS], reach = sqrt(P[P_RANGE2]) + rr;
+        double bound = (reach / rr) * (reach / rr) + 1.0;
+        cap = bound < n - 1 ? (int)bound : n - 1;
+        if (cap < 1) {
+            cap = 1;
+        }
+    }
+    if (dedup) {
+        heard_id = malloc(sizeof(int32_t) * (size_t)n * cap);
+        heard_d = malloc(sizeof(double) * (size_t)n * cap);
+    }
+    if (!s || !rob || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
+        (dedup && (!heard_id || !heard_d))) {
+        status = 2;
+        goto done;
+    }
+    counts[0] = counts[1] = 0;
+    for (i = 0; i < n; i++) {
+        robot_t *rb = rob + i;
+        int code;
+        s->x[i] = xy[2 * i];
+        s->y[i] = xy[2 * i + 1];
+        s->a[i] = heading[i];
+        rb->phase = phase[i];
+        rb->bias_v = bias[2 * i];
+        rb->bias_w = bias[2 * i + 1];
+        rb->hops_f = rb->hops_n = hop_limit;
+        rb->dist_f = rb->dist_n = far;
+        rb->avg_f = rb->avg_n = far;
+        rb->avg_d = 0.0;
+        rb->sense_next = rb->phase;
+        rb->angle = heading[i];
+        rb->cos_a = cos(heading[i]);
+        rb->sin_a = sin(heading[i]);
+        clear_inbox(inbox + i, 0);
+        code = region_of(xy[2 * i], xy[2 * i + 1], P);
+        for (j = 0; j < mw; j++) {
+            sense[i * mw + j] = (int8_t)code;
+        }
+        for (j = 0; j < sw; j++) {
+            hist[(i * 3 + 0) * sw + j] = far;
+            hist[(i * 3 + 1) * sw + j] = far;
+            hist[(i * 3 + 2) * sw + j] = 0.0;
+        }
+        memcpy(trees + (size_t)i * image_len, image, (size_t)image_len);
+        if (bt_init(trees + (size_t)i * image_len, (uint16_t)image_len) != 0) {
+            status = 1;
+            goto done;
+        }
+    }
+    /* Robots grouped by phase (ascending index within a group). */
+    q = 0;
+    for (p = 0; p < ts; p++) {
+        start[p] = q;
+        for (i = 0; i < n; i++) {
+            if (rob[i].phase == p) {
+                order[q++] = i;
+            }
+        }
+    }
+    start[ts] = q;
+    /* Senders grouped by phase modulo the message period (ascending index). */
+    q = 0;
+    for (p = 0; p < ms; p++) {
+        sstart[p] = q;
+        for (i = 0; i < n; i++) {
+            if (rob[i].phase % ms == p) {
+                sorder[q++] = i;
+            }
+        }
+    }
+    sstart[ms] = q;
+    grid_build(s);
+    g_draw.key = key;
+    g_draw.key_of = key_of;
+    for (step = 0; step < n_steps; step++) {
+        int g = step % ts;
+        /* Region samples due now (8 Hz on the 10 Hz clock: the latest state). */
+        for (i = 0; i < n; i++) {
+            robot_t *rb = rob + i;
+            while (rb->sense_next == step) {
+                sense[i * mw + rb->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
+                rb->sense_ptr = (rb->sense_ptr + 1) % mw;
+                rb->sense_k++;
+                rb->sense_next = rb->phase + (int)floor(rb->sense_k * P[P_SENSE_RATIO] + 1e-9);
+            }
+        }
+        /* The robots whose control phase is now: blackboard, tick, motors. */
+        for (q = start[g]; q < start[g + 1]; q++) {
+            robot_t *rb;
+            inbox_t *b;
+            float *bb;
+            uint8_t *tree;
+            int n_nest = 0, n_gap = 0, region, in_food, in_nest, carry, hf, hn;
+            double df, dn, dens, sf = 0.0, sn = 0.0, sd = 0.0, af, an, ad, a;
+            r = order[q];
+            rb = rob + r;
+            b = inbox + r;
+            tree = trees + (size_t)r * image_len;
+            for (j = 0; j < mw; j++) {
+                int c = sense[r * mw + j];
+                n_nest += c == NEST;
+                n_gap += c == GAP;
+            }
+            region = n_nest > mw / 2 ? NEST : n_nest + n_gap > mw / 2 ? GAP : FOOD;
+            in_food = region == FOOD;
+            in_nest = region == NEST;
+            carry = rb->carry;
+            if (carry == 0 && in_food) {
+                carry = 1;
+                counts[1]++;
+            } else if (carry == 1 && in_nest) {
+                carry = 0;
+                counts[0]++;
+            }
+            rb->carry = carry;
+            gradient(in_food, b->any, b->hops_f, b->dist_f, hop_limit, far, &hf, &df);
+            gradient(in_nest, b->any, b->hops_n, b->dist_n, hop_limit, far, &hn, &dn);
+            rb->hops_f = hf;
+            rb->hops_n = hn;
+            rb->dist_f = df;
+            rb->dist_n = dn;
+            if (dedup) {
+                const double *ds = heard_d + (size_t)r * cap;
+                dens = 0.0;
+                for (j = 0; j < b->n_heard; j++) {
+                    double dd = ds[j] > 1e-6 ? ds[j] : 1e-6;
+                    dens += 1.0 / (KSIM_PI * dd * dd);
+                }
+            } else {
+                dens = b->dens;
+            }
+            dens /= 1000.0;
+            p = rb->hist_ptr;
+            hist[(r * 3 + 0) * sw + p] = df;
+            hist[(r * 3 + 1) * sw + p] = dn;
+            hist[(r * 3 + 2) * sw + p] = dens;
+            rb->hist_ptr = (p + 1) % sw;
+            for (j = 0; j < sw; j++) {
+                sf += hist[(r * 3 + 0) * sw + j];
+                sn += hist[(r * 3 + 1) * sw + j];
+                sd += hist[(r * 3 + 2) * sw + j];
+            }
+            af = sf / sw;
+            an = sn / sw;
+            ad = sd / sw;
+            bb = bbs + (size_t)r * BT_ENTRIES; /* entries 0..2 are the tree's own and persist */
+            bb[3] = (float)(b->sig ? 1.0 : 0.0);
+            bb[4] = (float)(in_food ? 1.0 : 0.0);
+            bb[5] = (float)carry;
+            bb[6] = (float)ad;
+            bb[7] = (float)(ad - rb->avg_d);
+            bb[8] = (float)(af - rb->avg_f);
+            bb[9] = (float)(an - rb->avg_n);
+            rb->avg_f = af;
+            rb->avg_n = an;
+            rb->avg_d = ad;
+            clear_inbox(b, 0);
+            g_draw.ticks = (uint64_t)rb->ticks;
+            g_draw.local = (uint64_t)r;
+            g_draw.draws = NULL;
+            if (rec) {
+                size_t row = (size_t)rb->ticks * n + r;
+                if (n_keys > 0) {
+                    float *dr = rec->rec_draws + row * n_keys;
+                    for (j = 0; j < n_keys; j++) {
+                        dr[j] = uniform32(hash_draw(key, S_PROBM, (uint64_t)rb->ticks, (uint64_t)r, (uint64_t)j));
+                    }
+                    g_draw.draws = dr;
+                }
+                memcpy(rec->rec_bb + row * BT_ENTRIES, bb, sizeof(float) * BT_ENTRIES);
+            }
+            bt_tick(tree, bb, draw_hook);
+            rb->motor = (int)bb[0];
+            rb->sig = bb[2] > 0.5f;
+            if (rec) {
+                size_t row = (size_t)rb->ticks * n + r;
+                rec->rec_f[row * 4 + 0] = step * dt;
+                rec->rec_f[row * 4 + 1] = s->x[r];
+                rec->rec_f[row * 4 + 2] = s->y[r];
+                rec->rec_f[row * 4 + 3] = s->a[r];
+                rec->rec_i[row * 2 + 0] = (int8_t)rb->motor;
+                rec->rec_i[row * 2 + 1] = (int8_t)rb->carry;
+            }
+            rb->ticks++;
+            /* Once a tick, the heading vector afresh from the angle (follow_heading between ticks). */
+            a = s->a[r] + s->w[r] * dt;
+            rb->angle = a;
+            rb->cos_a = cos(a);
+            rb->sin_a = sin(a);
+        }
+        /* Broadcasts: a robot's first message follows its first tick. */
+        p = step % ms;
+        for (q = sstart[p]; q < sstart[p + 1]; q++) {
+            r = sorder[q];
+            if (step >= rob[r].phase) {
+                send(s, rob, inbox, r, step, key, P, dedup, heard_id, heard_d, cap);
+            }
+        }
+        /* Drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),
+         * turning about a point P_OFFSET behind the centre; noise and bias only while moving. */
+        for (i = 0; i < n; i++) {
+            robot_t *rb = rob + i;
+            double v = 0.0, w = 0.0, c, sn, side;
+            if (rb->motor != M_OFF) {
+                const float *z = noise + ((size_t)step * n + i) * 2;
+                v = v_cmd[rb->motor] + sig_v * (double)z[0] + rb->bias_v;
+                w = w_cmd[rb->motor] + sig_w * (double)z[1] + rb->bias_w;
+            }
+            follow_heading(rb, s->a[i] + s->w[i] * dt, &c, &sn);
+            side = offset * w;
+            drive(s, i, v * c - side * sn, v * sn + side * c, w);
+        }
+        phys_step(s);
+    }
+done:
+    free(heard_id);
+    free(heard_d);
+    free(order);
+    free(start);
+    free(sorder);
+    free(sstart);
+    free(bbs);
+    free(trees);
+    free(hist);
+    free(sense);
+    free(inbox);
+    free(rob);
+    arena_free(s);
+    return status;
+}

@@ -1,0 +1,79 @@
+/* kbt's own simulator core for the foraging world (physics = "kbt").
+ *
+ * Two entry points, both plain C99 over caller-owned arrays, loaded by
+ * kbt/sim/native.py with ctypes (compiled on first use, see there):
+ *
+ *   ksim_run      one whole run of the foraging experiment: physics, region
+ *                 sensing, messages, gradients, the tree (ticked by kbt's C
+ *                 runtime, kbt/runtime/bt.c) and the fitness counts, with no
+ *                 Python between steps;
+ *   ksim_arena_*  the physics of one arena alone: discs driven toward goal
+ *                 velocities, for running other controllers against kbt's
+ *                 world.
+ *
+ * Physics (one arena: unit-mass discs of radius P_RADIUS inside four walls):
+ * the contact model of Chipmunk2D, which pymunk (the reference engine)
+ * wraps, re-implemented for circles and segments only: at each step,
+ * positions are integrated with the velocities of the last step (plus the
+ * position-correction velocities), contacts are found at the new positions
+ * through a uniform grid, the drive forces are integrated into the
+ * velocities, last step's impulses are applied again (warm start), then
+ * P_ITERS rounds of sequential impulses with Coulomb friction clamp each
+ * contact's accumulated normal impulse at >= 0 and its friction at
+ * |jt| <= mu jn; overlap beyond P_SLOP is removed by a separate bias
+ * velocity of P_BIAS_COEF x overlap / dt.  Contacts that break and form again
+ * within three steps keep their accumulated impulses but are not warm
+ * started (Chipmunk's arbiter cache).  Everything in double precision;
+ * build without -ffast-math and with -ffp-contract=off so that results are
+ * the same on every x86-64 and AArch64 host.
+ */
+#ifndef KBT_KSIM_H
+#define KBT_KSIM_H
+
+#include <stdint.h>
+
+/* Parameters: a double array indexed by these (kbt/sim/native.py fills it). */
+enum {
+    P_HALF_W, P_HALF_H, P_RADIUS, P_DT, P_SLOP, P_BIAS_COEF, P_ITERS, P_MU_RR, P_MU_RW,
+    P_INERTIA, P_DAMP, P_CELL,
+    P_NEST2, P_FOOD2, P_RANGE2, P_RECEPT, P_HOP_LIMIT, P_FAR, P_SENSE_RATIO,
+    P_FWD, P_TURN, P_TURN_FWD, P_OFFSET, P_SIG_V, P_SIG_W,
+    P_TICK_STEPS, P_MSG_STEPS, P_MEDIAN, P_SMOOTH, P_N_STEPS,
+    P_COUNT
+};
+
+/* ksim_run's records (each NULL unless recording), per robot tick t and robot r:
+ * rec_f[(t*n + r)*4 + {0,1,2,3}] = time, x, y, heading; rec_i[(t*n + r)*2 + {0,1}]
+ * = motor, carrying; rec_bb[(t*n + r)*10 + e] = blackboard entry e before the
+ * tick; rec_draws[(t*n + r)*n_keys + k] = probm draw of stream k at the tick. */
+typedef struct {
+    double *rec_f;
+    int8_t *rec_i;
+    float *rec_bb;
+    float *rec_draws;
+} ksim_records;
+
+/* One run.  n robots start at xy[2r], xy[2r+1] with angle heading[r]; phase[r]
+ * in [0, tick_steps); bias[2r], bias[2r+1] the linear and angular motor biases;
+ * noise[(s*n + r)*2 + {0,1}] standard normals for step s; key the run's
+ * 64-bit event key.  image: the tree's memory image (kbt.encode), image_len
+ * bytes; key_of[off] the draw stream of the probm at byte offset off (-1
+ * elsewhere), n_keys the number of streams.  counts[0] = food delivered,
+ * counts[1] = pickups.  Returns 0, 1 for a bad image, 2 for no memory. */
+int ksim_run(const double *P, int n, const double *xy, const double *heading, const int32_t *phase,
+             const double *bias, const float *noise, uint64_t key, const uint8_t *image, int image_len,
+             const int32_t *key_of, int n_keys, int64_t *counts, const ksim_records *rec);
+
+/* Physics only.  new: n discs at xy with angles a, at rest (NULL: no memory).
+ * step: pull each body toward goal[3r..3r+2] = (vx, vy, w) (world frame) by a
+ * force m P_DAMP (goal_v - v) and a torque I P_DAMP (goal_w - w), then one
+ * step.  get: state[6r..6r+5] = x, y, angle, vx, vy, w.  contacts: the
+ * number of contacts the last step solved.  free: release. */
+typedef struct ksim_arena ksim_arena;
+ksim_arena *ksim_arena_new(const double *P, int n, const double *xy, const double *a);
+void ksim_arena_step(ksim_arena *arena, const double *goal);
+void ksim_arena_get(const ksim_arena *arena, double *state);
+int ksim_arena_contacts(const ksim_arena *arena);
+void ksim_arena_free(ksim_arena *arena);
+
+#endif

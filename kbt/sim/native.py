@@ -1,0 +1,278 @@
+"""kbt's own simulator core (world parameter `physics = "kbt"`), in C, loaded with ctypes.
+
+The sources are kbt/sim/csim/ksim.c (physics, sensing, messages, motion) and
+kbt/runtime/bt.c (the tree, ticked over its memory image from kbt.encode).
+They are compiled on first use with the system C compiler into a per-user
+cache directory (`$KBT_CACHE_DIR`, else `$XDG_CACHE_HOME/kbt`, else
+`~/.cache/kbt`), under a name keyed by a hash of the sources, the flags and
+the compiler, and moved into place atomically, so concurrent processes never
+load a half-written library.  The flags keep IEEE semantics
+(`-O2 -std=c99 -ffp-contract=off`, no -ffast-math): a run's result is the
+same bit for bit wherever it runs on the same platform.
+
+A run is one C call (`run`): run i of (tree, world, seed) draws its start
+headings, control phases, motion biases, per-step motion noise and event key
+from `kbt.sim.engine.run_rng(seed, i)` exactly as the pymunk engine does, so
+the two engines start every run alike and differ only in their physics.
+
+`Arena` steps the physics of one arena alone, for controllers that are not
+kbt trees (a robot's firmware, say).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import math
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UsageError
+from ..nodes import N_ENTRIES, Node
+from .world import World
+
+HERE = Path(__file__).resolve().parent
+SOURCES = [HERE / "csim" / "ksim.c", HERE.parent / "runtime" / "bt.c"]
+HEADERS = [HERE / "csim" / "ksim.h", HERE.parent / "runtime" / "bt.h"]
+FLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fno-strict-aliasing", "-fPIC", "-shared"]
+
+# ksim.h's parameter indices
+(P_HALF_W, P_HALF_H, P_RADIUS, P_DT, P_SLOP, P_BIAS_COEF, P_ITERS, P_MU_RR, P_MU_RW,
+ P_INERTIA, P_DAMP, P_CELL,
+ P_NEST2, P_FOOD2, P_RANGE2, P_RECEPT, P_HOP_LIMIT, P_FAR, P_SENSE_RATIO,
+ P_FWD, P_TURN, P_TURN_FWD, P_OFFSET, P_SIG_V, P_SIG_W,
+ P_TICK_STEPS, P_MSG_STEPS, P_MEDIAN, P_SMOOTH, P_N_STEPS, P_COUNT) = range(31)
+
+# pymunk's default Space.collision_bias: Chipmunk's cpfpow(1.0f - 0.1f, 60.0f), the
+# fraction of overlap left after one second (the single-precision 0.1f is Chipmunk's).
+COLLISION_BIAS = (1.0 - float(np.float32(0.1))) ** 60
+
+_lock = threading.Lock()  # bt.c keeps the tick in progress in file-scope variables
+
+
+class _Records(ctypes.Structure):
+    _fields_ = [("rec_f", ctypes.c_void_p), ("rec_i", ctypes.c_void_p), ("rec_bb", ctypes.c_void_p),
+                ("rec_draws", ctypes.c_void_p)]
+
+
+def cache_dir() -> Path:
+    if os.environ.get("KBT_CACHE_DIR"):
+        return Path(os.environ["KBT_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "kbt"
+
+
+def _compiler() -> str:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc or not shutil.which(cc):
+        raise UsageError("kbt's simulator needs a C compiler to build its core on first use: install gcc "
+                         "(e.g. apt-get install gcc), or set CC, or use the world parameter physics = \"pymunk\"")
+    return cc
+
+
+def _library_path() -> Path:
+    cc = _compiler()
+    h = hashlib.sha256()
+    for p in SOURCES + HEADERS:
+        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+    h.update(" ".join(FLAGS).encode() + cc.encode() + platform.machine().encode() + sys.platform.encode())
+    name = f"ksim-{h.hexdigest()[:16]}.so"
+    for folder in (cache_dir(), Path(tempfile.gettempdir()) / f"kbt-{os.getuid() if hasattr(os, 'getuid') else 0}"):
+        target = folder / name
+        if target.exists():
+            return target
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=".ksim-", suffix=".so", dir=folder)
+        except OSError:
+            continue
+        os.close(fd)
+        cmd = [cc, *FLAGS, "-I", str(HERE.parent / "runtime"), *map(str, SOURCES), "-o", tmp, "-lm"]
+        try:
+            done = subprocess.run(cmd, capture_output=True, text=True)
+            if done.returncode != 0:
+                first = (done.stderr.strip().splitlines() or ["(no message)"])[0]
+                raise UsageError(f"building kbt's simulator core failed ({cc}): {first}")
+            os.replace(tmp, target)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        return target
+    raise UsageError(f"no writable cache directory for kbt's simulator core (tried {cache_dir()}); set KBT_CACHE_DIR")
+
+
+@functools.cache
+def library() -> ctypes.CDLL:
+    """The compiled core (built on first use, then loaded from the cache)."""
+    lib = ctypes.CDLL(str(_library_path()))
+    P = ctypes.POINTER
+    d, i32, u8 = P(ctypes.c_double), P(ctypes.c_int32), P(ctypes.c_uint8)
+    lib.ksim_run.argtypes = [d, ctypes.c_int, d, d, i32, d, P(ctypes.c_float), ctypes.c_uint64, u8, ctypes.c_int,
+                             i32, ctypes.c_int, P(ctypes.c_int64), P(_Records)]
+    lib.ksim_run.restype = ctypes.c_int
+    lib.ksim_arena_new.argtypes = [d, ctypes.c_int, d, d]
+    lib.ksim_arena_new.restype = ctypes.c_void_p
+    lib.ksim_arena_step.argtypes = [ctypes.c_void_p, d]
+    lib.ksim_arena_get.argtypes = [ctypes.c_void_p, d]
+    lib.ksim_arena_contacts.argtypes = [ctypes.c_void_p]
+    lib.ksim_arena_contacts.restype = ctypes.c_int
+    lib.ksim_arena_free.argtypes = [ctypes.c_void_p]
+    return lib
+
+
+def _ptr(a: np.ndarray, t):
+    return a.ctypes.data_as(ctypes.POINTER(t))
+
+
+def params(w: World) -> np.ndarray:
+    """The world's constants as ksim.h's P_* array."""
+    from .engine import robot_moment, shape_frictions
+
+    P = np.zeros(P_COUNT, dtype=np.float64)
+    robot_f, wall_f = shape_frictions(w)
+    P[P_HALF_W], P[P_HALF_H] = w.arena_width / 2, w.arena_height / 2
+    P[P_RADIUS] = w.robot_radius
+    P[P_DT] = w.dt
+    P[P_SLOP] = w.collision_slop
+    P[P_BIAS_COEF] = 1.0 - COLLISION_BIAS**w.dt
+    P[P_ITERS] = w.solver_iterations
+    P[P_MU_RR], P[P_MU_RW] = robot_f * robot_f, robot_f * wall_f  # pymunk multiplies the shapes' frictions
+    P[P_INERTIA] = robot_moment(w)
+    P[P_DAMP] = w.velocity_damping
+    # One grid serves contacts and messages: cells at least a message range and a diameter wide,
+    # and no more cells than the arena needs at that size (and at most about 4M).
+    cell = max(w.message_range, 2 * w.robot_radius * 1.001)
+    cell = max(cell, math.sqrt(w.arena_width * w.arena_height / 4e6))
+    P[P_CELL] = cell
+    P[P_NEST2], P[P_FOOD2] = w.nest_radius**2, w.food_radius**2
+    P[P_RANGE2] = w.message_range**2
+    P[P_RECEPT] = w.reception_prob
+    P[P_HOP_LIMIT] = w.hop_limit
+    P[P_FAR] = w.far_distance
+    P[P_SENSE_RATIO] = w.physics_rate / w.sensing_rate
+    P[P_FWD], P[P_TURN], P[P_TURN_FWD] = w.forward_speed, w.turn_speed, w.turn_forward_speed
+    P[P_OFFSET] = w.turn_centre_offset
+    P[P_SIG_V], P[P_SIG_W] = w.linear_noise, w.angular_noise
+    P[P_TICK_STEPS], P[P_MSG_STEPS] = w.tick_steps, w.message_steps
+    P[P_MEDIAN], P[P_SMOOTH] = w.median_window, w.smoothing_window
+    P[P_N_STEPS] = w.n_steps
+    return P
+
+
+@functools.lru_cache(maxsize=64)
+def _tree_image(tree: Node) -> tuple[bytes, np.ndarray, int]:
+    from ..encode import ImageError, encode, probm_offsets
+
+    try:
+        image = encode(tree)
+    except ImageError as err:
+        raise UsageError(f"the tree has no C memory image, which physics = \"kbt\" ticks: {err}") from None
+    key_of = np.full(len(image), -1, dtype=np.int32)
+    offs = probm_offsets(tree)
+    for off, k in offs.items():
+        key_of[off] = k
+    return image, key_of, (max(offs.values()) + 1 if offs else 0)
+
+
+def run(tree: Node, world: World, seed: int, run_index: int, record: bool = False):
+    """Simulate run `run_index` of `tree` in `world` under `seed`: its `RunResult`."""
+    from ..resources import resources
+    from .engine import RunResult, Trajectory, run_rng, start_positions
+
+    w = world
+    n, ts = w.n_robots, w.tick_steps
+    rng = run_rng(seed, run_index)
+    heading = rng.uniform(-math.pi, math.pi, n)
+    phase = rng.integers(0, ts, n).astype(np.int32)
+    bias = np.empty((n, 2))
+    bias[:, 0] = rng.standard_normal(n) * w.linear_bias
+    bias[:, 1] = rng.standard_normal(n) * w.angular_bias
+    key = int(rng.integers(0, 2**64, dtype=np.uint64, endpoint=False))
+    noise = np.empty((w.n_steps, n, 2), dtype=np.float32)
+    rng.standard_normal(out=noise, dtype=np.float32)
+    xy = np.ascontiguousarray(start_positions(w), dtype=np.float64)
+    image, key_of, n_keys = _tree_image(tree)
+    img = np.frombuffer(image, dtype=np.uint8)
+    counts = np.zeros(2, dtype=np.int64)
+    P = params(w)
+    recs = None
+    if record:
+        n_ticks = -(-w.n_steps // ts)
+        rec_f = np.zeros((n_ticks, n, 4))
+        rec_i = np.zeros((n_ticks, n, 2), dtype=np.int8)
+        rec_bb = np.zeros((n_ticks, n, N_ENTRIES), dtype=np.float32)
+        rec_draws = np.zeros((n_ticks, n, n_keys), dtype=np.float32)
+        recs = _Records(rec_f.ctypes.data, rec_i.ctypes.data, rec_bb.ctypes.data,
+                        rec_draws.ctypes.data if n_keys else None)
+    lib = library()
+    with _lock:
+        status = lib.ksim_run(_ptr(P, ctypes.c_double), n, _ptr(xy, ctypes.c_double), _ptr(heading, ctypes.c_double),
+                              _ptr(phase, ctypes.c_int32), _ptr(bias, ctypes.c_double), _ptr(noise, ctypes.c_float),
+                              key, _ptr(img, ctypes.c_uint8), len(image), _ptr(key_of, ctypes.c_int32), n_keys,
+                              _ptr(counts, ctypes.c_int64), ctypes.byref(recs) if recs is not None else None)
+    if status == 1:
+        raise UsageError("the tree's memory image failed bt_init")
+    if status != 0:
+        raise MemoryError("kbt's simulator core ran out of memory")
+    traj = None
+    if record:
+        traj = Trajectory(rec_f[..., 0].copy(), rec_f[..., 1].copy(), rec_f[..., 2].copy(), rec_f[..., 3].copy(),
+                          rec_i[..., 0].copy(), rec_i[..., 1].copy(), rec_bb, rec_draws)
+    food, pickups = int(counts[0]), int(counts[1])
+    return RunResult(run_index, food, pickups, resources(tree).k * food / w.food_max, traj)
+
+
+class Arena:
+    """The physics of one arena of `world` alone: discs driven toward goal velocities.
+
+    `Arena(world, xy, angles)` puts len(xy) robots (discs of the world's
+    radius, unit mass, walls and frictions as in a run) at xy (relative to the
+    arena centre) with the given angles, at rest.  `step(goal)` pulls robot r
+    toward goal[r] = (vx, vy, w), world frame, by the world's drive (a force
+    m x velocity_damping x (goal_v - v) and a torque I x velocity_damping x
+    (goal_w - w)) and advances one physics step (1 / physics_rate s).
+    `state()` is an (n, 6) array of x, y, angle, vx, vy, w; `contacts` the
+    number of contacts the last step solved.
+    """
+
+    def __init__(self, world: World, xy, angles):
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        angles = np.ascontiguousarray(angles, dtype=np.float64).reshape(-1)
+        if len(angles) != len(xy):
+            raise ValueError("one angle per robot")
+        self.n = len(xy)
+        self._lib = library()
+        self._p = params(world)
+        self._h = self._lib.ksim_arena_new(_ptr(self._p, ctypes.c_double), self.n, _ptr(xy, ctypes.c_double),
+                                           _ptr(angles, ctypes.c_double))
+        if not self._h:
+            raise MemoryError("kbt's simulator core ran out of memory")
+
+    def step(self, goal) -> None:
+        goal = np.ascontiguousarray(goal, dtype=np.float64)
+        if goal.shape != (self.n, 3):
+            raise ValueError(f"goal must have shape ({self.n}, 3)")
+        self._lib.ksim_arena_step(self._h, _ptr(goal, ctypes.c_double))
+
+    def state(self) -> np.ndarray:
+        out = np.empty((self.n, 6))
+        self._lib.ksim_arena_get(self._h, _ptr(out, ctypes.c_double))
+        return out
+
+    @property
+    def contacts(self) -> int:
+        return self._lib.ksim_arena_contacts(self._h)
+
+    def __del__(self):
+        h, self._h = getattr(self, "_h", None), None
+        if h:
+            self._lib.ksim_arena_free(h)
