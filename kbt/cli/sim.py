@@ -36,7 +36,7 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         trails: str | None, record_file: str | None) -> None:
     """Simulate a tree over many runs and print its fitness."""
     from kbt.resources import resources
-    from kbt.sim.parallel import simulate_many
+    from kbt.sim.parallel import simulate_many, total_runs
     from kbt.sim.report import summary
     from kbt.sim.world import World
 
@@ -49,13 +49,10 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
     for out in (trails, record_file):
         if out and not Path(out).resolve().parent.is_dir():
             raise UsageError(f"{out}: no such folder to write into")
-    first_batch = 0  # run 0's batch: the one --trails draws from
-
-    def want_record(batch: int) -> bool:
-        return record_file is not None or (trails is not None and batch == first_batch)
+    def want_record(run: int) -> bool:
+        return record_file is not None or (trails is not None and run == 0)  # --trails draws run 0
 
     console = stderr_console()
-    n_batches = -(-runs // world.batch)
     if console.is_terminal:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -65,7 +62,7 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         progress = None
     if progress is not None:
         with progress:
-            task = progress.add_task("sim", total=n_batches * world.batch)
+            task = progress.add_task("sim", total=total_runs(world, range(runs)))
             results = simulate_many(tree, world, seed, range(runs), workers=workers, record=want_record,
                                     on_batch=lambda rs: progress.advance(task, len(rs)))
     else:

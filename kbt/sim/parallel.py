@@ -1,8 +1,8 @@
-"""Running the batches of many runs on local worker processes.
+"""Running many runs on local worker processes.
 
-The unit of work is a whole batch (kbt.sim.engine), so a run's result is the
-same on any number of workers: each worker simulates exactly what
-`simulate` would.
+The unit of work is what `kbt.sim.engine.units_of` says (a whole batch for
+pymunk, one run for kbt's engine), so a run's result is the same on any
+number of workers: each worker simulates exactly what `simulate` would.
 """
 
 from __future__ import annotations
@@ -12,21 +12,27 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 
 from ..nodes import Node
-from .engine import RunResult, _check_runs, batches_of, run_batch
+from .engine import RunResult, _check_runs, run_unit, units_of
 from .world import World
+
+
+def _run_units(tree: Node, world: World, seed: int, units: list[list[int]], record: list[bool]) -> list[list[RunResult]]:
+    return [run_unit(tree, world, seed, u, rec) for u, rec in zip(units, record)]
 
 
 def simulate_many(tree: Node, world: World, seed: int, runs: Iterable[int], *, workers: int = 1,
                   record: Callable[[int], bool] | bool = False,
                   on_batch: Callable[[list[RunResult]], None] | None = None) -> list[RunResult]:
-    """Results of `runs` (in that order), batches spread over `workers` processes.
+    """Results of `runs` (in that order), units of work spread over `workers` processes.
 
-    `record(batch)` says whether to record a batch's trajectories; `on_batch`
-    is called with each batch's results as it completes (for progress bars).
+    `record(run)` says whether to record run `run`'s trajectories (a pymunk
+    batch is recorded whole if any of its runs is wanted); `on_batch` is
+    called with each unit's results as it completes (for progress bars).
     """
     wanted = _check_runs(runs, seed)
-    batches = batches_of(world, wanted)
-    want_record = record if callable(record) else (lambda b: bool(record))
+    units = units_of(world, wanted)
+    want = record if callable(record) else (lambda r: bool(record))
+    recs = [any(want(r) for r in u) for u in units]
     done: dict[int, RunResult] = {}
 
     def take(results: list[RunResult]) -> None:
@@ -34,14 +40,23 @@ def simulate_many(tree: Node, world: World, seed: int, runs: Iterable[int], *, w
         if on_batch is not None:
             on_batch(results)
 
-    if workers <= 1 or len(batches) <= 1:
-        for b in batches:
-            take(run_batch(tree, world, seed, b, want_record(b)))
+    if workers <= 1 or len(units) <= 1:
+        for u, rec in zip(units, recs):
+            take(run_unit(tree, world, seed, u, rec))
     else:
+        # Tasks of a few units each (one run is a few ms with kbt's engine); results do not depend on it.
+        size = max(1, len(units) // (4 * workers))
+        chunks = [(units[i:i + size], recs[i:i + size]) for i in range(0, len(units), size)]
         # spawn, not fork: the parent may hold threads (progress bars, dask) that fork would copy mid-flight.
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=ctx) as pool:
-            futures = [pool.submit(run_batch, tree, world, seed, b, want_record(b)) for b in batches]
+        with ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=ctx) as pool:
+            futures = [pool.submit(_run_units, tree, world, seed, u, rec) for u, rec in chunks]
             for f in futures:
-                take(f.result())
+                for results in f.result():
+                    take(results)
     return [done[r] for r in wanted]
+
+
+def total_runs(world: World, runs: Iterable[int]) -> int:
+    """How many runs simulating `runs` simulates (whole pymunk batches count whole)."""
+    return sum(len(u) for u in units_of(world, list(runs)))

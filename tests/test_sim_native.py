@@ -1,0 +1,193 @@
+"""kbt's engine (physics = "kbt"): against the pymunk engine, determinism, records, conservation, imports."""
+
+from __future__ import annotations
+
+import dataclasses
+import random
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from kbt.interp import Interpreter
+from kbt.io import read_tree
+from kbt.nodes import N_ENTRIES, Prob, walk
+from kbt.parse import parse_tree
+from kbt.randtree import random_tree
+from kbt.sim import World, evaluate, simulate
+from kbt.sim.parallel import simulate_many
+
+FIG5 = read_tree("trees/paper_fig5.bt")
+FORWARD = read_tree("trees/forward.bt")
+KBT = World(physics="kbt", test_length=60.0)
+ENGINES = [dataclasses.replace(KBT, physics=p) for p in ("kbt", "pymunk")]
+QUIET = {"linear_noise": 0.0, "angular_noise": 0.0, "linear_bias": 0.0, "angular_bias": 0.0}
+
+
+def tree(text: str):
+    return parse_tree(text, "<test>")
+
+
+def probm_tree():
+    """A random tree with a probm that moves (so that draws matter)."""
+    rng = random.Random(11)
+    while True:
+        t = random_tree(rng, max_depth=5, max_arity=4)
+        if any(isinstance(n, Prob) for n in walk(t)) and any(type(n).__name__ == "Move" for n in walk(t)):
+            return t
+
+
+# --------------------------------------------------------------------------
+# The same model as the pymunk engine
+
+
+@pytest.mark.parametrize("cols", [1, 5])
+def test_matches_the_pymunk_engine_where_contacts_come_one_at_a_time(cols):
+    """Few robots touch one other at a time, so both engines compute the same run to rounding:
+    the controller (sensing, messages, gradients, motion, the tree) is the same model."""
+    w = dict(grid_cols=cols, grid_rows=1, test_length=120.0)
+    ours = simulate(FIG5, World(physics="kbt", **w), 3, [0, 1], record=True)
+    ref = simulate(FIG5, World(physics="pymunk", batch=1, **w), 3, [0, 1], record=True)
+    for a, b in zip(ours, ref):
+        assert (a.food, a.pickups) == (b.food, b.pickups)
+        ta, tb = a.trajectory, b.trajectory
+        assert np.array_equal(ta.motor, tb.motor) and np.array_equal(ta.carrying, tb.carrying)
+        assert np.array_equal(ta.time, tb.time)
+        for f in ("x", "y", "heading"):
+            assert np.max(np.abs(getattr(ta, f) - getattr(tb, f))) < 1e-6
+        assert np.max(np.abs(ta.blackboard - tb.blackboard)) < 1e-5
+    assert sum(r.pickups for r in ours) > 0
+
+
+# --------------------------------------------------------------------------
+# Determinism
+
+
+def test_run_result_depends_only_on_tree_world_seed_and_index():
+    alone = simulate(FIG5, KBT, 7, [3])[0]
+    assert simulate(FIG5, KBT, 7, range(10))[3] == alone
+    assert simulate(FIG5, KBT, 7, [12, 3, 3])[1:] == [alone, alone]
+    assert simulate_many(FIG5, KBT, 7, range(6), workers=2)[3] == alone
+    assert simulate(FIG5, dataclasses.replace(KBT, batch=3), 7, [3])[0] == alone  # batch is pymunk's only
+
+
+def test_recorded_runs_are_bit_identical_and_recording_changes_nothing():
+    a = simulate(FIG5, KBT, 2, [0, 1], record=True)
+    b = simulate_many(FIG5, KBT, 2, [1, 0], workers=2, record=True)[::-1]
+    plain = simulate(FIG5, KBT, 2, [0, 1])
+    for x, y, p in zip(a, b, plain):
+        assert (x.food, x.pickups, x.fitness) == (y.food, y.pickups, y.fitness) == (p.food, p.pickups, p.fitness)
+        for f in dataclasses.fields(x.trajectory):
+            assert np.array_equal(getattr(x.trajectory, f.name), getattr(y.trajectory, f.name)), f.name
+
+
+def test_evaluate_honours_world_runs():
+    w = dataclasses.replace(KBT, runs=4)
+    assert evaluate(FIG5, w, 1) == pytest.approx(np.mean([r.fitness for r in simulate(FIG5, w, 1, range(4))]))
+    assert len(simulate(FIG5, w, 1)) == 4
+
+
+# --------------------------------------------------------------------------
+# Records: blackboards and draws replay through the interpreter
+
+
+@pytest.mark.parametrize("w", ENGINES, ids=lambda w: w.physics)
+def test_recorded_blackboards_and_draws_replay_through_the_interpreter(w):
+    t = probm_tree()
+    (res,) = simulate(t, w, 5, [0], record=True)
+    tr = res.trajectory
+    n_keys = max(n.tag for n in walk(t) if isinstance(n, Prob)) + 1
+    assert tr.blackboard.shape == tr.x.shape + (N_ENTRIES,) and tr.blackboard.dtype == np.float32
+    assert tr.draws.shape == tr.x.shape + (n_keys,) and tr.draws.dtype == np.float32
+    ticks = w.n_steps // w.tick_steps
+    for r in range(w.n_robots):
+        it = Interpreter(t)
+        for k in range(ticks):
+            bb = [float(v) for v in tr.blackboard[k, r]]
+            it.tick(bb, lambda key, k=k: float(tr.draws[k, r, key]))
+            assert bb[0] == tr.motor[k, r]
+            if k + 1 < ticks:  # what the tree leaves in its own entries is what it sees next tick
+                assert np.array_equal(np.float32(bb[:3]), tr.blackboard[k + 1, r, :3])
+
+
+def test_draws_have_no_columns_without_probm():
+    (res,) = simulate(FORWARD, KBT, 0, [0], record=True)
+    assert res.trajectory.draws.shape == res.trajectory.x.shape + (0,)
+
+
+# --------------------------------------------------------------------------
+# Conservation, for both engines
+
+
+@pytest.mark.parametrize("w", ENGINES, ids=lambda w: w.physics)
+def test_still_robots_collect_nothing_and_stay_put(w):
+    for text in ("successl()", "seqm2(ifgecon(carrying_food, 2.0), mf())"):
+        res = simulate(tree(text), w, 0, range(3), record=True)
+        assert all(r.food == 0 and r.pickups == 0 and r.fitness == 0 for r in res)
+        t = res[0].trajectory
+        assert np.all(t.motor == 0)
+        assert np.ptp(t.x, axis=0).max() < 1e-9 and np.ptp(t.y, axis=0).max() < 1e-9
+
+
+@pytest.mark.parametrize("w", ENGINES, ids=lambda w: w.physics)
+def test_robots_stay_in_the_arena_and_apart(w):
+    w = dataclasses.replace(w, test_length=300.0)
+    hw, hh, r = w.arena_width / 2, w.arena_height / 2, w.robot_radius
+    # Both engines let bodies overlap by the slop (0.5 mm) and correct deeper overlaps over a few
+    # steps; a crowd pressing on one robot reaches about 4 mm in either (seed 3: 3.7 mm kbt, 3.8 mm pymunk).
+    tol = 5e-3
+    for res in simulate(FORWARD, w, 3, range(3), record=True):
+        x, y = res.trajectory.x, res.trajectory.y
+        assert np.max(np.abs(x)) < hw - r + tol and np.max(np.abs(y)) < hh - r + tol
+        d = np.hypot(x[:, :, None] - x[:, None, :], y[:, :, None] - y[:, None, :])
+        d[:, np.arange(w.n_robots), np.arange(w.n_robots)] = np.inf
+        assert 2 * r - d.min() < tol
+        assert np.ptp(x) > 0.5  # they did go somewhere
+
+
+@pytest.mark.parametrize("physics", ["kbt", "pymunk"])
+@pytest.mark.parametrize("distance, heard", [(0.11, True), (0.12, False)])
+def test_messages_respect_range(physics, distance, heard):
+    """Two still robots, one signalling: the other's received_signal (entry 3) and density (6)."""
+    w = World(physics=physics, grid_cols=2, grid_rows=1, grid_spacing=distance, reception_prob=1.0,
+              test_length=20.0, batch=1, **QUIET)
+    (res,) = simulate(tree("seqm2(set(send_signal, 1.0), successl())"), w, 0, [0], record=True)
+    bb = res.trajectory.blackboard
+    if heard:
+        assert np.all(bb[2:, :, 3] == 1.0)  # from the third tick on, both have heard the other
+        # density (entry 6) is a moving average: once its window is full, one sender at `distance`
+        later = bb[w.smoothing_window + 1:, :, 6]
+        assert np.allclose(later, 1.0 / (np.pi * distance**2) / 1000.0, rtol=1e-6)
+    else:
+        assert np.all(bb[:, :, 3] == 0.0) and np.all(bb[:, :, 6] == 0.0)
+
+
+# --------------------------------------------------------------------------
+# World parameter, errors, imports
+
+
+def test_physics_parameter_names_its_choices():
+    from kbt.errors import UsageError
+
+    with pytest.raises(UsageError, match="world parameter 'physics' must be one of \"kbt\", \"pymunk\""):
+        World.from_dict({"physics": "box2d"})
+
+
+def test_missing_compiler_is_a_one_line_error(tmp_path):
+    probe = ("from kbt.sim import World, simulate; from kbt.io import read_tree; "
+             "simulate(read_tree('trees/forward.bt'), World(physics='kbt', test_length=1.0), 0, [0])")
+    env = {"PATH": "/usr/bin:/bin", "KBT_CACHE_DIR": str(tmp_path / "cache"), "CC": "/no/such/cc",
+           "PYTHONPATH": ":".join(sys.path)}
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode != 0
+    assert "install gcc" in r.stderr.strip().splitlines()[-1]
+
+
+def test_kbt_engine_imports_neither_numba_nor_pymunk():
+    probe = ("import sys; from kbt.sim import World, simulate; from kbt.io import read_tree; "
+             "simulate(read_tree('trees/paper_fig5.bt'), World(physics='kbt', test_length=5.0), 0, [0]); "
+             "print(sorted(m for m in ('numba', 'pymunk', 'dask', 'scipy') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
