@@ -1,140 +1,142 @@
-"""Simulator speed: r_acc for 10 simulations of 25 robots, against a physics-only baseline.
+"""Simulator speed: kbt's engine against the pymunk engine (the baseline), in one invocation.
 
-    python benchmarks/sim_speed.py [TREE] [--repeat 5] [--runs 10]
+    python benchmarks/sim_speed.py [TREE] [--repeat 3] [--runs 10] [--robots 25,100,400,1024]
+                                   [--sweep-length 60] [--no-process]
 
-r_acc = robots x simulated seconds / wall seconds (the paper's measure; its
-simulator reached about 8e4).  The baseline is the same pymunk space (same
-bodies with the same mass, moment and friction, walls and start poses, each
-body given its forward velocity once) stepped the same number of times with
-nothing else: no controller, sensing, messages or per-step reads and writes.
-Both are timed in the same process, interleaved --repeat times (best of
-each), after a warm-up run that loads the numba kernels.
+r_acc = robots x simulated seconds / seconds (the paper's measure; its
+simulator reached about 8e4).  Every figure is CPU seconds of one core, best
+of --repeat, the two engines interleaved so that load from other processes
+hits both alike; ratios are against the pymunk engine measured here.
 
-pymunk's step costs more the more contacts it solves, and robots that push
-into each other with friction stay in contact far more than the baseline's
-coasting bodies do, so a third figure splits the full run: the time inside
-pymunk's step (timed by wrapping it, in a separate run) and the rest, with the
-mean number of contacts per robot in each.
-Targets (issue 3): r_acc >= 1.6e5 on one core, and full <= 2 x baseline.
+1. In-process, the paper's workload (TREE, default trees/paper_fig5.bt; --runs
+   simulations x 25 robots x 300 s), after a warm-up that builds or loads each
+   engine (the C core, numba's kernels): the marginal cost of simulating.
+2. Swarm size (--robots, square start grids, --runs arenas x --sweep-length s):
+   r_acc per engine, and kbt's figure against its own at the first size
+   (linear cost keeps it at 1).
+3. Whole processes (unless --no-process): `python -m kbt sim TREE --runs 10`
+   and `--runs 1` per engine, start-up included, against the in-process time
+   of the same simulations.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
+import resource
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
-from kbt.io import read_tree
-from kbt.sim import World
-from kbt.sim.engine import Batch
+from kbt.io import read_tree  # noqa: E402
+from kbt.sim import World, simulate  # noqa: E402
+
+ENGINES = ("kbt", "pymunk")
 
 
-def timed(f) -> tuple[float, float]:
-    """(wall, cpu) seconds of f(): CPU time is the steadier measure on a shared machine."""
-    w, c = time.perf_counter(), time.process_time()
+def cpu(f) -> float:
+    t = time.process_time()
     f()
-    return time.perf_counter() - w, time.process_time() - c
+    return time.process_time() - t
 
 
-def time_full(tree, world: World, runs: range) -> tuple[float, float]:
-    sim = Batch(tree, world, 0, runs)
-    return timed(sim.advance)
+def best(fs: dict, repeat: int) -> dict:
+    """Best CPU time of each callable, interleaved `repeat` times."""
+    out = {k: math.inf for k in fs}
+    for _ in range(repeat):
+        for k, f in fs.items():
+            out[k] = min(out[k], cpu(f))
+    return out
 
 
-def contacts_per_robot(space, n_robots: int) -> float:
-    """The mean number of robots and walls each robot touches now."""
-    touching = [0]
-
-    def count(arb) -> None:
-        touching[0] += len(arb.contact_point_set.points) > 0
-
-    for body in list(space.bodies)[:n_robots]:  # bodies in insertion order: the robots first
-        body.each_arbiter(count)
-    return touching[0] / n_robots
+def grid_world(physics: str, robots: int, length: float, runs: int) -> World:
+    side = math.isqrt(robots)
+    if side * side != robots:
+        raise SystemExit(f"--robots: {robots} is not a square (start grids are square)")
+    return World(physics=physics, grid_cols=side, grid_rows=side, test_length=length, batch=runs)
 
 
-def split_full(tree, world: World, runs: range) -> tuple[float, float, float]:
-    """(seconds inside pymunk's step, seconds in everything else, mean contacts per robot) of one full run."""
-    sim = Batch(tree, world, 0, runs)
-    step, spent, contacts = sim.space.step, [0.0], []
-
-    def timed_step(dt: float) -> None:
-        t = time.process_time()
-        step(dt)
-        spent[0] += time.process_time() - t
-
-    sim.space.step = timed_step
-    total = 0.0
-    while sim.step_index < world.n_steps:
-        t = time.process_time()
-        sim.advance(100)
-        total += time.process_time() - t
-        contacts.append(contacts_per_robot(sim.space, sim.N))
-    return spent[0], total - spent[0], sum(contacts) / len(contacts)
-
-
-def baseline_contacts(tree, world: World, runs: range) -> float:
-    sim = physics_only(tree, world, runs)
-    contacts = []
-    for _ in range(world.n_steps // 100):
-        for _ in range(100):
-            sim.space.step(world.dt)
-        contacts.append(contacts_per_robot(sim.space, sim.N))
-    return sum(contacts) / len(contacts)
-
-
-def physics_only(tree, world: World, runs: range) -> Batch:
-    sim = Batch(tree, world, 0, runs)
-    headings = sim.fst[sim.K.F_ANGLE]
-    for body, a in zip(sim.space.bodies, headings):  # bodies in insertion order: robot r is body r
-        body.velocity = (world.forward_speed * math.cos(a), world.forward_speed * math.sin(a))
-    return sim
-
-
-def time_physics(tree, world: World, runs: range) -> tuple[float, float]:
-    space, dt, steps = physics_only(tree, world, runs).space, world.dt, world.n_steps
-
-    def run() -> None:
-        for _ in range(steps):
-            space.step(dt)
-
-    return timed(run)
+def process_time(args: list[str], env: dict) -> tuple[float, float]:
+    """(wall, cpu) seconds of a child process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "kbt", *args], check=True, capture_output=True, env=env, cwd=ROOT)
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("tree", nargs="?", default=str(Path(__file__).resolve().parents[1] / "trees/paper_fig5.bt"))
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("tree", nargs="?", default=str(ROOT / "trees/paper_fig5.bt"))
+    ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--robots", default="25,100,400,1024")
+    ap.add_argument("--sweep-length", type=float, default=60.0)
+    ap.add_argument("--no-process", action="store_true")
     args = ap.parse_args()
     tree = read_tree(args.tree)
-    world = World(batch=args.runs)
     runs = range(args.runs)
-    time_full(tree, world, runs)  # warm-up: numba cache load
-    # Interleaved, so that load from other processes hits both alike.
-    fulls, physs = [], []
-    for _ in range(args.repeat):
-        fulls.append(time_full(tree, world, runs))
-        physs.append(time_physics(tree, world, runs))
-    robot_seconds = args.runs * world.n_robots * world.test_length
+
+    # 1. The paper's workload, in process.
+    worlds = {e: World(physics=e, batch=args.runs) for e in ENGINES}
+    for w in worlds.values():
+        simulate(tree, w, 0, runs)  # warm-up: build or load the C core, load numba's kernels
+    t = best({e: (lambda w=w: simulate(tree, w, 0, runs)) for e, w in worlds.items()}, args.repeat)
+    w = worlds["kbt"]
+    rs = args.runs * w.n_robots * w.test_length
     print(f"tree: {args.tree}")
-    print(f"{args.runs} simulations x {world.n_robots} robots x {world.test_length:g} s "
-          f"({world.n_steps} physics steps), best of {args.repeat}, interleaved")
-    for i, clock in enumerate(("wall", "cpu")):
-        full, phys = min(f[i] for f in fulls), min(p[i] for p in physs)
-        print(f"{clock:4}: full {full:.3f} s (r_acc {robot_seconds / full:.3g}), physics only {phys:.3f} s "
-              f"(r_acc {robot_seconds / phys:.3g}), ratio {full / phys:.2f}")
-    inside, rest, contacts = min((split_full(tree, world, runs) for _ in range(args.repeat)),
-                                 key=lambda t: t[0] + t[1])
-    phys = min(p[1] for p in physs)
-    print(f"cpu : full run split: pymunk step {inside:.3f} s ({inside / phys:.2f} x baseline), everything else "
-          f"{rest:.3f} s ({rest / phys:.2f} x baseline); contacts per robot {contacts:.2f} (full), "
-          f"{baseline_contacts(tree, world, runs):.2f} (baseline)")
-    print("targets: r_acc >= 1.6e5, ratio <= 2")
+    print(f"1. in process: {args.runs} simulations x {w.n_robots} robots x {w.test_length:g} s, CPU s, "
+          f"best of {args.repeat}")
+    for e in ENGINES:
+        print(f"   {e:7} {t[e]:7.3f} s  r_acc {rs / t[e]:8.3g}  ({t['pymunk'] / t[e]:.2f}x pymunk)")
+
+    # 2. Swarm size.
+    sizes = [int(s) for s in args.robots.split(",")]
+    print(f"2. swarm size: {args.runs} arenas x {args.sweep_length:g} s, r_acc (CPU), best of "
+          f"{max(1, args.repeat - 1)}")
+    print(f"   {'robots':>6} {'kbt':>9} {'pymunk':>9} {'kbt/pymunk':>10} {'kbt vs first':>12}")
+    first = None
+    for n in sizes:
+        ws = {e: grid_world(e, n, args.sweep_length, args.runs) for e in ENGINES}
+        simulate(tree, ws["kbt"], 0, range(1))
+        ts = best({e: (lambda w=w: simulate(tree, w, 0, runs)) for e, w in ws.items()}, max(1, args.repeat - 1))
+        r = {e: args.runs * n * args.sweep_length / ts[e] for e in ENGINES}
+        first = first or r["kbt"]
+        print(f"   {n:6d} {r['kbt']:9.3g} {r['pymunk']:9.3g} {r['kbt'] / r['pymunk']:10.2f} "
+              f"{r['kbt'] / first:12.2f}", flush=True)
+
+    if args.no_process:
+        return
+    # 3. Whole processes, start-up included.
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    print(f"3. whole process `python -m kbt sim {Path(args.tree).name} --runs N --world physics.toml` "
+          f"(wall / CPU s, best of {args.repeat}) against in-process CPU")
+    with tempfile.TemporaryDirectory() as tmp:
+        for e in ENGINES:
+            toml = Path(tmp) / f"{e}.toml"
+            toml.write_text(f'physics = "{e}"\n')
+            inproc = {n: best({0: lambda n=n: simulate(tree, World(physics=e), 0, range(n))}, args.repeat)[0]
+                      for n in (1, 10)}
+            whole = {}
+            for n in (1, 10):
+                samples = [process_time(["sim", args.tree, "--runs", str(n), "--world", str(toml), "--json"], env)
+                           for _ in range(args.repeat)]
+                whole[n] = (min(s[0] for s in samples), min(s[1] for s in samples))
+            for n in (10, 1):
+                print(f"   {e:7} --runs {n:2d}: {whole[n][0]:6.2f} s wall, {whole[n][1]:6.2f} s CPU; in process "
+                      f"{inproc[n]:6.3f} s; whole/in-process {whole[n][1] / inproc[n]:5.2f} (CPU)")
+            print(f"   {e:7} --runs 1 / --runs 10 whole process: {whole[1][1] / whole[10][1]:.2f} (CPU), "
+                  f"{whole[1][0] / whole[10][0]:.2f} (wall)")
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "pass"], check=True)
+    print(f"   (bare `python -c pass`: {time.perf_counter() - t0:.2f} s wall)")
 
 
 if __name__ == "__main__":
