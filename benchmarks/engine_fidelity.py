@@ -37,14 +37,18 @@ from kbt.sim import World, simulate  # noqa: E402
 from kbt.sim.parallel import simulate_many  # noqa: E402
 
 
-def moving_foragers(count: int, world: World, seed: int = 1) -> list:
-    """Random trees that move and collect some food (10 runs, seed 99, kbt's engine)."""
+def moving_foragers(count: int, world: World, known: list, seed: int = 1) -> list:
+    """Random trees that move and collect some food (10 runs, seed 99, kbt's engine), each behaving
+    unlike the `known` trees and the others picked (not the same food and pickups in every run)."""
     rng = random.Random(seed)
+    seen = {tuple((r.food, r.pickups) for r in simulate(t, world, 99, range(10))) for t in known}
     out = []
     while len(out) < count:
         tree = random_tree(rng, max_depth=5, max_arity=4)
         res = simulate(tree, world, 99, range(10))
-        if np.mean([r.pickups for r in res]) >= 2:
+        sig = tuple((r.food, r.pickups) for r in res)
+        if np.mean([r.pickups for r in res]) >= 2 and sig not in seen:
+            seen.add(sig)
             out.append(tree)
     return out
 
@@ -60,12 +64,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--random", type=int, default=4, help="random moving trees to add to trees/*.bt")
+    ap.add_argument("--only-random", action="store_true", help="skip trees/*.bt")
     ap.add_argument("--plot", default="engine_fidelity.png")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     ours, ref = World(physics="kbt"), World(physics="pymunk")
-    trees = [(p.name, read_tree(str(p))) for p in sorted((ROOT / "trees").glob("*.bt"))]
-    trees += [(f"random{i}", t) for i, t in enumerate(moving_foragers(args.random, ours))]
+    files = [(p.name, read_tree(str(p))) for p in sorted((ROOT / "trees").glob("*.bt"))]
+    randoms = [(f"random{i}", t) for i, t in enumerate(moving_foragers(args.random, ours, [t for _, t in files]))]
+    trees = (files if not args.only_random else []) + randoms
     rows = []
     print(f"{args.runs} runs per tree and engine, seed {args.seed}; fitness mean +- sem; "
           "z = |difference| / combined sem (pass: z <= 3)")

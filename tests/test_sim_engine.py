@@ -1,4 +1,5 @@
-"""The simulator: determinism, conservation and sanity, and its parts checked directly."""
+"""The pymunk engine (physics = "pymunk", the reference): determinism, conservation and sanity, and its
+parts checked directly.  kbt's engine has its own tests (tests/test_sim_native.py, test_sim_contacts.py)."""
 
 from __future__ import annotations
 
@@ -15,9 +16,16 @@ from kbt.nodes import Prob, Seq, walk
 from kbt.parse import parse_tree
 from kbt.randtree import random_tree
 from kbt.resources import resources
-from kbt.sim import World, evaluate, simulate
+from kbt.sim import World as _World
+from kbt.sim import evaluate, simulate
 from kbt.sim import _kernels as K
 from kbt.sim.engine import Batch
+
+
+
+def World(**kw) -> _World:  # noqa: N802: every world here is the pymunk engine's
+    return _World(**{"physics": "pymunk", **kw})
+
 
 FIG5 = read_tree("trees/paper_fig5.bt")
 FORWARD = read_tree("trees/forward.bt")

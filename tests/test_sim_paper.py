@@ -2,8 +2,9 @@
 
 Paper: trees/forward.bt about 0.03 (the best tree of generation 1, which only
 moves forward), trees/paper_fig5.bt 0.075 (mean over 200 simulations).  kbt
-gives 0.0308 +- 0.0008 and 0.0812 +- 0.0013 (seed 0, runs 0..199, mean +- its
-standard error).
+gives 0.0314 +- 0.0008 and 0.0807 +- 0.0014 with its default engine (physics =
+"kbt"), 0.0308 +- 0.0008 and 0.0812 +- 0.0013 with the pymunk reference (seed 0,
+runs 0..199, mean +- its standard error; benchmarks/engine_fidelity.py).
 
 The motion model follows the paper's text (two-wheel kinematics, 8 mm/s,
 0.55 rad/s, noise every step, Box2D contacts) and, where the text is silent,
@@ -36,8 +37,8 @@ pytestmark = pytest.mark.slow
 RUNS = 200
 
 
-def fitness(path: str) -> tuple[float, float]:
-    res = simulate_many(read_tree(path), World(), 0, range(RUNS), workers=2)
+def fitness(path: str, physics: str = "kbt") -> tuple[float, float]:
+    res = simulate_many(read_tree(path), World(physics=physics), 0, range(RUNS), workers=2)
     f = np.array([r.fitness for r in res])
     return float(f.mean()), float(f.std() / np.sqrt(len(f)))
 
@@ -51,9 +52,9 @@ def test_reproduced_figures_are_stable(figures):
     # The runs are deterministic, so any change in the model moves these; the
     # slack is for rounding differences between platforms and pymunk builds.
     mean, sem = figures["trees/forward.bt"]
-    assert abs(mean - 0.0308) < 3 * sem + 0.001
+    assert abs(mean - 0.0314) < 3 * sem + 0.001
     mean, sem = figures["trees/paper_fig5.bt"]
-    assert abs(mean - 0.0812) < 3 * sem + 0.001
+    assert abs(mean - 0.0807) < 3 * sem + 0.001
     # Either way the evolved tree forages far better than only moving forward.
     assert figures["trees/paper_fig5.bt"][0] > 2 * figures["trees/forward.bt"][0]
 
@@ -61,3 +62,10 @@ def test_reproduced_figures_are_stable(figures):
 def test_figures_match_the_paper(figures):
     assert abs(figures["trees/forward.bt"][0] - 0.03) < 0.01
     assert abs(figures["trees/paper_fig5.bt"][0] - 0.075) < 0.015
+
+
+def test_reference_engine_figures_are_stable():
+    mean, sem = fitness("trees/forward.bt", "pymunk")
+    assert abs(mean - 0.0308) < 3 * sem + 0.001
+    mean, sem = fitness("trees/paper_fig5.bt", "pymunk")
+    assert abs(mean - 0.0812) < 3 * sem + 0.001

@@ -86,7 +86,7 @@ class World:
     solver_iterations: int = _p(10, "pymunk solver iterations per step")
     batch: int = _p(10, "pymunk engine: arenas per physics space (run i always runs in batch i // batch, slot "
                     "i % batch)")
-    physics: str = _p("pymunk", "physics engine: \"kbt\" (kbt's own, in C: one arena per run) or \"pymunk\" "
+    physics: str = _p("kbt", "physics engine: \"kbt\" (kbt's own, in C: one arena per run) or \"pymunk\" "
                       "(the reference: batches of arenas in one pymunk space)", "", "choice:kbt,pymunk")
 
     def __post_init__(self) -> None:
