@@ -148,9 +148,9 @@ def params(w: World) -> np.ndarray:
     P[P_MU_RR], P[P_MU_RW] = robot_f * robot_f, robot_f * wall_f  # pymunk multiplies the shapes' frictions
     P[P_INERTIA] = robot_moment(w)
     P[P_DAMP] = w.velocity_damping
-    # One grid serves contacts and messages: cells at least a message range and a diameter wide,
-    # and no more cells than the arena needs at that size (and at most about 4M).
-    cell = max(w.message_range, 2 * w.robot_radius * 1.001)
+    # The message grid: cells a message range wide, and at most about 4M of them (contacts have
+    # their own grid, cells a diameter wide).
+    cell = w.message_range
     cell = max(cell, math.sqrt(w.arena_width * w.arena_height / 4e6))
     P[P_CELL] = cell
     P[P_NEST2], P[P_FOOD2] = w.nest_radius**2, w.food_radius**2

@@ -47,18 +47,51 @@ typedef struct {
     cache_t *slot;
 } contact_t;
 
+/* A uniform grid over the arena: each cell lists its robots (highest index first);
+ * a cell is empty unless stamped by the current build, so nothing is cleared. */
+typedef struct {
+    int gx, gy, build;
+    double cell;
+    int *head, *gstamp, *next, *cell_of;
+} grid_t;
+
 struct ksim_arena {
     int n, stamp, iters, n_contacts, cap_contacts;
     double hw, hh, r, dt, slop, bias_coef, mu_rr, mu_rw, i_inv, inertia, damp, prev_dt;
     double *x, *y, *a, *vx, *vy, *w, *vbx, *vby, *wb, *fx, *fy, *t;
-    /* uniform grid over the arena (cells of P_CELL), rebuilt at every step */
-    int gx, gy;
-    double cell;
-    int *head, *gstamp, *next, *cell_of;
-    int build;
+    /* rebuilt at every step: contacts (cells a diameter wide) and messages (P_CELL, a message range) */
+    grid_t touch, msg;
     cache_t *cache;
     contact_t *contacts;
 };
+
+static void grid_free(grid_t *g)
+{
+    free(g->head);
+    free(g->gstamp);
+    free(g->next);
+    free(g->cell_of);
+}
+
+static int grid_init(grid_t *g, double cell, double hw, double hh, int n)
+{
+    int i, ncell;
+    g->cell = cell;
+    g->gx = (int)ceil(2.0 * hw / cell) + 1;
+    g->gy = (int)ceil(2.0 * hh / cell) + 1;
+    ncell = g->gx * g->gy;
+    g->head = malloc(sizeof(int) * (size_t)ncell);
+    g->gstamp = malloc(sizeof(int) * (size_t)ncell);
+    g->next = malloc(sizeof(int) * ((size_t)n + 1));
+    g->cell_of = malloc(sizeof(int) * ((size_t)n + 1));
+    if (!g->head || !g->gstamp || !g->next || !g->cell_of) {
+        return 1;
+    }
+    for (i = 0; i < ncell; i++) {
+        g->gstamp[i] = -1;
+    }
+    return 0;
+}
 
 static void arena_free(ksim_arena *s)
 {
@@ -66,10 +99,8 @@ static void arena_free(ksim_arena *s)
         return;
     }
     free(s->x);
-    free(s->head);
-    free(s->gstamp);
-    free(s->next);
-    free(s->cell_of);
+    grid_free(&s->touch);
+    grid_free(&s->msg);
     free(s->cache);
     free(s->contacts);
     free(s);
@@ -78,7 +109,8 @@ static void arena_free(ksim_arena *s)
 static ksim_arena *arena_new(const double *P, int n)
 {
     ksim_arena *s = calloc(1, sizeof *s);
-    int i, ncell;
+    int i, bad;
+    double touch_cell;
     if (!s) {
         return NULL;
     }
@@ -95,19 +127,18 @@ static ksim_arena *arena_new(const double *P, int n)
     s->inertia = P[P_INERTIA];
     s->i_inv = 1.0 / P[P_INERTIA];
     s->damp = P[P_DAMP];
-    s->cell = P[P_CELL];
-    s->gx = (int)ceil(2.0 * s->hw / s->cell) + 1;
-    s->gy = (int)ceil(2.0 * s->hh / s->cell) + 1;
-    ncell = s->gx * s->gy;
+    /* contact cells at least a diameter wide, and no more than about 4M of them */
+    touch_cell = 2.0 * s->r * 1.0001;
+    if (touch_cell < sqrt(4.0 * s->hw * s->hh / 4e6)) {
+        touch_cell = sqrt(4.0 * s->hw * s->hh / 4e6);
+    }
+    bad = grid_init(&s->touch, touch_cell, s->hw, s->hh, n);
+    bad |= grid_init(&s->msg, P[P_CELL], s->hw, s->hh, n);
     s->x = calloc((size_t)12 * n + 1, sizeof(double));
-    s->head = malloc(sizeof(int) * (size_t)ncell);
-    s->gstamp = malloc(sizeof(int) * (size_t)ncell);
-    s->next = malloc(sizeof(int) * ((size_t)n + 1));
-    s->cell_of = malloc(sizeof(int) * ((size_t)n + 1));
     s->cache = malloc(sizeof(cache_t) * (size_t)CACHE_SLOTS * (n + 1));
     s->cap_contacts = 4 * n + 16;
     s->contacts = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
-    if (!s->x || !s->head || !s->gstamp || !s->next || !s->cell_of || !s->cache || !s->contacts) {
+    if (bad || !s->x || !s->cache || !s->contacts) {
         arena_free(s);
         return NULL;
     }
@@ -122,9 +153,6 @@ static ksim_arena *arena_new(const double *P, int n)
     s->fx = s->wb + n;
     s->fy = s->fx + n;
     s->t = s->fy + n;
-    for (i = 0; i < ncell; i++) {
-        s->gstamp[i] = -1;
-    }
     for (i = 0; i < CACHE_SLOTS * n; i++) {
         s->cache[i].other = INT32_MIN;
         s->cache[i].stamp = -1000;
@@ -132,40 +160,46 @@ static ksim_arena *arena_new(const double *P, int n)
     return s;
 }
 
-static int cell_index(const ksim_arena *s, double x, double y)
+static int cell_index(const grid_t *g, double hw, double hh, double x, double y)
 {
-    int cx = (int)floor((x + s->hw) / s->cell);
-    int cy = (int)floor((y + s->hh) / s->cell);
-    cx = cx < 0 ? 0 : cx >= s->gx ? s->gx - 1 : cx;
-    cy = cy < 0 ? 0 : cy >= s->gy ? s->gy - 1 : cy;
-    return cy * s->gx + cx;
+    int cx = (int)floor((x + hw) / g->cell);
+    int cy = (int)floor((y + hh) / g->cell);
+    cx = cx < 0 ? 0 : cx >= g->gx ? g->gx - 1 : cx;
+    cy = cy < 0 ? 0 : cy >= g->gy ? g->gy - 1 : cy;
+    return cy * g->gx + cx;
 }
 
-/* The grid of the current positions; each cell lists its robots, highest index first. */
-static void grid_build(ksim_arena *s)
+static void grid_fill(grid_t *g, const ksim_arena *s)
 {
     int i, c;
-    s->build++;
+    g->build++;
     for (i = 0; i < s->n; i++) {
-        c = cell_index(s, s->x[i], s->y[i]);
-        s->cell_of[i] = c;
-        if (s->gstamp[c] != s->build) {
-            s->gstamp[c] = s->build;
-            s->head[c] = -1;
+        c = cell_index(g, s->hw, s->hh, s->x[i], s->y[i]);
+        g->cell_of[i] = c;
+        if (g->gstamp[c] != g->build) {
+            g->gstamp[c] = g->build;
+            g->head[c] = -1;
         }
-        s->next[i] = s->head[c];
-        s->head[c] = i;
+        g->next[i] = g->head[c];
+        g->head[c] = i;
     }
 }
 
-HOT int cell_head(const ksim_arena *s, int cx, int cy)
+/* Both grids of the current positions. */
+static void grid_build(ksim_arena *s)
+{
+    grid_fill(&s->touch, s);
+    grid_fill(&s->msg, s);
+}
+
+HOT int cell_head(const grid_t *g, int cx, int cy)
 {
     int c;
-    if (cx < 0 || cy < 0 || cx >= s->gx || cy >= s->gy) {
+    if (cx < 0 || cy < 0 || cx >= g->gx || cy >= g->gy) {
         return -1;
     }
-    c = cy * s->gx + cx;
-    return s->gstamp[c] == s->build ? s->head[c] : -1;
+    c = cy * g->gx + cx;
+    return g->gstamp[c] == g->build ? g->head[c] : -1;
 }
 
 /* The cache slot of pair (i, other): found (with its impulses), or a fresh one. */
@@ -271,11 +305,11 @@ static void collide(ksim_arena *s)
                 add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r, s->mu_rw);
             }
         }
-        cx = s->cell_of[i] % s->gx;
-        cy = s->cell_of[i] / s->gx;
+        cx = s->touch.cell_of[i] % s->touch.gx;
+        cy = s->touch.cell_of[i] / s->touch.gx;
         for (dy = -1; dy <= 1; dy++) {
             for (dx = -1; dx <= 1; dx++) {
-                for (j = cell_head(s, cx + dx, cy + dy); j >= 0; j = s->next[j]) {
+                for (j = cell_head(&s->touch, cx + dx, cy + dy); j >= 0; j = s->touch.next[j]) {
                     if (j <= i) {
                         continue;
                     }
@@ -602,12 +636,13 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
     double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2], recept = P[P_RECEPT];
     double ddx, ddy, d2, d, cand, hf = sr->hops_f, hn = sr->hops_n;
     uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0);
-    int cx = s->cell_of[me] % s->gx, cy = s->cell_of[me] / s->gx, dx, dy, t, k, reach;
+    const grid_t *g = &s->msg;
+    int cx = g->cell_of[me] % g->gx, cy = g->cell_of[me] / g->gx, dx, dy, t, k, reach;
     inbox_t *b;
-    reach = (int)ceil(sqrt(range2) / s->cell);
+    reach = (int)ceil(sqrt(range2) / g->cell);
     for (dy = -reach; dy <= reach; dy++) {
         for (dx = -reach; dx <= reach; dx++) {
-            for (t = cell_head(s, cx + dx, cy + dy); t >= 0; t = s->next[t]) {
+            for (t = cell_head(g, cx + dx, cy + dy); t >= 0; t = g->next[t]) {
                 if (t == me) {
                     continue;
                 }
