@@ -28,13 +28,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from kbt.format import format_tree  # noqa: E402
-from kbt.io import read_tree  # noqa: E402
-from kbt.randtree import random_tree  # noqa: E402
-from kbt.sim import World, simulate  # noqa: E402
-from kbt.sim.parallel import simulate_many  # noqa: E402
+from kbt.format import format_tree
+from kbt.io import read_tree
+from kbt.randtree import random_tree
+from kbt.sim import World, simulate
+from kbt.sim.parallel import simulate_many
 
 
 def moving_foragers(count: int, world: World, known: list, seed: int = 1) -> list:

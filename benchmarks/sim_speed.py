@@ -34,8 +34,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from kbt.io import read_tree  # noqa: E402
-from kbt.sim import World, simulate  # noqa: E402
+from kbt.io import read_tree
+from kbt.sim import World, simulate
 
 ENGINES = ("kbt", "pymunk")
 
@@ -122,7 +122,7 @@ def main() -> None:
         for e in ENGINES:
             toml = Path(tmp) / f"{e}.toml"
             toml.write_text(f'physics = "{e}"\n')
-            inproc = {n: best({0: lambda n=n: simulate(tree, World(physics=e), 0, range(n))}, args.repeat)[0]
+            inproc = {n: best({0: lambda n=n, e=e: simulate(tree, World(physics=e), 0, range(n))}, args.repeat)[0]
                       for n in (1, 10)}
             whole = {}
             for n in (1, 10):

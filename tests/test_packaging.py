@@ -21,7 +21,8 @@ def test_wheel_carries_the_grammar_and_the_installed_package_uses_it(tmp_path):
     with zipfile.ZipFile(wheel) as zf:
         names = set(zf.namelist())
         zf.extractall(tmp_path / "site")
-    assert {"kbt/grammars/kbt.lark", "kbt/runtime/bt.c", "kbt/runtime/bt.h"} <= names
+    assert {"kbt/grammars/kbt.lark", "kbt/runtime/bt.c", "kbt/runtime/bt.h",
+            "kbt/sim/csim/ksim.c", "kbt/sim/csim/ksim.h"} <= names  # the sim core is built from these
     assert (tmp_path / "site/kbt/grammars/kbt.lark").read_text() == (ROOT / "grammars/kbt.lark").read_text()
     # Run from an empty folder with only the unpacked wheel on the path.
     probe = (

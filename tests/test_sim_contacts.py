@@ -18,9 +18,9 @@ import pytest
 
 pymunk = pytest.importorskip("pymunk")
 
-from kbt.sim import World  # noqa: E402
-from kbt.sim.engine import robot_moment, shape_frictions  # noqa: E402
-from kbt.sim.native import Arena  # noqa: E402
+from kbt.sim import World
+from kbt.sim.engine import robot_moment, shape_frictions
+from kbt.sim.native import Arena
 
 W = World()
 R = W.robot_radius
@@ -119,7 +119,7 @@ def test_two_robots_head_on_as_in_pymunk():
 
 
 def test_two_robots_meeting_at_an_angle_turn_each_other_as_in_pymunk():
-    goal = lambda k: [(0.01, 0.004, 0.0), (-0.004, -0.01, 0.0)]  # noqa: E731
+    goal = lambda k: [(0.01, 0.004, 0.0), (-0.004, -0.01, 0.0)]
     ours, ref = run_both([(-0.05, 0.0), (0.03, 0.05)], [0.0, 0.0], goal, 200)
     assert_same(ours, ref)
     assert np.max(np.abs(ours[..., 2])) > 0.01  # friction at the contact turned them
@@ -138,7 +138,7 @@ def test_a_crowd_pressed_into_a_corner_keeps_out_of_walls_and_each_other():
     rng = np.random.default_rng(5)
     xy = [(HW - 0.05 - 0.04 * c, HH - 0.05 - 0.04 * r) for r in range(4) for c in range(4)]
     angles = rng.uniform(-np.pi, np.pi, len(xy))
-    goal = lambda k: [(0.02, 0.02, 0.5 if i % 2 else -0.5) for i in range(len(xy))]  # noqa: E731
+    goal = lambda k: [(0.02, 0.02, 0.5 if i % 2 else -0.5) for i in range(len(xy))]
     ours, ref = run_both(xy, angles, goal, 300)
     for states in (ours, ref):
         # pymunk too: the slop is what both allow, plus what one step of the drive pushes in

@@ -17,10 +17,9 @@ from kbt.parse import parse_tree
 from kbt.randtree import random_tree
 from kbt.resources import resources
 from kbt.sim import World as _World
-from kbt.sim import evaluate, simulate
 from kbt.sim import _kernels as K
+from kbt.sim import evaluate, simulate
 from kbt.sim.engine import Batch
-
 
 
 def World(**kw) -> _World:  # noqa: N802: every world here is the pymunk engine's

@@ -46,7 +46,7 @@ def probm_tree():
 def test_matches_the_pymunk_engine_where_contacts_come_one_at_a_time(cols):
     """Few robots touch one other at a time, so both engines compute the same run to rounding:
     the controller (sensing, messages, gradients, motion, the tree) is the same model."""
-    w = dict(grid_cols=cols, grid_rows=1, test_length=120.0)
+    w = {"grid_cols": cols, "grid_rows": 1, "test_length": 120.0}
     ours = simulate(FIG5, World(physics="kbt", **w), 3, [0, 1], record=True)
     ref = simulate(FIG5, World(physics="pymunk", batch=1, **w), 3, [0, 1], record=True)
     for a, b in zip(ours, ref):
@@ -105,7 +105,7 @@ def test_recorded_blackboards_and_draws_replay_through_the_interpreter(w):
         it = Interpreter(t)
         for k in range(ticks):
             bb = [float(v) for v in tr.blackboard[k, r]]
-            it.tick(bb, lambda key, k=k: float(tr.draws[k, r, key]))
+            it.tick(bb, lambda key, k=k, r=r: float(tr.draws[k, r, key]))
             assert bb[0] == tr.motor[k, r]
             if k + 1 < ticks:  # what the tree leaves in its own entries is what it sees next tick
                 assert np.array_equal(np.float32(bb[:3]), tr.blackboard[k + 1, r, :3])
@@ -179,7 +179,7 @@ def test_missing_compiler_is_a_one_line_error(tmp_path):
              "simulate(read_tree('trees/forward.bt'), World(physics='kbt', test_length=1.0), 0, [0])")
     env = {"PATH": "/usr/bin:/bin", "KBT_CACHE_DIR": str(tmp_path / "cache"), "CC": "/no/such/cc",
            "PYTHONPATH": ":".join(sys.path)}
-    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=120)
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=120, check=False)
     assert r.returncode != 0
     assert "install gcc" in r.stderr.strip().splitlines()[-1]
 
@@ -188,6 +188,6 @@ def test_kbt_engine_imports_neither_numba_nor_pymunk():
     probe = ("import sys; from kbt.sim import World, simulate; from kbt.io import read_tree; "
              "simulate(read_tree('trees/paper_fig5.bt'), World(physics='kbt', test_length=5.0), 0, [0]); "
              "print(sorted(m for m in ('numba', 'pymunk', 'dask', 'scipy') if m in sys.modules))")
-    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]"

@@ -31,6 +31,6 @@ def test_non_simulating_commands_import_no_heavy_dependency(args, tmp_path):
     if args[0] == "compile":
         args = [*args, "-o", str(tmp_path / "bt_tree.h")]
     r = subprocess.run([sys.executable, "-c", PROBE.format(heavy=HEAVY), *args], capture_output=True, text=True,
-                       timeout=120)
+                       timeout=120, check=False)
     last = r.stdout.strip().splitlines()[-1]
     assert last == "HEAVY []", (last, r.stderr[-500:])

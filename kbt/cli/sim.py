@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import click
@@ -52,8 +53,9 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
     def want_record(run: int) -> bool:
         return record_file is not None or (trails is not None and run == 0)  # --trails draws run 0
 
-    console = stderr_console()
-    if console.is_terminal:
+    # rich only for a terminal: piped runs (--json in pipelines, evolution scripts) start faster without it
+    console = stderr_console() if sys.stderr.isatty() else None
+    if console is not None and console.is_terminal:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
         progress = Progress(TextColumn("simulating"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),

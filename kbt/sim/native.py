@@ -98,7 +98,7 @@ def _library_path() -> Path:
         os.close(fd)
         cmd = [cc, *FLAGS, "-I", str(HERE.parent / "runtime"), *map(str, SOURCES), "-o", tmp, "-lm"]
         try:
-            done = subprocess.run(cmd, capture_output=True, text=True)
+            done = subprocess.run(cmd, capture_output=True, text=True, check=False)
             if done.returncode != 0:
                 first = (done.stderr.strip().splitlines() or ["(no message)"])[0]
                 raise UsageError(f"building kbt's simulator core failed ({cc}): {first}")
