@@ -56,7 +56,8 @@ FLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fno-strict-aliasing", "-fPIC"
 # fraction of overlap left after one second (the single-precision 0.1f is Chipmunk's).
 COLLISION_BIAS = (1.0 - float(np.float32(0.1))) ** 60
 
-_lock = threading.Lock()  # bt.c keeps the tick in progress in file-scope variables
+_lock = threading.Lock()
+last_contacts = 0  # contacts solved, summed over the steps, in the last `run` (benchmarks)  # bt.c keeps the tick in progress in file-scope variables
 
 
 class _Records(ctypes.Structure):
@@ -202,7 +203,7 @@ def run(tree: Node, world: World, seed: int, run_index: int, record: bool = Fals
     xy = np.ascontiguousarray(start_positions(w), dtype=np.float64)
     image, key_of, n_keys = _tree_image(tree)
     img = np.frombuffer(image, dtype=np.uint8)
-    counts = np.zeros(2, dtype=np.int64)
+    counts = np.zeros(3, dtype=np.int64)
     P = params(w)
     recs = None
     if record:
@@ -228,6 +229,8 @@ def run(tree: Node, world: World, seed: int, run_index: int, record: bool = Fals
         traj = Trajectory(rec_f[..., 0].copy(), rec_f[..., 1].copy(), rec_f[..., 2].copy(), rec_f[..., 3].copy(),
                           rec_i[..., 0].copy(), rec_i[..., 1].copy(), rec_bb, rec_draws)
     food, pickups = int(counts[0]), int(counts[1])
+    global last_contacts
+    last_contacts = int(counts[2])
     return RunResult(run_index, food, pickups, resources(tree).k * food / w.food_max, traj)
 
 

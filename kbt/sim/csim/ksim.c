@@ -57,6 +57,7 @@ typedef struct {
 
 struct ksim_arena {
     int n, stamp, iters, n_contacts, cap_contacts;
+    int64_t contact_steps; /* contacts solved, summed over steps */
     double hw, hh, r, dt, slop, bias_coef, mu_rr, mu_rw, i_inv, inertia, damp, prev_dt;
     double *x, *y, *a, *vx, *vy, *w, *vbx, *vby, *wb, *fx, *fy, *t;
     /* rebuilt at every step: contacts (cells a diameter wide) and messages (P_CELL, a message range) */
@@ -162,8 +163,9 @@ static ksim_arena *arena_new(const double *P, int n)
 
 static int cell_index(const grid_t *g, double hw, double hh, double x, double y)
 {
-    int cx = (int)floor((x + hw) / g->cell);
-    int cy = (int)floor((y + hh) / g->cell);
+    /* truncation is floor for the cells inside; below zero both clamp to cell 0 */
+    int cx = (int)((x + hw) / g->cell);
+    int cy = (int)((y + hh) / g->cell);
     cx = cx < 0 ? 0 : cx >= g->gx ? g->gx - 1 : cx;
     cy = cy < 0 ? 0 : cy >= g->gy ? g->gy - 1 : cy;
     return cy * g->gx + cx;
@@ -277,8 +279,9 @@ static void collide(ksim_arena *s)
     for (i = 0; i < s->n; i++) {
         xi = s->x[i];
         yi = s->y[i];
-        /* walls: segments (-hw,-hh)-(hw,-hh), (hw,-hh)-(hw,hh), (hw,hh)-(-hw,hh), (-hw,hh)-(-hw,-hh) */
-        for (k = 0; k < 4; k++) {
+        /* walls: segments (-hw,-hh)-(hw,-hh), (hw,-hh)-(hw,hh), (hw,hh)-(-hw,hh), (-hw,hh)-(-hw,-hh);
+         * a robot clearly inside touches none (the exact test below decides the rest) */
+        for (k = (fabs(xi) < s->hw - 1.01 * r && fabs(yi) < s->hh - 1.01 * r) ? 4 : 0; k < 4; k++) {
             double ax, ay, bx, by, sx, sy, tt, px, py;
             ax = (k == 0 || k == 3) ? -s->hw : s->hw;
             ay = (k == 0 || k == 1) ? -s->hh : s->hh;
@@ -428,6 +431,7 @@ static void phys_step(ksim_arena *s)
             apply(s, c, (c->nx * c->jn - c->ny * c->jt) * dt_coef, (c->nx * c->jt + c->ny * c->jn) * dt_coef);
         }
     }
+    s->contact_steps += s->n_contacts;
     for (i = 0; i < s->iters; i++) {
         for (k = 0; k < s->n_contacts; k++) {
             solve(s, s->contacts + k);
@@ -743,7 +747,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         status = 2;
         goto done;
     }
-    counts[0] = counts[1] = 0;
+    counts[0] = counts[1] = counts[2] = 0;
     for (i = 0; i < n; i++) {
         robot_t *rb = rob + i;
         int code;
@@ -942,6 +946,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         }
         phys_step(s);
     }
+    counts[2] = s->contact_steps;
 done:
     free(heard_id);
     free(heard_d);
