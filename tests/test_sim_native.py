@@ -135,7 +135,7 @@ def test_robots_stay_in_the_arena_and_apart(w):
     w = dataclasses.replace(w, test_length=300.0)
     hw, hh, r = w.arena_width / 2, w.arena_height / 2, w.robot_radius
     # Both engines let bodies overlap by the slop (0.5 mm) and correct deeper overlaps over a few
-    # steps; a crowd pressing on one robot reaches about 4 mm in either (seed 3: 3.7 mm kbt, 3.8 mm pymunk).
+    # steps; a crowd pressing on one robot reaches about 4 mm in either (seed 3: 3.4 mm kbt, 3.8 mm pymunk).
     tol = 5e-3
     for res in simulate(FORWARD, w, 3, range(3), record=True):
         x, y = res.trajectory.x, res.trajectory.y

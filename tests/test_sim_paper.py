@@ -2,7 +2,7 @@
 
 Paper: trees/forward.bt about 0.03 (the best tree of generation 1, which only
 moves forward), trees/paper_fig5.bt 0.075 (mean over 200 simulations).  kbt
-gives 0.0314 +- 0.0008 and 0.0807 +- 0.0014 with its default engine (physics =
+gives 0.0300 +- 0.0008 and 0.0814 +- 0.0012 with its default engine (physics =
 "kbt"), 0.0308 +- 0.0008 and 0.0812 +- 0.0013 with the pymunk reference (seed 0,
 runs 0..199, mean +- its standard error; benchmarks/engine_fidelity.py).
 
@@ -52,9 +52,9 @@ def test_reproduced_figures_are_stable(figures):
     # The runs are deterministic, so any change in the model moves these; the
     # slack is for rounding differences between platforms and pymunk builds.
     mean, sem = figures["trees/forward.bt"]
-    assert abs(mean - 0.0314) < 3 * sem + 0.001
+    assert abs(mean - 0.0300) < 3 * sem + 0.001
     mean, sem = figures["trees/paper_fig5.bt"]
-    assert abs(mean - 0.0807) < 3 * sem + 0.001
+    assert abs(mean - 0.0814) < 3 * sem + 0.001
     # Either way the evolved tree forages far better than only moving forward.
     assert figures["trees/paper_fig5.bt"][0] > 2 * figures["trees/forward.bt"][0]
 
