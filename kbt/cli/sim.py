@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import click
@@ -47,7 +48,7 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         coverage: bool) -> None:
     """Simulate a tree over many runs and print its fitness."""
     from kbt.resources import resources
-    from kbt.sim.parallel import simulate_many
+    from kbt.sim.parallel import simulate_many, total_runs
     from kbt.sim.report import summary
     from kbt.sim.world import World
 
@@ -65,10 +66,10 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
     for out in (trails, record_file, animate):
         if out and not Path(out).resolve().parent.is_dir():
             raise UsageError(f"{out}: no such folder to write into")
-    first_batch = 0  # run 0's batch: the one --trails draws from
 
-    def want_record(batch: int) -> bool:
-        return record_file is not None or coverage or ((trails or animate) is not None and batch == first_batch)
+    def want_record(run: int) -> bool:
+        # --trails and --animate draw run 0; --coverage replays every run
+        return record_file is not None or coverage or ((trails or animate) is not None and run == 0)
 
     cov = None
     if coverage:
@@ -87,9 +88,9 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
             except ReplayError as err:
                 raise UsageError(f"--coverage: {err}") from None
 
-    console = stderr_console()
-    n_batches = -(-runs // world.batch)
-    if console.is_terminal:
+    # rich only for a terminal: piped runs (--json in pipelines, evolution scripts) start faster without it
+    console = stderr_console() if sys.stderr.isatty() else None
+    if console is not None and console.is_terminal:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
         progress = Progress(TextColumn("simulating"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
@@ -98,7 +99,7 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         progress = None
     if progress is not None:
         with progress:
-            task = progress.add_task("sim", total=n_batches * world.batch)
+            task = progress.add_task("sim", total=total_runs(world, range(runs)))
             results = simulate_many(tree, world, seed, range(runs), workers=workers, record=want_record,
                                     on_batch=lambda rs: (count(rs), progress.advance(task, len(rs))))
     else:
