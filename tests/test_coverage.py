@@ -1,9 +1,9 @@
 """kbt sim --coverage: counts per node from replayed ticks.
 
-Until the simulator records blackboards and draws (Trajectory.blackboard /
-.draws, branch `engine`), the run-level tests use recordings made with the
-reference interpreter (`_recorded_run`, a local adapter); the test against
-the real simulator runs as soon as it records them.
+Counts are checked on recordings made with the reference interpreter
+(`_recorded_run`: sensors chosen, one robot with padding rows, a planted
+divergence) against per-tick traces, and on real runs of both engines, whose
+every tick's motor the replay checks.
 """
 
 from __future__ import annotations
@@ -23,11 +23,10 @@ from kbt.interp import run_trace
 from kbt.nodes import count_nodes
 from kbt.parse import parse_tree
 from kbt.randtree import random_inputs, random_tree
-from kbt.sim import Trajectory, World, simulate
+from kbt.sim import World, simulate
 from kbt.trace import NOT_TICKED, ReplayError, trace_inputs
 
 ROOT = Path(__file__).resolve().parent.parent
-HAS_BB = "blackboard" in getattr(Trajectory, "__dataclass_fields__", {})
 
 
 @dataclass
@@ -114,19 +113,19 @@ def test_show_status_draws_a_coverage(tmp_path):
     assert out.count("never ticked") == int((cov.ticks == 0).sum())
 
 
-@pytest.mark.skipif(not HAS_BB, reason="the simulator does not record blackboards and draws yet (branch engine)")
-def test_coverage_of_a_real_run_replays_the_simulator_exactly():
-    tree = parse_tree((ROOT / "trees" / "random_walk.bt").read_text())
-    world = World(test_length=20.0)
-    results = simulate(tree, world, 0, [0, 1], record=True)
-    cov = Coverage.empty(tree)
-    for res in results:
-        cov.add_run(res)  # raises ReplayError if a motor differs from the simulation's
-    assert cov.ticks[0] == cov.robot_ticks > 0
-    assert cov.runs == 2 and cov.robots == world.n_robots
+@pytest.mark.parametrize("physics", ["kbt", "pymunk"])
+def test_coverage_of_real_runs_replays_the_simulator_exactly(physics):
+    world = World(physics=physics, test_length=20.0)
+    for path in sorted((ROOT / "trees").glob("*.bt")) + sorted((ROOT / "tests" / "fixtures" / "interop").glob("*.bt")):
+        tree = parse_tree(path.read_text())
+        results = simulate(tree, world, 0, [0, 1], record=True)
+        cov = Coverage.empty(tree)
+        for res in results:
+            cov.add_run(res)  # raises ReplayError if a motor differs from the simulation's
+        assert cov.ticks[0] == cov.robot_ticks == 2 * world.n_robots * 40
+        assert cov.runs == 2 and cov.robots == world.n_robots
 
 
-@pytest.mark.skipif(not HAS_BB, reason="the simulator does not record blackboards and draws yet (branch engine)")
 def test_cli_sim_coverage_and_trace_run(tmp_path):
     world = tmp_path / "w.toml"
     world.write_text("test_length = 20.0\n")
@@ -146,14 +145,3 @@ def test_cli_sim_coverage_and_trace_run(tmp_path):
     assert r.returncode == 0, r.stderr
     assert len(r.stdout.splitlines()) > 10
 
-
-@pytest.mark.skipif(HAS_BB, reason="the simulator records blackboards: the real tests above run instead")
-def test_without_recorded_blackboards_coverage_and_trace_run_are_one_line_errors(tmp_path):
-    world = tmp_path / "w.toml"
-    world.write_text("test_length = 5.0\n")
-    tree = str(ROOT / "trees" / "forward.bt")
-    for args in (["sim", tree, "--runs", "1", "--coverage"], ["trace", tree, "--run", "0"]):
-        r = subprocess.run([sys.executable, "-m", "kbt", *args, "--world", str(world)], capture_output=True,
-                           timeout=120, check=False)
-        assert r.returncode == 2
-        assert len(r.stderr.decode().strip().splitlines()) == 1 and b"blackboard" in r.stderr
