@@ -170,8 +170,10 @@ def params(w: World) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def _tree_image(tree: Node) -> tuple[bytes, np.ndarray, int]:
+def _tree_image(tree: Node) -> tuple[bytes, np.ndarray, int, float]:
+    """The tree's memory image, the draw stream of each byte offset, the stream count, and k."""
     from ..encode import ImageError, encode, probm_offsets
+    from ..resources import resources
 
     try:
         image = encode(tree)
@@ -181,12 +183,11 @@ def _tree_image(tree: Node) -> tuple[bytes, np.ndarray, int]:
     offs = probm_offsets(tree)
     for off, k in offs.items():
         key_of[off] = k
-    return image, key_of, (max(offs.values()) + 1 if offs else 0)
+    return image, key_of, (max(offs.values()) + 1 if offs else 0), resources(tree).k
 
 
 def run(tree: Node, world: World, seed: int, run_index: int, record: bool = False):
     """Simulate run `run_index` of `tree` in `world` under `seed`: its `RunResult`."""
-    from ..resources import resources
     from .engine import RunResult, Trajectory, run_rng, start_positions
 
     w = world
@@ -201,7 +202,7 @@ def run(tree: Node, world: World, seed: int, run_index: int, record: bool = Fals
     noise = np.empty((w.n_steps, n, 2), dtype=np.float32)
     rng.standard_normal(out=noise, dtype=np.float32)
     xy = np.ascontiguousarray(start_positions(w), dtype=np.float64)
-    image, key_of, n_keys = _tree_image(tree)
+    image, key_of, n_keys, k = _tree_image(tree)
     img = np.frombuffer(image, dtype=np.uint8)
     counts = np.zeros(3, dtype=np.int64)
     P = params(w)
@@ -231,7 +232,7 @@ def run(tree: Node, world: World, seed: int, run_index: int, record: bool = Fals
     food, pickups = int(counts[0]), int(counts[1])
     global last_contacts
     last_contacts = int(counts[2])
-    return RunResult(run_index, food, pickups, resources(tree).k * food / w.food_max, traj)
+    return RunResult(run_index, food, pickups, k * food / w.food_max, traj)
 
 
 class Arena:
