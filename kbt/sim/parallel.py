@@ -7,9 +7,7 @@ number of workers: each worker simulates exactly what `simulate` would.
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
 
 from ..nodes import Node
 from .engine import RunResult, _check_runs, run_unit, units_of
@@ -44,6 +42,9 @@ def simulate_many(tree: Node, world: World, seed: int, runs: Iterable[int], *, w
         for u, rec in zip(units, recs):
             take(run_unit(tree, world, seed, u, rec))
     else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
         # Tasks of a few units each (one run is a few ms with kbt's engine); results do not depend on it.
         size = max(1, len(units) // (4 * workers))
         chunks = [(units[i:i + size], recs[i:i + size]) for i in range(0, len(units), size)]
