@@ -1,4 +1,10 @@
-"""Simulating the foraging world: batches of arenas in one pymunk space.
+"""Simulating the foraging world: the public API and the pymunk engine (the reference).
+
+`simulate`/`evaluate` dispatch on `world.physics`: "kbt" runs each run alone
+in kbt's C core (`kbt.sim.native`), "pymunk" runs batches as described
+below.  Both draw every run's randomness from `run_rng(seed, i)` alike.
+
+The pymunk engine: batches of arenas in one pymunk space.
 
 A batch is `world.batch` arenas side by side in one pymunk space, each
 running one simulation (a *run*) of the same tree.  Run i always simulates
