@@ -27,10 +27,7 @@ import hashlib
 import math
 import os
 import platform
-import shutil
-import subprocess
 import sys
-import tempfile
 import threading
 from pathlib import Path
 
@@ -73,6 +70,8 @@ def cache_dir() -> Path:
 
 
 def _compiler() -> str:
+    import shutil
+
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if not cc or not shutil.which(cc):
         raise UsageError("kbt's simulator needs a C compiler to build its core on first use: install gcc "
@@ -81,22 +80,32 @@ def _compiler() -> str:
 
 
 def _library_path() -> Path:
-    cc = _compiler()
+    # Keyed by the sources, the flags, $CC and the platform; the compiler is looked for only to build.
     h = hashlib.sha256()
     for p in SOURCES + HEADERS:
         h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
-    h.update(" ".join(FLAGS).encode() + cc.encode() + platform.machine().encode() + sys.platform.encode())
+    h.update(" ".join(FLAGS).encode() + os.environ.get("CC", "").encode() + platform.machine().encode()
+             + sys.platform.encode())
     name = f"ksim-{h.hexdigest()[:16]}.so"
-    for folder in (cache_dir(), Path(tempfile.gettempdir()) / f"kbt-{os.getuid() if hasattr(os, 'getuid') else 0}"):
+    if (cache_dir() / name).exists():
+        return cache_dir() / name
+    import tempfile
+
+    folders = (cache_dir(), Path(tempfile.gettempdir()) / f"kbt-{os.getuid() if hasattr(os, 'getuid') else 0}")
+    for folder in folders:
+        if (folder / name).exists():
+            return folder / name
+    cc = _compiler()
+    for folder in folders:
         target = folder / name
-        if target.exists():
-            return target
         try:
             folder.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=".ksim-", suffix=".so", dir=folder)
         except OSError:
             continue
         os.close(fd)
+        import subprocess
+
         cmd = [cc, *FLAGS, "-I", str(HERE.parent / "runtime"), *map(str, SOURCES), "-o", tmp, "-lm"]
         try:
             done = subprocess.run(cmd, capture_output=True, text=True, check=False)

@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -150,6 +149,8 @@ class World:
     @classmethod
     def load(cls, path: str | Path) -> World:
         """A world from a TOML file of overrides (flat keys, or grouped in tables)."""
+        import tomllib  # here: only worlds from files need it
+
         source = str(path)
         text = read_file(path)
         try:
