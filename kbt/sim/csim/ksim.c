@@ -55,13 +55,28 @@ typedef struct {
     int *head, *gstamp, *next, *cell_of;
 } grid_t;
 
+/* The message grid: robots sorted by cell (a counting sort at every step), so that a row of
+ * cells is one contiguous run: cell c holds idx[start[c] .. start[c+1]), at px, py. */
+typedef struct {
+    int gx, gy;
+    double cell;
+    int *start, *idx, *cell_of;
+    double *px, *py;
+} sgrid_t;
+
+typedef struct {
+    double vx, vy, w, vbx, vby, wb;
+} body_t;
+
 struct ksim_arena {
     int n, stamp, iters, n_contacts, cap_contacts;
     int64_t contact_steps; /* contacts solved, summed over steps */
     double hw, hh, r, dt, slop, bias_coef, mu_rr, mu_rw, i_inv, inertia, damp, prev_dt;
-    double *x, *y, *a, *vx, *vy, *w, *vbx, *vby, *wb, *fx, *fy, *t;
+    double *x, *y, *a, *fx, *fy, *t;
+    body_t *v; /* velocities and the bias (position-correction) velocities, together for the solver */
     /* rebuilt at every step: contacts (cells a diameter wide) and messages (P_CELL, a message range) */
-    grid_t touch, msg;
+    grid_t touch;
+    sgrid_t msg;
     cache_t *cache;
     contact_t *contacts;
 };
@@ -94,14 +109,37 @@ static int grid_init(grid_t *g, double cell, double hw, double hh, int n)
     return 0;
 }
 
+static void sgrid_free(sgrid_t *g)
+{
+    free(g->start);
+    free(g->idx);
+    free(g->cell_of);
+    free(g->px);
+    free(g->py);
+}
+
+static int sgrid_init(sgrid_t *g, double cell, double hw, double hh, int n)
+{
+    g->cell = cell;
+    g->gx = (int)ceil(2.0 * hw / cell) + 1;
+    g->gy = (int)ceil(2.0 * hh / cell) + 1;
+    g->start = malloc(sizeof(int) * ((size_t)g->gx * g->gy + 1));
+    g->idx = malloc(sizeof(int) * ((size_t)n + 1));
+    g->cell_of = malloc(sizeof(int) * ((size_t)n + 1));
+    g->px = malloc(sizeof(double) * ((size_t)n + 1));
+    g->py = malloc(sizeof(double) * ((size_t)n + 1));
+    return !g->start || !g->idx || !g->cell_of || !g->px || !g->py;
+}
+
 static void arena_free(ksim_arena *s)
 {
     if (!s) {
         return;
     }
     free(s->x);
+    free(s->v);
     grid_free(&s->touch);
-    grid_free(&s->msg);
+    sgrid_free(&s->msg);
     free(s->cache);
     free(s->contacts);
     free(s);
@@ -134,24 +172,19 @@ static ksim_arena *arena_new(const double *P, int n)
         touch_cell = sqrt(4.0 * s->hw * s->hh / 4e6);
     }
     bad = grid_init(&s->touch, touch_cell, s->hw, s->hh, n);
-    bad |= grid_init(&s->msg, P[P_CELL], s->hw, s->hh, n);
-    s->x = calloc((size_t)12 * n + 1, sizeof(double));
+    bad |= sgrid_init(&s->msg, P[P_CELL], s->hw, s->hh, n);
+    s->x = calloc((size_t)6 * n + 1, sizeof(double));
+    s->v = calloc((size_t)n + 1, sizeof(body_t));
     s->cache = malloc(sizeof(cache_t) * (size_t)CACHE_SLOTS * (n + 1));
     s->cap_contacts = 4 * n + 16;
     s->contacts = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
-    if (bad || !s->x || !s->cache || !s->contacts) {
+    if (bad || !s->x || !s->v || !s->cache || !s->contacts) {
         arena_free(s);
         return NULL;
     }
     s->y = s->x + n;
     s->a = s->y + n;
-    s->vx = s->a + n;
-    s->vy = s->vx + n;
-    s->w = s->vy + n;
-    s->vbx = s->w + n;
-    s->vby = s->vbx + n;
-    s->wb = s->vby + n;
-    s->fx = s->wb + n;
+    s->fx = s->a + n;
     s->fy = s->fx + n;
     s->t = s->fy + n;
     for (i = 0; i < CACHE_SLOTS * n; i++) {
@@ -161,14 +194,42 @@ static ksim_arena *arena_new(const double *P, int n)
     return s;
 }
 
-static int cell_index(const grid_t *g, double hw, double hh, double x, double y)
+static int cell_at(double cell, int gx, int gy, double hw, double hh, double x, double y)
 {
     /* truncation is floor for the cells inside; below zero both clamp to cell 0 */
-    int cx = (int)((x + hw) / g->cell);
-    int cy = (int)((y + hh) / g->cell);
-    cx = cx < 0 ? 0 : cx >= g->gx ? g->gx - 1 : cx;
-    cy = cy < 0 ? 0 : cy >= g->gy ? g->gy - 1 : cy;
-    return cy * g->gx + cx;
+    int cx = (int)((x + hw) / cell);
+    int cy = (int)((y + hh) / cell);
+    cx = cx < 0 ? 0 : cx >= gx ? gx - 1 : cx;
+    cy = cy < 0 ? 0 : cy >= gy ? gy - 1 : cy;
+    return cy * gx + cx;
+}
+
+static int cell_index(const grid_t *g, double hw, double hh, double x, double y)
+{
+    return cell_at(g->cell, g->gx, g->gy, hw, hh, x, y);
+}
+
+static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
+{
+    int i, c, ncell = g->gx * g->gy;
+    int *start = g->start;
+    memset(start, 0, sizeof(int) * (size_t)ncell);
+    for (i = 0; i < s->n; i++) {
+        c = cell_at(g->cell, g->gx, g->gy, s->hw, s->hh, s->x[i], s->y[i]);
+        g->cell_of[i] = c;
+        start[c]++;
+    }
+    for (c = 1; c < ncell; c++) { /* start[c]: the end of cell c */
+        start[c] += start[c - 1];
+    }
+    start[ncell] = s->n;
+    /* scatter from the last robot, moving each cell's end down to its start */
+    for (i = s->n - 1; i >= 0; i--) {
+        int k = --start[g->cell_of[i]];
+        g->idx[k] = i;
+        g->px[k] = s->x[i];
+        g->py[k] = s->y[i];
+    }
 }
 
 static void grid_fill(grid_t *g, const ksim_arena *s)
@@ -191,17 +252,7 @@ static void grid_fill(grid_t *g, const ksim_arena *s)
 static void grid_build(ksim_arena *s)
 {
     grid_fill(&s->touch, s);
-    grid_fill(&s->msg, s);
-}
-
-HOT int cell_head(const grid_t *g, int cx, int cy)
-{
-    int c;
-    if (cx < 0 || cy < 0 || cx >= g->gx || cy >= g->gy) {
-        return -1;
-    }
-    c = cy * g->gx + cx;
-    return g->gstamp[c] == g->build ? g->head[c] : -1;
+    sgrid_fill(&s->msg, s);
 }
 
 /* The cache slot of pair (i, other): found (with its impulses), or a fresh one. */
@@ -275,10 +326,14 @@ static void collide(ksim_arena *s)
 {
     int i, j, k, cx, cy, dx, dy;
     double r = s->r, md2 = 4.0 * r * r, xi, yi, ddx, ddy, d2, d, nx, ny;
+    /* the grid and positions in locals: add_contact's stores cannot alias them */
+    const double *x = s->x, *y = s->y;
+    const int *head = s->touch.head, *gstamp = s->touch.gstamp, *next = s->touch.next, *cell_of = s->touch.cell_of;
+    int gx = s->touch.gx, gy = s->touch.gy, build = s->touch.build, n = s->n;
     s->n_contacts = 0;
-    for (i = 0; i < s->n; i++) {
-        xi = s->x[i];
-        yi = s->y[i];
+    for (i = 0; i < n; i++) {
+        xi = x[i];
+        yi = y[i];
         /* walls: segments (-hw,-hh)-(hw,-hh), (hw,-hh)-(hw,hh), (hw,hh)-(-hw,hh), (-hw,hh)-(-hw,-hh);
          * a robot clearly inside touches none (the exact test below decides the rest) */
         for (k = (fabs(xi) < s->hw - 1.01 * r && fabs(yi) < s->hh - 1.01 * r) ? 4 : 0; k < 4; k++) {
@@ -308,16 +363,21 @@ static void collide(ksim_arena *s)
                 add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r, s->mu_rw);
             }
         }
-        cx = s->touch.cell_of[i] % s->touch.gx;
-        cy = s->touch.cell_of[i] / s->touch.gx;
+        cx = cell_of[i] % gx;
+        cy = cell_of[i] / gx;
         for (dy = -1; dy <= 1; dy++) {
+            if (cy + dy < 0 || cy + dy >= gy) {
+                continue;
+            }
             for (dx = -1; dx <= 1; dx++) {
-                for (j = cell_head(&s->touch, cx + dx, cy + dy); j >= 0; j = s->touch.next[j]) {
-                    if (j <= i) {
-                        continue;
-                    }
-                    ddx = s->x[j] - xi;
-                    ddy = s->y[j] - yi;
+                int c = (cy + dy) * gx + cx + dx;
+                if (cx + dx < 0 || cx + dx >= gx || gstamp[c] != build) {
+                    continue;
+                }
+                /* a cell lists its robots highest index first: the partners above i lead */
+                for (j = head[c]; j > i; j = next[j]) {
+                    ddx = x[j] - xi;
+                    ddy = y[j] - yi;
                     d2 = ddx * ddx + ddy * ddy;
                     if (d2 < md2) {
                         d = sqrt(d2);
@@ -340,62 +400,70 @@ static void collide(ksim_arena *s)
 HOT void apply(ksim_arena *s, const contact_t *c, double jx, double jy)
 {
     int a = c->a, b = c->b;
-    s->vx[a] -= jx;
-    s->vy[a] -= jy;
-    s->w[a] -= s->i_inv * (c->r1x * jy - c->r1y * jx);
+    s->v[a].vx -= jx;
+    s->v[a].vy -= jy;
+    s->v[a].w -= s->i_inv * (c->r1x * jy - c->r1y * jx);
     if (b >= 0) {
-        s->vx[b] += jx;
-        s->vy[b] += jy;
-        s->w[b] += s->i_inv * (c->r2x * jy - c->r2y * jx);
+        s->v[b].vx += jx;
+        s->v[b].vy += jy;
+        s->v[b].w += s->i_inv * (c->r2x * jy - c->r2y * jx);
     }
 }
 
-HOT void apply_bias(ksim_arena *s, const contact_t *c, double jx, double jy)
+/* One round of sequential impulses on contact c: the bias impulse (position correction), then the
+ * normal and friction impulses, applied to both bodies.  Everything is read into locals first and
+ * stored last (the same operations, in the same order, as Chipmunk's cpArbiterApplyImpulse). */
+HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv)
 {
-    int a = c->a, b = c->b;
-    s->vbx[a] -= jx;
-    s->vby[a] -= jy;
-    s->wb[a] -= s->i_inv * (c->r1x * jy - c->r1y * jx);
-    if (b >= 0) {
-        s->vbx[b] += jx;
-        s->vby[b] += jy;
-        s->wb[b] += s->i_inv * (c->r2x * jy - c->r2y * jx);
-    }
-}
-
-HOT void solve(ksim_arena *s, contact_t *c)
-{
-    int a = c->a, b = c->b;
-    double nx = c->nx, ny = c->ny;
-    double vb1x = s->vbx[a] - c->r1y * s->wb[a], vb1y = s->vby[a] + c->r1x * s->wb[a];
-    double vr1x = s->vx[a] - c->r1y * s->w[a], vr1y = s->vy[a] + c->r1x * s->w[a];
+    const int b = c->b;
+    body_t *A = v + c->a, *B = v + (b >= 0 ? b : c->a);
+    const double nx = c->nx, ny = c->ny, r1x = c->r1x, r1y = c->r1y, r2x = c->r2x, r2y = c->r2y;
+    const double nmass = c->nmass, jbn_old = c->jbias, jn_old = c->jn, jt_old = c->jt;
+    double vb1x = A->vbx - r1y * A->wb, vb1y = A->vby + r1x * A->wb;
+    double vr1x = A->vx - r1y * A->w, vr1y = A->vy + r1x * A->w;
     double vb2x = 0.0, vb2y = 0.0, vr2x = 0.0, vr2y = 0.0;
-    double vbn, vrx, vry, vrn, vrt, jbn, jbn_old, jn, jn_old, jt, jt_old, jt_max, djn, djt;
+    double vbn, vrx, vry, vrn, vrt, jbn, jb_new, jn, jn_new, jt, jt_new, jt_max, djn, djt, bx, by, jx, jy;
     if (b >= 0) {
-        vb2x = s->vbx[b] - c->r2y * s->wb[b];
-        vb2y = s->vby[b] + c->r2x * s->wb[b];
-        vr2x = s->vx[b] - c->r2y * s->w[b];
-        vr2y = s->vy[b] + c->r2x * s->w[b];
+        vb2x = B->vbx - r2y * B->wb;
+        vb2y = B->vby + r2x * B->wb;
+        vr2x = B->vx - r2y * B->w;
+        vr2y = B->vy + r2x * B->w;
     }
     vbn = (vb2x - vb1x) * nx + (vb2y - vb1y) * ny;
     vrx = vr2x - vr1x;
     vry = vr2y - vr1y;
     vrn = vrx * nx + vry * ny;
     vrt = -vrx * ny + vry * nx;
-    jbn = (c->bias - vbn) * c->nmass;
-    jbn_old = c->jbias;
-    c->jbias = MAX(jbn_old + jbn, 0.0);
-    jn = -vrn * c->nmass;
-    jn_old = c->jn;
-    c->jn = MAX(jn_old + jn, 0.0);
-    jt_max = c->mu * c->jn;
+    jbn = (c->bias - vbn) * nmass;
+    jb_new = MAX(jbn_old + jbn, 0.0);
+    jn = -vrn * nmass;
+    jn_new = MAX(jn_old + jn, 0.0);
+    jt_max = c->mu * jn_new;
     jt = -vrt * c->tmass;
-    jt_old = c->jt;
-    c->jt = MIN(MAX(jt_old + jt, -jt_max), jt_max);
-    apply_bias(s, c, nx * (c->jbias - jbn_old), ny * (c->jbias - jbn_old));
-    djn = c->jn - jn_old;
-    djt = c->jt - jt_old;
-    apply(s, c, nx * djn - ny * djt, nx * djt + ny * djn);
+    jt_new = MIN(MAX(jt_old + jt, -jt_max), jt_max);
+    c->jbias = jb_new;
+    c->jn = jn_new;
+    c->jt = jt_new;
+    bx = nx * (jb_new - jbn_old);
+    by = ny * (jb_new - jbn_old);
+    djn = jn_new - jn_old;
+    djt = jt_new - jt_old;
+    jx = nx * djn - ny * djt;
+    jy = nx * djt + ny * djn;
+    A->vbx -= bx;
+    A->vby -= by;
+    A->wb -= i_inv * (r1x * by - r1y * bx);
+    A->vx -= jx;
+    A->vy -= jy;
+    A->w -= i_inv * (r1x * jy - r1y * jx);
+    if (b >= 0) {
+        B->vbx += bx;
+        B->vby += by;
+        B->wb += i_inv * (r2x * by - r2y * bx);
+        B->vx += jx;
+        B->vy += jy;
+        B->w += i_inv * (r2x * jy - r2y * jx);
+    }
 }
 
 /* One physics step with the forces and torques in fx, fy, t (then cleared). */
@@ -406,19 +474,19 @@ static void phys_step(ksim_arena *s)
     contact_t *c;
     s->stamp++;
     for (i = 0; i < n; i++) {
-        s->x[i] += (s->vx[i] + s->vbx[i]) * dt;
-        s->y[i] += (s->vy[i] + s->vby[i]) * dt;
-        s->a[i] += (s->w[i] + s->wb[i]) * dt;
-        s->vbx[i] = 0.0;
-        s->vby[i] = 0.0;
-        s->wb[i] = 0.0;
+        s->x[i] += (s->v[i].vx + s->v[i].vbx) * dt;
+        s->y[i] += (s->v[i].vy + s->v[i].vby) * dt;
+        s->a[i] += (s->v[i].w + s->v[i].wb) * dt;
+        s->v[i].vbx = 0.0;
+        s->v[i].vby = 0.0;
+        s->v[i].wb = 0.0;
     }
     grid_build(s);
     collide(s);
     for (i = 0; i < n; i++) {
-        s->vx[i] += s->fx[i] * dt;
-        s->vy[i] += s->fy[i] * dt;
-        s->w[i] += s->t[i] * s->i_inv * dt;
+        s->v[i].vx += s->fx[i] * dt;
+        s->v[i].vy += s->fy[i] * dt;
+        s->v[i].w += s->t[i] * s->i_inv * dt;
         s->fx[i] = 0.0;
         s->fy[i] = 0.0;
         s->t[i] = 0.0;
@@ -434,7 +502,7 @@ static void phys_step(ksim_arena *s)
     s->contact_steps += s->n_contacts;
     for (i = 0; i < s->iters; i++) {
         for (k = 0; k < s->n_contacts; k++) {
-            solve(s, s->contacts + k);
+            solve(s->v, s->contacts + k, s->i_inv);
         }
     }
     for (k = 0; k < s->n_contacts; k++) {
@@ -446,9 +514,9 @@ static void phys_step(ksim_arena *s)
 
 static void drive(ksim_arena *s, int i, double gvx, double gvy, double gw)
 {
-    s->fx[i] = (gvx - s->vx[i]) * s->damp;
-    s->fy[i] = (gvy - s->vy[i]) * s->damp;
-    s->t[i] = (gw - s->w[i]) * s->damp * s->inertia;
+    s->fx[i] = (gvx - s->v[i].vx) * s->damp;
+    s->fy[i] = (gvy - s->v[i].vy) * s->damp;
+    s->t[i] = (gw - s->v[i].w) * s->damp * s->inertia;
 }
 
 ksim_arena *ksim_arena_new(const double *P, int n, const double *xy, const double *a)
@@ -484,9 +552,9 @@ void ksim_arena_get(const ksim_arena *s, double *state)
         o[0] = s->x[i];
         o[1] = s->y[i];
         o[2] = s->a[i];
-        o[3] = s->vx[i];
-        o[4] = s->vy[i];
-        o[5] = s->w[i];
+        o[3] = s->v[i].vx;
+        o[4] = s->v[i].vy;
+        o[5] = s->v[i].w;
     }
 }
 
@@ -640,23 +708,37 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
     double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2], recept = P[P_RECEPT];
     double ddx, ddy, d2, d, cand, hf = sr->hops_f, hn = sr->hops_n;
     uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0);
-    const grid_t *g = &s->msg;
-    int cx = g->cell_of[me] % g->gx, cy = g->cell_of[me] / g->gx, dx, dy, t, k, reach;
+    /* uniform64(h) < recept exactly when (h >> 11) < ceil(recept 2^53) */
+    uint64_t thr = recept <= 0.0 ? 0 : recept >= 1.0 ? (1ull << 53) : (uint64_t)ceil(recept * 9007199254740992.0);
+    const sgrid_t *g = &s->msg;
+    const double *px = g->px, *py = g->py;
+    const int *idx = g->idx, *start = g->start;
+    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, t, k, kk, k1, reach;
     inbox_t *b;
+    /* Which robots of a row of cells hear does not depend on the order they are visited in:
+     * each receiver's inbox takes the senders in the order they send. */
     reach = (int)ceil(sqrt(range2) / g->cell);
     for (dy = -reach; dy <= reach; dy++) {
-        for (dx = -reach; dx <= reach; dx++) {
-            for (t = cell_head(g, cx + dx, cy + dy); t >= 0; t = g->next[t]) {
-                if (t == me) {
-                    continue;
-                }
-                ddx = s->x[t] - x;
-                ddy = s->y[t] - y;
+        int row = cy + dy, c0 = cx - reach, c1 = cx + reach;
+        if (row < 0 || row >= g->gy) {
+            continue;
+        }
+        c0 = c0 < 0 ? 0 : c0;
+        c1 = c1 >= gx ? gx - 1 : c1;
+        k1 = start[row * gx + c1 + 1];
+        for (kk = start[row * gx + c0]; kk < k1; kk++) {
+            {
+                ddx = px[kk] - x;
+                ddy = py[kk] - y;
                 d2 = ddx * ddx + ddy * ddy;
                 if (d2 > range2) {
                     continue;
                 }
-                if (!(uniform64(mix64(h0 + (uint64_t)(t + 1) * GOLDEN)) < recept)) {
+                t = idx[kk];
+                if (t == me) {
+                    continue;
+                }
+                if (!((mix64(h0 + (uint64_t)(t + 1) * GOLDEN) >> 11) < thr)) {
                     continue;
                 }
                 d = sqrt(d2);
@@ -917,7 +999,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
             }
             rb->ticks++;
             /* Once a tick, the heading vector afresh from the angle (follow_heading between ticks). */
-            a = s->a[r] + s->w[r] * dt;
+            a = s->a[r] + s->v[r].w * dt;
             rb->angle = a;
             rb->cos_a = cos(a);
             rb->sin_a = sin(a);
@@ -940,7 +1022,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
                 v = v_cmd[rb->motor] + sig_v * (double)z[0] + rb->bias_v;
                 w = w_cmd[rb->motor] + sig_w * (double)z[1] + rb->bias_w;
             }
-            follow_heading(rb, s->a[i] + s->w[i] * dt, &c, &sn);
+            follow_heading(rb, s->a[i] + s->v[i].w * dt, &c, &sn);
             side = offset * w;
             drive(s, i, v * c - side * sn, v * sn + side * c, w);
         }
