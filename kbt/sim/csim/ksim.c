@@ -589,11 +589,6 @@ static uint64_t hash_draw(uint64_t key, uint64_t stream, uint64_t a, uint64_t b,
     return mix64(h ^ ((b << 32) | c));
 }
 
-static double uniform64(uint64_t h)
-{
-    return (double)(h >> 11) * (1.0 / 9007199254740992.0);
-}
-
 static float uniform32(uint64_t h)
 {
     return (float)((double)(h >> 40) * (1.0 / 16777216.0));
@@ -700,16 +695,29 @@ static void follow_heading(robot_t *rb, double a, double *c, double *s)
     *s = rb->sin_a;
 }
 
+/* The reception test and the message grid's reach, once per run: uniform64(h) < recept exactly when
+ * (h >> 11) < ceil(recept 2^53). */
+static struct {
+    uint64_t thr;
+    int reach;
+} g_recv;
+
+static void recv_init(const double *P)
+{
+    double recept = P[P_RECEPT];
+    g_recv.thr = recept <= 0.0 ? 0 : recept >= 1.0 ? (1ull << 53) : (uint64_t)ceil(recept * 9007199254740992.0);
+    g_recv.reach = (int)ceil(sqrt(P[P_RANGE2]) / P[P_CELL]);
+}
+
 /* Robot `me` broadcasts: each robot in range receives with probability P_RECEPT. */
 static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int step, uint64_t key,
                  const double *P, int dedup, int32_t *heard_id, double *heard_d, int cap)
 {
     const robot_t *sr = rob + me;
-    double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2], recept = P[P_RECEPT];
+    double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2];
     double ddx, ddy, d2, d, cand, hf = sr->hops_f, hn = sr->hops_n;
     uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0);
-    /* uniform64(h) < recept exactly when (h >> 11) < ceil(recept 2^53) */
-    uint64_t thr = recept <= 0.0 ? 0 : recept >= 1.0 ? (1ull << 53) : (uint64_t)ceil(recept * 9007199254740992.0);
+    uint64_t thr = g_recv.thr;
     const sgrid_t *g = &s->msg;
     const double *px = g->px, *py = g->py;
     const int *idx = g->idx, *start = g->start;
@@ -717,7 +725,7 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
     inbox_t *b;
     /* Which robots of a row of cells hear does not depend on the order they are visited in:
      * each receiver's inbox takes the senders in the order they send. */
-    reach = (int)ceil(sqrt(range2) / g->cell);
+    reach = g_recv.reach;
     for (dy = -reach; dy <= reach; dy++) {
         int row = cy + dy, c0 = cx - reach, c1 = cx + reach;
         if (row < 0 || row >= g->gy) {
@@ -888,6 +896,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
     grid_build(s);
     g_draw.key = key;
     g_draw.key_of = key_of;
+    recv_init(P);
     for (step = 0; step < n_steps; step++) {
         int g = step % ts;
         /* Region samples due now (8 Hz on the 10 Hz clock: the latest state). */
