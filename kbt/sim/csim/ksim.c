@@ -47,12 +47,12 @@ typedef struct {
     cache_t *slot;
 } contact_t;
 
-/* A uniform grid over the arena: each cell lists its robots (highest index first);
- * a cell is empty unless stamped by the current build, so nothing is cleared. */
+/* A uniform grid over the arena with a border of empty cells (no bounds tests): each cell
+ * lists its robots (highest index first); head[] holds -1 but for the cells robots are in. */
 typedef struct {
-    int gx, gy, build;
+    int gx, gy, pitch; /* gx x gy cells inside, rows of pitch = gx + 2 */
     double cell;
-    int *head, *gstamp, *next, *cell_of;
+    int *head, *next, *cell_of;
 } grid_t;
 
 /* The message grid: robots sorted by cell (a counting sort at every step), so that a row of
@@ -84,7 +84,6 @@ struct ksim_arena {
 static void grid_free(grid_t *g)
 {
     free(g->head);
-    free(g->gstamp);
     free(g->next);
     free(g->cell_of);
 }
@@ -95,16 +94,19 @@ static int grid_init(grid_t *g, double cell, double hw, double hh, int n)
     g->cell = cell;
     g->gx = (int)ceil(2.0 * hw / cell) + 1;
     g->gy = (int)ceil(2.0 * hh / cell) + 1;
-    ncell = g->gx * g->gy;
+    g->pitch = g->gx + 2;
+    ncell = g->pitch * (g->gy + 2);
     g->head = malloc(sizeof(int) * (size_t)ncell);
-    g->gstamp = malloc(sizeof(int) * (size_t)ncell);
     g->next = malloc(sizeof(int) * ((size_t)n + 1));
     g->cell_of = malloc(sizeof(int) * ((size_t)n + 1));
-    if (!g->head || !g->gstamp || !g->next || !g->cell_of) {
+    if (!g->head || !g->next || !g->cell_of) {
         return 1;
     }
     for (i = 0; i < ncell; i++) {
-        g->gstamp[i] = -1;
+        g->head[i] = -1;
+    }
+    for (i = 0; i < n; i++) {
+        g->cell_of[i] = 0; /* a border cell */
     }
     return 0;
 }
@@ -204,11 +206,6 @@ static int cell_at(double cell, int gx, int gy, double hw, double hh, double x, 
     return cy * gx + cx;
 }
 
-static int cell_index(const grid_t *g, double hw, double hh, double x, double y)
-{
-    return cell_at(g->cell, g->gx, g->gy, hw, hh, x, y);
-}
-
 static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
 {
     int i, c, ncell = g->gx * g->gy;
@@ -235,14 +232,16 @@ static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
 static void grid_fill(grid_t *g, const ksim_arena *s)
 {
     int i, c;
-    g->build++;
+    for (i = 0; i < s->n; i++) { /* empty the cells of the last build */
+        g->head[g->cell_of[i]] = -1;
+    }
     for (i = 0; i < s->n; i++) {
-        c = cell_index(g, s->hw, s->hh, s->x[i], s->y[i]);
+        /* cell_at's (cx, cy), then + (1, 1) for the border */
+        int cx = (int)((s->x[i] + s->hw) / g->cell), cy = (int)((s->y[i] + s->hh) / g->cell);
+        cx = cx < 0 ? 0 : cx >= g->gx ? g->gx - 1 : cx;
+        cy = cy < 0 ? 0 : cy >= g->gy ? g->gy - 1 : cy;
+        c = (cy + 1) * g->pitch + cx + 1;
         g->cell_of[i] = c;
-        if (g->gstamp[c] != g->build) {
-            g->gstamp[c] = g->build;
-            g->head[c] = -1;
-        }
         g->next[i] = g->head[c];
         g->head[c] = i;
     }
@@ -324,12 +323,12 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
 /* Contacts at the current positions: robot i's walls, then its partners above it. */
 static void collide(ksim_arena *s)
 {
-    int i, j, k, cx, cy, dx, dy;
+    int i, j, k, dx, dy;
     double r = s->r, md2 = 4.0 * r * r, xi, yi, ddx, ddy, d2, d, nx, ny;
     /* the grid and positions in locals: add_contact's stores cannot alias them */
     const double *x = s->x, *y = s->y;
-    const int *head = s->touch.head, *gstamp = s->touch.gstamp, *next = s->touch.next, *cell_of = s->touch.cell_of;
-    int gx = s->touch.gx, gy = s->touch.gy, build = s->touch.build, n = s->n;
+    const int *head = s->touch.head, *next = s->touch.next, *cell_of = s->touch.cell_of;
+    int pitch = s->touch.pitch, n = s->n;
     s->n_contacts = 0;
     for (i = 0; i < n; i++) {
         xi = x[i];
@@ -363,19 +362,11 @@ static void collide(ksim_arena *s)
                 add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r, s->mu_rw);
             }
         }
-        cx = cell_of[i] % gx;
-        cy = cell_of[i] / gx;
         for (dy = -1; dy <= 1; dy++) {
-            if (cy + dy < 0 || cy + dy >= gy) {
-                continue;
-            }
+            const int *row = head + cell_of[i] + dy * pitch;
             for (dx = -1; dx <= 1; dx++) {
-                int c = (cy + dy) * gx + cx + dx;
-                if (cx + dx < 0 || cx + dx >= gx || gstamp[c] != build) {
-                    continue;
-                }
                 /* a cell lists its robots highest index first: the partners above i lead */
-                for (j = head[c]; j > i; j = next[j]) {
+                for (j = row[dx]; j > i; j = next[j]) {
                     ddx = x[j] - xi;
                     ddy = y[j] - yi;
                     d2 = ddx * ddx + ddy * ddy;
