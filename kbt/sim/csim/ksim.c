@@ -60,8 +60,8 @@ typedef struct {
 typedef struct {
     int gx, gy;
     double cell;
-    int *start, *idx, *cell_of;
-    double *px, *py;
+    int *start, *idx, *cell_of, *sel; /* sel, sd2: a sender's candidates in range (scratch) */
+    double *px, *py, *sd2;
 } sgrid_t;
 
 typedef struct {
@@ -118,6 +118,8 @@ static void sgrid_free(sgrid_t *g)
     free(g->cell_of);
     free(g->px);
     free(g->py);
+    free(g->sel);
+    free(g->sd2);
 }
 
 static int sgrid_init(sgrid_t *g, double cell, double hw, double hh, int n)
@@ -130,7 +132,9 @@ static int sgrid_init(sgrid_t *g, double cell, double hw, double hh, int n)
     g->cell_of = malloc(sizeof(int) * ((size_t)n + 1));
     g->px = malloc(sizeof(double) * ((size_t)n + 1));
     g->py = malloc(sizeof(double) * ((size_t)n + 1));
-    return !g->start || !g->idx || !g->cell_of || !g->px || !g->py;
+    g->sel = malloc(sizeof(int) * ((size_t)n + 1));
+    g->sd2 = malloc(sizeof(double) * ((size_t)n + 1));
+    return !g->start || !g->idx || !g->cell_of || !g->px || !g->py || !g->sel || !g->sd2;
 }
 
 static void arena_free(ksim_arena *s)
@@ -712,7 +716,9 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
     const sgrid_t *g = &s->msg;
     const double *px = g->px, *py = g->py;
     const int *idx = g->idx, *start = g->start;
-    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, t, k, kk, k1, reach;
+    int *sel = g->sel;
+    double *sd2 = g->sd2;
+    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, t, k, kk, k1, m, q, reach;
     inbox_t *b;
     /* Which robots of a row of cells hear does not depend on the order they are visited in:
      * each receiver's inbox takes the senders in the order they send. */
@@ -725,15 +731,20 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
         c0 = c0 < 0 ? 0 : c0;
         c1 = c1 >= gx ? gx - 1 : c1;
         k1 = start[row * gx + c1 + 1];
+        /* the row's robots in range, without a branch per robot (about a third of them are) */
+        m = 0;
         for (kk = start[row * gx + c0]; kk < k1; kk++) {
+            ddx = px[kk] - x;
+            ddy = py[kk] - y;
+            d2 = ddx * ddx + ddy * ddy;
+            sel[m] = kk;
+            sd2[m] = d2;
+            m += !(d2 > range2);
+        }
+        for (q = 0; q < m; q++) {
             {
-                ddx = px[kk] - x;
-                ddy = py[kk] - y;
-                d2 = ddx * ddx + ddy * ddy;
-                if (d2 > range2) {
-                    continue;
-                }
-                t = idx[kk];
+                d2 = sd2[q];
+                t = idx[sel[q]];
                 if (t == me) {
                     continue;
                 }
