@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import functools
 import math
@@ -63,14 +64,51 @@ def grammar_path() -> Path:
     return Path(__file__).resolve().parent.parent / "grammars" / "kbt.lark"
 
 
+_LARK_OPTIONS = {"parser": "lalr", "propagate_positions": True, "maybe_placeholders": False}
+
+
 @functools.cache
 def _parser() -> lark.Lark:
-    return lark.Lark(
-        grammar_path().read_text(encoding="utf-8"),
-        parser="lalr",
-        propagate_positions=True,
-        maybe_placeholders=False,
-    )
+    """The LALR parser, its tables loaded from kbt's cache (built and cached on first use).
+
+    Building the tables costs more than the rest of a small command's start-up;
+    the cache entry is keyed by the grammar, lark's version, the options and the
+    Python version, and written atomically (a missing, stale or unreadable entry
+    is rebuilt; an unwritable cache only costs the time).
+    """
+    import hashlib
+    import sys
+
+    from .cache import cache_dir
+
+    text = grammar_path().read_text(encoding="utf-8")
+    h = hashlib.sha256(text.encode())
+    h.update(f"\0{lark.__version__}\0{sorted(_LARK_OPTIONS.items())}\0{sys.version_info[:2]}".encode())
+    path = cache_dir() / f"parser-{h.hexdigest()[:16]}.lark"
+    # missing, truncated or from another lark: any failure to load means rebuild
+    with contextlib.suppress(Exception), open(path, "rb") as f:
+        return lark.Lark.load(f)
+    parser = lark.Lark(text, **_LARK_OPTIONS)
+    _save_parser(parser, path)
+    return parser
+
+
+def _save_parser(parser: lark.Lark, path: Path) -> None:
+    import io
+    import os
+
+    buf = io.BytesIO()
+    parser.save(buf)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(buf.getvalue())
+        os.replace(tmp, path)
+    except OSError:
+        pass
+    finally:
+        if tmp.exists():
+            tmp.unlink(missing_ok=True)
 
 
 _TOKEN_TEXT = {

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cache import cache_dir
 from ..errors import UsageError
 from ..nodes import N_ENTRIES, Node
 from .world import World
@@ -60,13 +61,6 @@ last_contacts = 0  # contacts solved, summed over the steps, in the last `run` (
 class _Records(ctypes.Structure):
     _fields_ = [("rec_f", ctypes.c_void_p), ("rec_i", ctypes.c_void_p), ("rec_bb", ctypes.c_void_p),
                 ("rec_draws", ctypes.c_void_p)]
-
-
-def cache_dir() -> Path:
-    if os.environ.get("KBT_CACHE_DIR"):
-        return Path(os.environ["KBT_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "kbt"
 
 
 def _compiler() -> str:
