@@ -15,7 +15,12 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 import sys
+
+# kbt's numpy work is elementwise, one simulation per core: OpenBLAS's thread pool would only cost
+# start-up time and spin on shared cores.  Set before numpy is first imported; the user's setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import click
 
