@@ -87,3 +87,23 @@ def test_load_missing_file(tmp_path):
 def test_every_parameter_is_documented():
     for name, default, unit, doc in World.describe():
         assert doc and getattr(World(), name) == default
+
+
+def test_describe_quartiles_are_numpys():
+    """describe's quartiles and median (plain Python) are np.percentile's, bit for bit."""
+    import random
+
+    import numpy as np
+
+    from kbt.sim.report import describe
+
+    rng = random.Random(7)
+    for trial in range(3000):
+        n = rng.randint(1, 40)
+        if trial % 2:
+            values = [rng.randint(0, 40) for _ in range(n)]
+        else:
+            values = [rng.random() * 10 ** rng.randint(-3, 3) for _ in range(n)]
+        d = describe(values)
+        q1, med, q3 = np.percentile(np.asarray(values, dtype=np.float64), [25, 50, 75])
+        assert (d["q1"], d["median"], d["q3"]) == (float(q1), float(med), float(q3)), values
