@@ -12,11 +12,22 @@ import difflib
 import functools
 import math
 import re
+import sys
 from importlib import resources
 from pathlib import Path
 
-import lark
-from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+# lark imports the third-party `regex` module when it is installed, only to measure terminals that
+# use Unicode categories (kbt's grammar has none); hiding it while lark loads saves a tenth of a
+# small command's start-up.  Whoever imports `regex` later still gets it.
+_hide_regex = "regex" not in sys.modules
+if _hide_regex:
+    sys.modules["regex"] = None  # type: ignore[assignment]
+try:
+    import lark
+    from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+finally:
+    if _hide_regex:
+        del sys.modules["regex"]
 
 from .errors import Problem, TreeError
 from .format import format_number
