@@ -58,7 +58,7 @@ typedef struct {
 /* The message grid: robots sorted by cell (a counting sort at every step), so that a row of
  * cells is one contiguous run: cell c holds idx[start[c] .. start[c+1]), at px, py. */
 typedef struct {
-    int gx, gy;
+    int gx, gy, flat; /* flat: few robots for the cells, all in one run (sorting would cost more) */
     double cell;
     int *start, *idx, *cell_of, *sel; /* sel, sd2: a sender's candidates in range (scratch) */
     double *px, *py, *sd2;
@@ -134,6 +134,7 @@ static int sgrid_init(sgrid_t *g, double cell, double hw, double hh, int n)
     g->py = malloc(sizeof(double) * ((size_t)n + 1));
     g->sel = malloc(sizeof(int) * ((size_t)n + 1));
     g->sd2 = malloc(sizeof(double) * ((size_t)n + 1));
+    g->flat = (double)n * n <= 5.0 * g->gx * g->gy; /* about where a sender's scan of all costs the sort */
     return !g->start || !g->idx || !g->cell_of || !g->px || !g->py || !g->sel || !g->sd2;
 }
 
@@ -214,6 +215,15 @@ static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
 {
     int i, c, ncell = g->gx * g->gy;
     int *start = g->start;
+    if (g->flat) {
+        for (i = 0; i < s->n; i++) {
+            g->cell_of[i] = 0;
+            g->idx[i] = i;
+            g->px[i] = s->x[i];
+            g->py[i] = s->y[i];
+        }
+        return;
+    }
     memset(start, 0, sizeof(int) * (size_t)ncell);
     for (i = 0; i < s->n; i++) {
         c = cell_at(g->cell, g->gx, g->gy, s->hw, s->hh, s->x[i], s->y[i]);
@@ -718,22 +728,31 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
     const int *idx = g->idx, *start = g->start;
     int *sel = g->sel;
     double *sd2 = g->sd2;
-    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, t, k, kk, k1, m, q, reach;
+    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, t, k, kk, k0, k1, m, q, reach;
     inbox_t *b;
     /* Which robots of a row of cells hear does not depend on the order they are visited in:
      * each receiver's inbox takes the senders in the order they send. */
     reach = g_recv.reach;
     for (dy = -reach; dy <= reach; dy++) {
         int row = cy + dy, c0 = cx - reach, c1 = cx + reach;
-        if (row < 0 || row >= g->gy) {
-            continue;
+        if (g->flat) { /* one pass over every robot: those in range are the same */
+            if (dy > -reach) {
+                break;
+            }
+            k0 = 0;
+            k1 = s->n;
+        } else {
+            if (row < 0 || row >= g->gy) {
+                continue;
+            }
+            c0 = c0 < 0 ? 0 : c0;
+            c1 = c1 >= gx ? gx - 1 : c1;
+            k0 = start[row * gx + c0];
+            k1 = start[row * gx + c1 + 1];
         }
-        c0 = c0 < 0 ? 0 : c0;
-        c1 = c1 >= gx ? gx - 1 : c1;
-        k1 = start[row * gx + c1 + 1];
         /* the row's robots in range, without a branch per robot (about a third of them are) */
         m = 0;
-        for (kk = start[row * gx + c0]; kk < k1; kk++) {
+        for (kk = k0; kk < k1; kk++) {
             ddx = px[kk] - x;
             ddy = py[kk] - y;
             d2 = ddx * ddx + ddy * ddy;
