@@ -54,3 +54,13 @@ class TreeError(KbtError):
                 out.append(f"    {src}")
                 out.append("    " + " " * (col - 1) + "^")
         return "\n".join(out)
+
+
+class StreamError(KbtError):
+    """Standard input or output is closed or cannot be written (a full disk, `>&-`)."""
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived: unwinds like Ctrl-C (temporary files are removed, workers stopped), exit 143."""
+
+    exit_code = 143

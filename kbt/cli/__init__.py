@@ -8,7 +8,9 @@ Exit codes, for every command:
   1  a check failed (fmt --check found a file not canonical, size found a
      tree over budget, ...)
   2  bad input: a malformed tree file, a wrong argument, an unreadable file
-  130 interrupted (Ctrl-C); evolve documents its own interruption code
+  130 interrupted (Ctrl-C)
+  143 terminated (SIGTERM); temporary files are removed and workers stopped
+A closed or unwritable stdin/stdout is bad input too (one line, exit 2): see kbt.cli.streams.
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ import sys
 import click
 
 from kbt import __version__
-from kbt.errors import KbtError
+from kbt.errors import KbtError, StreamError, Terminated
+
+from .streams import catch_sigterm, flush_stdout, guard_streams
 
 # name -> "module:attribute"; one line a command.
 COMMANDS = {
@@ -50,12 +54,32 @@ class _Group(click.Group):
         module, attr = target.split(":")
         return getattr(importlib.import_module(module), attr)
 
+    def main(self, *args, **kwargs):
+        guard_streams()
+        catch_sigterm()
+        try:
+            return super().main(*args, **kwargs)
+        except StreamError as err:  # while parsing the command line (--help, --version)
+            click.echo(str(err), err=True)
+            sys.exit(err.exit_code)
+        finally:
+            err = flush_stdout()  # here, not at exit: a full disk must still change the exit code
+            if err is not None:
+                click.echo(str(err), err=True)
+                sys.exit(err.exit_code)
+
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
         except KbtError as err:
             click.echo(str(err), err=True)
             ctx.exit(err.exit_code)
+        except Terminated as err:
+            click.echo("kbt: terminated", err=True)
+            ctx.exit(err.exit_code)
+        except MemoryError:
+            click.echo("kbt: out of memory (a smaller input or fewer --runs/--workers may fit)", err=True)
+            ctx.exit(2)
         except BrokenPipeError:
             # The reader of a pipeline went away (`kbt fmt x | head`): not an error.
             sys.stderr.close()

@@ -7,11 +7,10 @@ same on any number of workers: each worker simulates exactly what
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
 
 from ..nodes import Node
+from ..workers import worker_pool
 from .engine import RunResult, _check_runs, batches_of, run_batch
 from .world import World
 
@@ -38,9 +37,9 @@ def simulate_many(tree: Node, world: World, seed: int, runs: Iterable[int], *, w
         for b in batches:
             take(run_batch(tree, world, seed, b, want_record(b)))
     else:
-        # spawn, not fork: the parent may hold threads (progress bars, dask) that fork would copy mid-flight.
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(batches)), mp_context=ctx) as pool:
+        # kbt.workers: spawned workers that ignore Ctrl-C, leave when orphaned, and are stopped at once
+        # when this block is left by Ctrl-C, SIGTERM or an error.
+        with worker_pool(min(workers, len(batches))) as pool:
             futures = [pool.submit(run_batch, tree, world, seed, b, want_record(b)) for b in batches]
             for f in futures:
                 take(f.result())

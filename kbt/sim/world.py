@@ -169,18 +169,53 @@ class World:
         return [(f.name, f.default, f.metadata["unit"], f.metadata["doc"]) for f in fields(cls)]
 
 
+# The largest value of each parameter the simulator is meant for (the smallest is the field's `check`:
+# positive, non-negative, a probability; integers at least 1).  Far beyond any kilobot experiment, they keep
+# every quantity finite and every count inside the kernels' integers; time and memory are bounded
+# separately (`_check_relations`, `memory_estimate`).
+MAXIMA: dict[str, float] = {
+    "arena_width": 1000.0, "arena_height": 1000.0, "nest_radius": 500.0, "food_radius": 1000.0,
+    "robot_radius": 1.0, "grid_cols": 4096, "grid_rows": 4096, "grid_spacing": 100.0,
+    "test_length": 86400.0, "physics_rate": 1000.0, "control_rate": 1000.0, "sensing_rate": 1000.0,
+    "median_window": 1001, "forward_speed": 10.0, "turn_speed": 100.0, "turn_forward_speed": 10.0,
+    "turn_centre_offset": 1.0, "linear_noise": 10.0, "angular_noise": 100.0, "linear_bias": 10.0,
+    "angular_bias": 100.0, "message_rate": 1000.0, "message_range": 1000.0, "hop_limit": 255,
+    "far_distance": 1000.0, "smoothing_window": 1000, "fitness_speed": 10.0, "fitness_distance": 1000.0,
+    "runs": 100_000, "velocity_damping": 1000.0, "robot_friction": 100.0, "wall_friction": 100.0,
+    "collision_slop": 1.0, "solver_iterations": 1000, "batch": 1000,
+}
+# The smallest positive value where a tiny one breaks a quantity (food_max divides by fitness_distance).
+MINIMA: dict[str, float] = {"fitness_distance": 1e-6, "robot_radius": 1e-4}
+# Above this many physics steps in one run (a day at 1000 Hz), a run would take days to simulate.
+MAX_STEPS = 10_000_000
+# A control or message period of at most this many physics steps (the engine keeps a group per phase).
+MAX_PERIOD_STEPS = 10_000
+
+
+def _int_text(value: int) -> str:
+    """`value` for a message; whole numbers too long for str() (over 4300 digits) are summarised."""
+    return str(value) if abs(value) < 10**30 else f"a {len(format(abs(value), 'x')) * 4}-bit number"
+
+
 def _check(f: dataclasses.Field, value: Any, where: str) -> Any:
     """The value for field `f`, or a `UsageError` naming the field."""
     name = f.name
+    most = MAXIMA.get(name)
     if f.type in ("int", int):
         if isinstance(value, bool) or not isinstance(value, int):
             raise UsageError(f"{where}world parameter '{name}' must be an integer, got {value!r}")
         if value < 1:
-            raise UsageError(f"{where}world parameter '{name}' must be at least 1, got {value}")
+            raise UsageError(f"{where}world parameter '{name}' must be at least 1, got {_int_text(value)}")
+        if most is not None and value > most:
+            raise UsageError(f"{where}world parameter '{name}' must be at most {most:g}, got {_int_text(value)}")
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise UsageError(f"{where}world parameter '{name}' must be a number, got {value!r}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # a whole number beyond any float
+        raise UsageError(f"{where}world parameter '{name}' must be at most {most or 0:g}, "
+                         f"got {_int_text(value)}") from None
     check = f.metadata["check"]
     if not math.isfinite(value):
         raise UsageError(f"{where}world parameter '{name}' must be finite, got {value}")
@@ -190,6 +225,11 @@ def _check(f: dataclasses.Field, value: Any, where: str) -> Any:
         raise UsageError(f"{where}world parameter '{name}' must not be negative, got {value:g}")
     if check == "probability" and not 0.0 <= value <= 1.0:
         raise UsageError(f"{where}world parameter '{name}' must be in [0, 1], got {value:g}")
+    least = MINIMA.get(name)
+    if least is not None and value < least:
+        raise UsageError(f"{where}world parameter '{name}' must be at least {least:g}, got {value:g}")
+    if most is not None and value > most:
+        raise UsageError(f"{where}world parameter '{name}' must be at most {most:g}, got {value:g}")
     return value
 
 
@@ -203,11 +243,34 @@ def _whole(w: World, a: str, b: str, where: str) -> None:
 
 def _check_relations(w: World, where: str) -> None:
     """Constraints between parameters (each names the parameter to change)."""
+    for rate in ("control_rate", "message_rate", "sensing_rate"):
+        if getattr(w, rate) > w.physics_rate * (1 + 1e-12):
+            raise UsageError(f"{where}world parameter '{rate}' must be at most physics_rate "
+                             f"({w.physics_rate:g}): one event per physics step at most, got {getattr(w, rate):g}")
+        if getattr(w, rate) * w.test_length < 1 - 1e-9:
+            raise UsageError(f"{where}world parameter '{rate}' must be at least 1 / test_length "
+                             f"({1 / w.test_length:g} Hz): at least one event per run, got {getattr(w, rate):g}")
     _whole(w, "physics_rate", "control_rate", where)
     _whole(w, "physics_rate", "message_rate", where)
+    for rate in ("control_rate", "message_rate"):
+        if w.physics_rate / getattr(w, rate) > MAX_PERIOD_STEPS + 1e-6:
+            raise UsageError(f"{where}world parameter '{rate}' must be at least physics_rate / {MAX_PERIOD_STEPS} "
+                             f"({w.physics_rate / MAX_PERIOD_STEPS:g} Hz): the simulator keeps one group of "
+                             f"robots per phase, got {getattr(w, rate):g}")
+    if w.n_steps > MAX_STEPS:
+        raise UsageError(f"{where}world parameter 'test_length' x 'physics_rate' must be at most {MAX_STEPS} "
+                         f"physics steps per run, got {w.n_steps}")
+    # The geometry the model relies on: the nest, the food region and the start grid inside the arena.
+    if w.nest_radius >= min(w.arena_width, w.arena_height) / 2:
+        raise UsageError(f"{where}world parameter 'nest_radius' must be less than half the arena's smaller side "
+                         f"({min(w.arena_width, w.arena_height) / 2:g}) so the nest is inside it, got {w.nest_radius:g}")
     if w.food_radius < w.nest_radius:
         raise UsageError(f"{where}world parameter 'food_radius' must be at least nest_radius "
                          f"({w.nest_radius:g}), got {w.food_radius:g}")
+    reach = math.hypot(w.arena_width / 2 - w.robot_radius, w.arena_height / 2 - w.robot_radius)
+    if w.food_radius >= reach:
+        raise UsageError(f"{where}world parameter 'food_radius' must be less than {reach:g} (the farthest a robot's "
+                         f"centre gets from the nest) so the food region is inside the arena, got {w.food_radius:g}")
     if w.grid_spacing < 2 * w.robot_radius:
         raise UsageError(f"{where}world parameter 'grid_spacing' must be at least the robot diameter "
                          f"({2 * w.robot_radius:g}) so robots start apart, got {w.grid_spacing:g}")
@@ -227,3 +290,65 @@ def _check_relations(w: World, where: str) -> None:
                          "the two shapes' coefficients)")
     if w.n_steps < 1:
         raise UsageError(f"{where}world parameter 'test_length' must be at least one physics step")
+    if not (math.isfinite(w.food_max) and w.food_max > 0):
+        raise UsageError(f"{where}world parameter 'fitness_distance': food_max (equation 1) must be a finite "
+                         f"positive number, got {w.food_max}")
+    need = memory_estimate(w)
+    limit = memory_limit()
+    if need > limit:
+        raise UsageError(f"{where}world: one batch of {w.batch} runs needs about {_gib(need)} of memory, more than "
+                         f"the {_gib(limit)} available; lower 'batch', 'test_length' or the robot count")
+
+
+# ----------------------------------------------------------------------
+# Memory: estimated from the shapes the simulator allocates, checked before allocating.
+
+def memory_estimate(w: World, runs: int | None = None, record: bool = False) -> int:
+    """Bytes one batch of `w` needs while it simulates, plus (for `runs` runs kept by the caller)
+    their results and, with `record`, their trajectories.  An estimate from the array shapes of
+    kbt.sim.engine (the engine may call this to refuse a batch before allocating it)."""
+    n, B = w.n_robots, w.batch
+    N = n * B
+    n_ticks = -(-w.n_steps // w.tick_steps)
+    per_batch = (
+        B * w.n_steps * n * 2 * 4  # per-step motion noise, float32
+        + N * (n + 16) * 8  # inboxes
+        + N * (w.median_window + 24 * w.smoothing_window + 40 * 8)  # filters and per-robot state
+        + (w.tick_steps + w.message_steps) * 100  # the phase groups
+        + N * 2000  # pymunk bodies and shapes
+        + (n_ticks * N * 34 if record else 0)  # the batch's trajectories
+    )
+    kept = 0
+    if runs is not None:
+        kept = runs * (300 + (n_ticks * n * (34 + 60) if record else 0))  # results; a record's columns
+    return per_batch + kept
+
+
+def memory_limit() -> int:
+    """The memory one kbt process may use: physical memory, or less under `ulimit -v`."""
+    import os
+    import resource
+
+    limit = 1 << 62
+    try:
+        limit = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        pass
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft != resource.RLIM_INFINITY and soft > 0:
+        limit = min(limit, soft - (300 << 20))  # what Python, numpy and pymunk take before the first batch
+    return max(limit, 1 << 26)
+
+
+def _gib(n: int) -> str:
+    return f"{n / 2**30:.3g} GiB" if n >= 2**30 else f"{n / 2**20:.3g} MiB"
+
+
+def check_memory(w: World, runs: int, workers: int = 1, record: bool = False, what: str = "--runs") -> None:
+    """Refuse (UsageError, with the figure) a simulation of `runs` runs on `workers` processes that
+    would not fit in memory."""
+    need = memory_estimate(w, runs, record) + (max(workers, 1) - 1) * memory_estimate(w)
+    limit = memory_limit()
+    if need > limit:
+        raise UsageError(f"{what} {runs}: the simulation needs about {_gib(need)} of memory, more than the "
+                         f"{_gib(limit)} available")
