@@ -40,7 +40,9 @@ class TreeError(KbtError):
         super().__init__(self.render())
 
     def render(self) -> str:
-        lines = self.text.splitlines()
+        from .lines import split_lines
+
+        lines = split_lines(self.text)
         out = []
         for p in self.problems:
             out.append(f"{self.source}:{p.line}:{p.col}: {p.message}")

@@ -30,7 +30,8 @@ def format_number(x: float) -> str:
     """Shortest text that reads back as the same single-precision value."""
     v = np.float32(x)
     if v != 0 and not (1e-4 <= abs(v) < 1e7):
-        return np.format_float_scientific(v, unique=True, trim="0", exp_digits=1)
+        # trim="-": no trailing zeros and no lone point (1e-45, not 1.0e-45); no '+' in the exponent.
+        return np.format_float_scientific(v, unique=True, trim="-", exp_digits=1).replace("e+", "e")
     return np.format_float_positional(v, unique=True, trim="0")
 
 

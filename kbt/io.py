@@ -46,7 +46,8 @@ def read_file(path: str | os.PathLike, missing: str | None = None) -> str:
     replaces the message for a file that does not exist.
     """
     try:
-        return Path(path).read_bytes().decode("utf-8")
+        text = Path(path).read_bytes().decode("utf-8")
+        return text[1:] if text.startswith("\ufeff") else text  # a byte-order mark is not content
     except FileNotFoundError:
         raise UsageError(missing or f"{path}: no such file") from None
     except IsADirectoryError:
@@ -63,20 +64,57 @@ def read_tree(path: str) -> Node:
     return parse_tree(text, source)
 
 
-def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
+def _target(path: str | os.PathLike) -> Path:
+    """Where writing `path` lands: through symbolic links to their final target."""
+    path = Path(path)
+    return Path(os.path.realpath(path)) if path.is_symlink() else path
+
+
+def check_writable(path: str | os.PathLike, *, in_place: bool = False) -> Path:
+    """Refuse (UsageError) now what `write_atomic(path)` would refuse later; the path it will write.
+
+    For outputs that take long to compute: the user learns at once, not after the work.
+    """
+    target = _target(path)
+    shown = str(path)
+    if target.is_dir():
+        raise UsageError(f"{shown}: is a directory, cannot write a file there")
+    folder = target.parent
+    if not folder.is_dir():
+        raise UsageError(f"{shown}: cannot write: no such folder {folder}")
+    if target.exists():
+        st = target.stat()
+        if not st.st_mode & 0o222 or not os.access(target, os.W_OK):  # (root may write anything: ask the mode)
+            raise UsageError(f"{shown}: cannot write: the file is read-only")
+        if in_place and st.st_nlink > 1:
+            raise UsageError(f"{shown}: cannot write: the file has {st.st_nlink} hard links, and rewriting it "
+                             "would split them (copy it to a file of its own first)")
+    try:  # the only sure test of a folder: create a file in it
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as err:
+        raise UsageError(f"{shown}: cannot write into {folder}: {err.strerror}") from None
+    return target
+
+
+def write_atomic(path: str | os.PathLike, data: str | bytes, *, in_place: bool = False) -> None:
     """Write `data` to `path` via a temporary file in the same folder and a rename.
 
-    An interrupted write leaves either the old file or the new one, never a
-    truncated mixture.
+    An interrupted write (an error, Ctrl-C, SIGTERM) leaves either the old
+    file or the new one, never a truncated mixture, and no temporary file.
+    A symbolic link is written through (its target is replaced, the link
+    kept); an existing file keeps its mode, and a read-only one is refused.
+    `in_place` (rewriting a user's file, fmt --write) also refuses a file
+    with several hard links.
     """
-    path = Path(path)
+    shown = path
+    path = check_writable(path, in_place=in_place)
     mode = "wb" if isinstance(data, bytes) else "w"
-    if path.is_dir():
-        raise UsageError(f"{path}: is a directory, cannot write a file there")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as err:
-        raise UsageError(f"{path}: cannot write: {err.strerror}") from None
+        raise UsageError(f"{shown}: cannot write: {err.strerror}") from None
     try:
         with os.fdopen(fd, mode, **({} if mode == "wb" else {"encoding": "utf-8", "newline": ""})) as f:
             f.write(data)
@@ -93,7 +131,7 @@ def write_atomic(path: str | os.PathLike, data: str | bytes) -> None:
         except FileNotFoundError:
             pass
         if isinstance(err, OSError):
-            raise UsageError(f"{path}: cannot write: {err.strerror}") from None
+            raise UsageError(f"{shown}: cannot write: {err.strerror}") from None
         raise
 
 

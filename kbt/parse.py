@@ -19,6 +19,7 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput
 
 from .errors import Problem, TreeError
 from .format import format_number
+from .lines import BLANK, normalize
 from .nodes import (
     ENTRIES,
     ENTRY_BY_NAME,
@@ -102,17 +103,24 @@ def _syntax_problem(err: UnexpectedInput, text: str) -> Problem:
 
 
 def _end_position(text: str) -> tuple[int, int]:
-    stripped = text.rstrip()
+    stripped = text.rstrip(BLANK + "\n")
     lines = stripped.split("\n")
     return len(lines), len(lines[-1]) + 1
 
 
+_NOTHING = re.compile(r"(?:[ \t\f\n]|#[^\n]*)*")  # what the grammar ignores: whitespace and comments
+
+
+def parse_raw(text: str) -> lark.Tree:
+    """The grammar's parse of `text` (line ends normalized as everywhere: kbt.lines)."""
+    return _parser().parse(normalize(text))
+
+
 def parse_tree(text: str, source: str = "<string>") -> Node:
     """Parse and validate a tree text; raise `TreeError` with every problem."""
-    if not text.strip() or all(
-        not ln.strip() or ln.lstrip().startswith("#") for ln in text.splitlines()
-    ):
-        line, col = _end_position(text) if text.strip() else (1, 1)
+    text = normalize(text)
+    if _NOTHING.fullmatch(text):
+        line, col = _end_position(text) if text.strip(BLANK + "\n") else (1, 1)
         raise TreeError(source, text, [Problem(line, col, "no tree here: expected a node such as mf()")])
     try:
         raw = _parser().parse(text)
@@ -184,6 +192,22 @@ def check_arity(kind: str, n: int) -> str | None:
 
 
 # --------------------------------------------------------------------------
+
+_BIG = 10**30  # stands for any whole number too long to convert (Python refuses over 4300 digits)
+
+
+def _whole_number(text: str) -> int:
+    """The value of a whole-number token; any value with more than 30 digits is +-_BIG."""
+    digits = text.lstrip("+-").lstrip("0")
+    if len(digits) > 30:
+        return -_BIG if text.startswith("-") else _BIG
+    return -int(digits or "0") if text.startswith("-") else int(digits or "0")
+
+
+def _shown(text: str) -> str:
+    """A token for a message: a very long one is cut, with its length."""
+    return text if len(text) <= 40 else f"{text[:20]}...({len(text)} characters)"
+
 
 _SUFFIXED = re.compile(r"^(seqm|selm|probm)(\d+)$")
 _ALL_NAMES = sorted(SPEC_BY_NAME) + [f"{b}{n}" for b in ("seqm", "selm", "probm") for n in (2, 3, 4)]
@@ -264,8 +288,8 @@ class _Builder:
             for item in scalars:
                 self.error(item, f"{name} takes only child nodes, not {_what(item)}{_leaf_hint(item)}")
             return None
-        if m is not None and int(m.group(2)) != n:
-            self.error(name_tok, f"{name} takes {m.group(2)} children, got {n}")
+        if m is not None and _whole_number(m.group(2)) != n:
+            self.error(name_tok, f"{_shown(name)} takes {_shown(m.group(2))} children, got {n}")
             return None
         msg = check_arity(spec.name, n)
         if msg:
@@ -289,8 +313,9 @@ class _Builder:
         text = str(tok)
         if kind in (Arg.ENTRY, Arg.WRITABLE):
             if item.data == "number":
-                if not re.fullmatch(r"\d+", text) or int(text) >= len(ENTRIES):
-                    self.error(tok, f"expected a blackboard entry (a name or an index 0..9), got constant {text}")
+                if not re.fullmatch(r"\d+", text) or _whole_number(text) >= len(ENTRIES):
+                    self.error(tok, f"expected a blackboard entry (a name or an index 0..9), "
+                                    f"got constant {_shown(text)}")
                     return None
                 index = int(text)
             else:
@@ -321,13 +346,13 @@ class _Builder:
             return None
         if kind == Arg.COUNT:
             if not re.fullmatch(r"[+-]?\d+", text):
-                self.error(tok, f"repeat count must be a whole number 1..{MAX_REPEAT}, got {text}")
+                self.error(tok, f"repeat count must be a whole number 1..{MAX_REPEAT}, got {_shown(text)}")
                 return None
-            msg = check_count(int(text))
-            if msg:
-                self.error(tok, msg)
+            count = _whole_number(text)
+            if not 1 <= count <= MAX_REPEAT:
+                self.error(tok, f"repeat count must be 1..{MAX_REPEAT}, got {_shown(text)}")
                 return None
-            return int(text)
+            return count
         check = check_prob if kind == Arg.PROB else check_const
         return self.number(tok, check, lambda v: v)
 

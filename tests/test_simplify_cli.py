@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from kbt.comments import split_header, with_header
 from kbt.format import format_tree
 from kbt.io import read_tree
 from kbt.simplify import simplify
@@ -25,7 +26,8 @@ def kbt(*args: str, stdin: str | None = None, cwd: Path | None = None) -> subpro
 def test_prints_canonical_form_and_explains_on_stderr():
     res = kbt("simplify", "--explain", str(FIG5))
     assert res.returncode == 0, res.stderr
-    assert res.stdout == format_tree(simplify(read_tree(str(FIG5))))
+    header = split_header(FIG5.read_text())[0]  # the header is kept, as kbt fmt keeps it
+    assert res.stdout == with_header(header, format_tree(simplify(read_tree(str(FIG5)))))
     err = res.stderr.splitlines()
     assert err[0] == ("line 5: send_signal is never written (always 0.0), so "
                       "ifgevar(send_signal, detected_food) is ifge(0.0, detected_food)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from typing import Any
 
@@ -13,8 +14,34 @@ tree_files = click.argument("files", metavar="FILE...|-", type=str, nargs=-1, re
 json_option = click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON on stdout.")
 
 
+class FiniteFloat(click.FloatRange):
+    """A float option (with optional bounds, as click.FloatRange) that refuses nan and inf.
+
+    click's FloatRange lets nan through every bound (comparisons with nan are false)."""
+
+    name = "finite float"
+
+    def convert(self, value, param, ctx):
+        value = super().convert(value, param, ctx)
+        if not math.isfinite(value):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return value
+
+
+def json_safe(data: Any) -> Any:
+    """`data` with every nan/inf float replaced by None (JSON has no such numbers)."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {k: json_safe(v) for k, v in data.items()}
+    if isinstance(data, (list, tuple)):
+        return [json_safe(v) for v in data]
+    return data
+
+
 def print_json(data: Any) -> None:
-    json.dump(data, sys.stdout, indent=2, sort_keys=False)
+    """`data` as strict JSON on stdout (a non-finite number is printed as null, never NaN/Infinity)."""
+    json.dump(json_safe(data), sys.stdout, indent=2, sort_keys=False, allow_nan=False)
     sys.stdout.write("\n")
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from kbt.comments import split_header, with_header
 from kbt.format import format_tree
 from kbt.io import read_text, write_output
 from kbt.simplify import explain_text
@@ -24,16 +25,20 @@ from .common import json_option, print_json, tree_file
 @json_option
 def simplify(file: str, out: str | None, show_reasons: bool, assume_ranges: bool, compact: bool,
              as_json: bool) -> None:
-    """Prune a tree without changing what the robot does; print it in canonical form."""
+    """Prune a tree without changing what the robot does; print it in canonical form.
+
+    The header (comment lines above the tree) is kept, as kbt fmt keeps it."""
     source, text = read_text(file)
     result = explain_text(text, source, assume_ranges)
     tree_text = format_tree(result.tree, compact=compact)
+    # The header (the comment lines above the tree: best.bt's fitness, seed, command) is kept, as fmt does.
+    text_out = with_header(split_header(text)[0], tree_text)
     if out is not None:
-        write_output(out, tree_text)
+        write_output(out, text_out)
     if as_json:
         print_json({"source": source, "tree": tree_text, **result.as_dict()})
     elif out is None:
-        write_output(None, tree_text)
+        write_output(None, text_out)
     if show_reasons:
         for r in result.rewrites:
             click.echo(f"line {r.line}: {r.reason}", err=True)

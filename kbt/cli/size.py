@@ -19,7 +19,7 @@ from kbt.resources import (
 )
 from kbt.size import SizeReport, size_report
 
-from .common import json_option, print_json, stdout_console, tree_files
+from .common import FiniteFloat, json_option, print_json, stdout_console, tree_files
 
 
 def budget_options(f):
@@ -39,7 +39,7 @@ def make_budget(tree_budget: int, stack_budget: int, stack_per_level: int) -> Bu
 
 @click.command()
 @tree_files
-@click.option("--max-usage", type=click.FloatRange(min=0, min_open=True), default=DERATE_FROM,
+@click.option("--max-usage", type=FiniteFloat(min=0, min_open=True), default=DERATE_FROM,
               show_default=True, help="Exit 1 if a tree's r_usage is above this (0.75: fitness not derated).")
 @budget_options
 @click.option("--top", type=click.IntRange(min=0), default=3, show_default=True,

@@ -153,6 +153,8 @@ class World:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as err:
             raise UsageError(f"{source}: not valid TOML: {err}") from None
+        except ValueError as err:  # a whole number over Python's 4300-digit limit
+            raise UsageError(f"{source}: a number is out of range: {str(err).split(':')[0]}") from None
         flat: dict[str, Any] = {}
         for key, value in data.items():
             # Tables only group keys for the reader ([motion], [messages], ...).

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import lark
 
-from ..parse import _parser
+from ..parse import parse_raw
 
 
 def node_positions(text: str) -> list[tuple[int, int]]:
     """(line, column) of every node of the tree in `text`, pre-order; `text` must parse."""
-    call = _parser().parse(text).children[0]
+    call = parse_raw(text).children[0]
     out: list[tuple[int, int]] = []
     stack = [call]
     while stack:
