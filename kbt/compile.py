@@ -22,13 +22,26 @@ from .nodes import Node, node_name, spec_of, walk
 from .resources import DEFAULT_BUDGET, Budget, Resources, resources
 
 RUNTIME_FILES = ("bt.h", "bt.c")
-_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-_C_KEYWORDS = frozenset((
+# A name for the array: a C identifier that cannot collide with anything the header meets.  Names
+# beginning with '_' are reserved to the implementation at file scope (and '_stdint' would turn the
+# header's include guard into glibc's); names ending in '_t' are reserved by POSIX for types.
+_IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+MAX_NAME = 57  # C99 promises 63 significant characters; the longest macro adds "_DEPTH"
+_C_KEYWORDS = frozenset((  # C89 to C23, plus the common extensions gcc and clang reserve
     "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum", "extern",
     "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return", "short", "signed",
     "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void", "volatile", "while",
-    "_Bool", "_Complex", "_Imaginary",
+    "alignas", "alignof", "bool", "constexpr", "false", "nullptr", "static_assert", "thread_local", "true",
+    "typeof", "typeof_unqual", "asm", "fortran",
+    # <stdint.h> and <stdbool.h> macros that are lowercase or keyword-like
+    "noreturn", "complex", "imaginary",
 ))
+# What <stdint.h> defines (C99 7.18, C23 7.22): the types and the limit and constant macros.
+_STDINT = re.compile(
+    r"u?int(\d+|_least\d+|_fast\d+|ptr|max)_t"
+    r"|U?INT(\d+|_LEAST\d+|_FAST\d+|PTR|MAX)_(MIN|MAX|WIDTH)"
+    r"|U?INT(\d+|MAX)_C"
+    r"|(PTRDIFF|SIZE|SIG_ATOMIC|WCHAR|WINT)_(MIN|MAX|WIDTH)")
 
 
 class OverBudgetError(KbtError):
@@ -65,11 +78,24 @@ def runtime_names() -> frozenset[str]:
 
 
 def check_name(name: str) -> str:
-    """`name` if it can name the array (a C identifier free of the runtime's names)."""
-    if not _IDENT.match(name) or name in _C_KEYWORDS:
-        raise UsageError(f"--name {name!r}: not a C identifier")
-    taken = runtime_names()
-    clash = sorted({name, f"{name.upper()}_SIZE", f"{name.upper()}_H", f"{name.upper()}_DEPTH"} & taken)
+    """`name` if it can name the array: a C identifier, not reserved, free of the names the header
+    defines and of those it includes (<stdint.h>, the runtime's bt.h)."""
+    if not _IDENT.fullmatch(name):
+        why = "it must not begin with '_' (reserved to the C implementation)" if name[:1] == "_" and \
+            _IDENT.fullmatch(name.lstrip("_") or "-") else "letters, digits and '_', beginning with a letter"
+        raise UsageError(f"--name {name!r}: not a usable C identifier: {why}")
+    if len(name) > MAX_NAME:
+        raise UsageError(f"--name {name[:20]!r}...: at most {MAX_NAME} characters (C99's 63 significant "
+                         "characters, with the header's macro suffixes)")
+    if name in _C_KEYWORDS:
+        raise UsageError(f"--name {name!r}: a C keyword")
+    if name.endswith("_t"):
+        raise UsageError(f"--name {name!r}: names ending in '_t' are reserved for types (POSIX)")
+    macros = {name, f"{name.upper()}_SIZE", f"{name.upper()}_H", f"{name.upper()}_DEPTH"}
+    std = sorted(m for m in macros if _STDINT.fullmatch(m))
+    if std:
+        raise UsageError(f"--name {name!r}: {std[0]} is defined by <stdint.h>, which the header includes")
+    clash = sorted(macros & runtime_names())
     if clash:
         raise UsageError(f"--name {name!r}: {clash[0]} is already defined by the runtime (bt.h)")
     return name

@@ -12,11 +12,12 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import UsageError
-from .io import read_file, write_atomic
+from .io import check_writable, read_file, write_atomic
 
 FORMATS = ("png", "svg", "pdf")
 
@@ -35,9 +36,12 @@ def load_run(run_dir: str | Path) -> RunData:
     lineages: dict[int, dict[int, float]] = {}
     for n, row in enumerate(csv.DictReader(io.StringIO(text)), start=2):
         try:
-            lineages.setdefault(int(row["lineage"]), {})[int(row["generation"])] = float(row["max"])
+            value = float(row["max"])
+            lineages.setdefault(int(row["lineage"]), {})[int(row["generation"])] = value
         except (KeyError, TypeError, ValueError):
             raise UsageError(f"{path}:{n}: expected lineage, generation and max columns") from None
+        if not math.isfinite(value):
+            raise UsageError(f"{path}:{n}: max must be a finite number, got {row['max']}")
     if not lineages:
         raise UsageError(f"{path}: no generations yet")
     curves = {}
@@ -45,11 +49,14 @@ def load_run(run_dir: str | Path) -> RunData:
         curves[li] = [by_gen[g] for g in range(max(by_gen) + 1) if g in by_gen]
     final = None
     fpath = d / "final.json"
-    if fpath.exists():
+    if fpath.exists() or fpath.is_symlink():
+        ftext = read_file(fpath)  # a directory, binary or unreadable file: one line
         try:
-            final = [float(x) for x in json.loads(fpath.read_text(encoding="utf-8"))["fitness"]]
-        except (ValueError, KeyError, TypeError) as err:
+            final = [float(x) for x in json.loads(ftext)["fitness"]]
+        except (ValueError, KeyError, TypeError, RecursionError) as err:
             raise UsageError(f"{fpath}: not a kbt evolve final re-evaluation ({err})") from None
+        if not final or not all(math.isfinite(x) for x in final):
+            raise UsageError(f"{fpath}: 'fitness' must be a non-empty list of finite numbers")
     return RunData(d.resolve().name or str(d), curves, final)
 
 
@@ -78,11 +85,11 @@ def fig3(runs: list[RunData], every: int = 5, title: str | None = None):
     ax.set_ylim(0, top)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
-    ax.set_title(title or "Evolution", fontsize=10)
+    ax.set_title(_literal(title or "Evolution"), fontsize=10)
     if finals:
         ax2 = fig.add_subplot(grid[0, 1])
         ax2.set_ylim(0, top)
-        ax2.boxplot([f for _, f in finals], tick_labels=[f"{_short(n)}\nn={len(f)}" for n, f in finals],
+        ax2.boxplot([f for _, f in finals], tick_labels=[f"{_literal(_short(n))}\nn={len(f)}" for n, f in finals],
                     flierprops={"markersize": 2.5}, medianprops={"color": "tab:orange"})
         means = [sum(f) / len(f) for _, f in finals]
         ax2.plot(range(1, len(finals) + 1), means, "D", color="tab:blue", markersize=4, label="mean")
@@ -91,6 +98,11 @@ def fig3(runs: list[RunData], every: int = 5, title: str | None = None):
         ax2.legend(loc="lower right", fontsize=8)
         ax2.tick_params(axis="x", labelsize=8)
     return fig
+
+
+def _literal(text: str) -> str:
+    """`text` shown as written: a '$' would start matplotlib's mathtext (and bad mathtext is an error)."""
+    return text.replace("$", r"\$")
 
 
 def _short(name: str) -> str:
@@ -104,6 +116,7 @@ def write_fig3(run_dirs: list[str | Path], out: str | Path, every: int = 5, titl
         raise UsageError(f"{out}: the picture's format comes from its name: .png, .svg or .pdf")
     if every < 1:
         raise UsageError(f"--every must be at least 1, got {every}")
+    check_writable(out)
     import matplotlib
 
     runs = [load_run(d) for d in run_dirs]

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
 from kbt.errors import UsageError
 from kbt.format import format_tree
-from kbt.io import read_tree, write_atomic
+from kbt.io import check_writable, read_tree, write_atomic
 
 from .common import json_option, print_json, stderr_console, stdout_console, tree_file
 
@@ -46,9 +44,16 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         from kbt.sim.trails import trails_format
 
         fmt = trails_format(trails)
-    for out in (trails, record_file):
-        if out and not Path(out).resolve().parent.is_dir():
-            raise UsageError(f"{out}: no such folder to write into")
+    for out in (trails, record_file):  # before simulating: a bad output path is known at once
+        if out:
+            check_writable(out)
+    from kbt.sim.world import check_memory
+    from kbt.workers import workers_note
+
+    check_memory(world, runs, workers, record=record_file is not None)
+    note = workers_note(workers)
+    if note:
+        click.echo(f"kbt sim: {note}", err=True)
     first_batch = 0  # run 0's batch: the one --trails draws from
 
     def want_record(batch: int) -> bool:
