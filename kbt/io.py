@@ -47,7 +47,7 @@ def read_file(path: str | os.PathLike, missing: str | None = None) -> str:
     """
     try:
         text = Path(path).read_bytes().decode("utf-8")
-        return text[1:] if text.startswith("\ufeff") else text  # a byte-order mark is not content
+        return text.removeprefix("\ufeff")  # a byte-order mark is not content
     except FileNotFoundError:
         raise UsageError(missing or f"{path}: no such file") from None
     except IsADirectoryError:

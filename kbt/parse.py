@@ -317,7 +317,7 @@ class _Builder:
                     self.error(tok, f"expected a blackboard entry (a name or an index 0..9), "
                                     f"got constant {_shown(text)}")
                     return None
-                index = int(text)
+                index = _whole_number(text)
             else:
                 index = self.entry(tok)
                 if index is None:

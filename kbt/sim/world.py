@@ -181,7 +181,7 @@ MAXIMA: dict[str, float] = {
     "test_length": 86400.0, "physics_rate": 1000.0, "control_rate": 1000.0, "sensing_rate": 1000.0,
     "median_window": 1001, "forward_speed": 10.0, "turn_speed": 100.0, "turn_forward_speed": 10.0,
     "turn_centre_offset": 1.0, "linear_noise": 10.0, "angular_noise": 100.0, "linear_bias": 10.0,
-    "angular_bias": 100.0, "message_rate": 1000.0, "message_range": 1000.0, "hop_limit": 255,
+    "angular_bias": 100.0, "message_rate": 1000.0, "message_range": 1000.0, "reception_prob": 1.0, "hop_limit": 255,
     "far_distance": 1000.0, "smoothing_window": 1000, "fitness_speed": 10.0, "fitness_distance": 1000.0,
     "runs": 100_000, "velocity_damping": 1000.0, "robot_friction": 100.0, "wall_friction": 100.0,
     "collision_slop": 1.0, "solver_iterations": 1000, "batch": 1000,
