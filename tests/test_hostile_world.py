@@ -177,7 +177,7 @@ def test_a_byte_order_mark_starts_a_world_file(tmp_path):
 
 def _kbt(*args, cwd=None, timeout=120):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "kbt", *args], capture_output=True, text=True, env=env,
+    return subprocess.run([sys.executable, "-m", "kbt", *args], check=False, capture_output=True, text=True, env=env,
                           cwd=cwd, timeout=timeout)
 
 
