@@ -24,7 +24,7 @@ import click
 from kbt import __version__
 from kbt.errors import KbtError, StreamError, Terminated
 
-from .streams import catch_sigterm, flush_stdout, guard_streams
+from .streams import catch_sigterm, flush_stdout, guard_streams, ignore_signals
 
 # name -> "module:attribute"; one line a command.
 COMMANDS = {
@@ -55,14 +55,22 @@ class _Group(click.Group):
         return getattr(importlib.import_module(module), attr)
 
     def main(self, *args, **kwargs):
+        # A process of its own (not a test harness calling main with its own streams): guard its streams,
+        # and own its signals.
+        own = sys.stdout is sys.__stdout__
         guard_streams()
-        catch_sigterm()
+        if own:
+            catch_sigterm()
         try:
             return super().main(*args, **kwargs)
         except StreamError as err:  # while parsing the command line (--help, --version)
             click.echo(str(err), err=True)
             sys.exit(err.exit_code)
         finally:
+            # The command is over: a signal now must not kill the process with its default action
+            # (exit -2/-15 after the outputs are complete, or half-way through the interpreter's exit).
+            if own:
+                ignore_signals()
             err = flush_stdout()  # here, not at exit: a full disk must still change the exit code
             if err is not None:
                 click.echo(str(err), err=True)

@@ -120,6 +120,13 @@ def catch_sigterm() -> None:
         signal.signal(signal.SIGTERM, _terminate)
 
 
+def ignore_signals() -> None:
+    """Ignore SIGINT and SIGTERM from here on (main thread only): the process is on its way out."""
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+
+
 def flush_stdout() -> StreamError | None:
     """Flush stdout now (rather than at exit, where a failure could no longer change the exit code)."""
     try:
