@@ -19,9 +19,6 @@ import concurrent.futures as cf
 import functools
 import json
 import multiprocessing
-import os
-import signal
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -29,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import KbtError, UsageError
+from ..workers import worker_init
 
 
 @dataclass(frozen=True)
@@ -115,18 +113,8 @@ class Evaluator:
         self.close()
 
 
-def _worker_init() -> None:
-    # Ctrl-C reaches the whole process group; the parent decides what to do.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # A parent killed outright (SIGKILL) cannot shut the pool down, and its
-    # idle workers would wait for work forever: leave when orphaned.
-    threading.Thread(target=_exit_when_orphaned, args=(os.getppid(),), daemon=True).start()
-
-
-def _exit_when_orphaned(parent: int) -> None:
-    while os.getppid() == parent:
-        time.sleep(0.5)
-    os._exit(1)
+# One worker mechanism for every command (kbt.workers): ignore SIGINT, leave when orphaned.
+_worker_init = worker_init
 
 
 class PoolEvaluator(Evaluator):
