@@ -84,7 +84,10 @@ class World:
         "for walls: sqrt(0.8 x 0.2))", "", "nonnegative")
     collision_slop: float = _p(5e-4, "overlap pymunk allows before pushing bodies apart", "m", "nonnegative")
     solver_iterations: int = _p(10, "pymunk solver iterations per step")
-    batch: int = _p(10, "arenas per physics space: run i always runs in batch i // batch, slot i % batch")
+    batch: int = _p(10, "pymunk engine: arenas per physics space (run i always runs in batch i // batch, slot "
+                    "i % batch)")
+    physics: str = _p("kbt", "physics engine: \"kbt\" (kbt's own, in C: one arena per run) or \"pymunk\" "
+                      "(the reference: batches of arenas in one pymunk space)", "", "choice:kbt,pymunk")
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -202,6 +205,13 @@ def _int_text(value: int) -> str:
 def _check(f: dataclasses.Field, value: Any, where: str) -> Any:
     """The value for field `f`, or a `UsageError` naming the field."""
     name = f.name
+    check = f.metadata["check"]
+    if check.startswith("choice:"):
+        choices = check[len("choice:"):].split(",")
+        if value not in choices:
+            listed = ", ".join(f'"{c}"' for c in choices)
+            raise UsageError(f"{where}world parameter '{name}' must be one of {listed}, got {value!r}")
+        return value
     most = MAXIMA.get(name)
     if f.type in ("int", int):
         if isinstance(value, bool) or not isinstance(value, int):
@@ -218,7 +228,6 @@ def _check(f: dataclasses.Field, value: Any, where: str) -> Any:
     except OverflowError:  # a whole number beyond any float
         raise UsageError(f"{where}world parameter '{name}' must be at most {most or 0:g}, "
                          f"got {_int_text(value)}") from None
-    check = f.metadata["check"]
     if not math.isfinite(value):
         raise UsageError(f"{where}world parameter '{name}' must be finite, got {value}")
     if check == "positive" and not value > 0:
@@ -298,32 +307,38 @@ def _check_relations(w: World, where: str) -> None:
     need = memory_estimate(w)
     limit = memory_limit()
     if need > limit:
-        raise UsageError(f"{where}world: one batch of {w.batch} runs needs about {_gib(need)} of memory, more than "
-                         f"the {_gib(limit)} available; lower 'batch', 'test_length' or the robot count")
+        unit = f"one batch of {w.batch} runs" if getattr(w, "physics", "pymunk") == "pymunk" else "one run"
+        raise UsageError(f"{where}world: {unit} needs about {_gib(need)} of memory, more than the {_gib(limit)} "
+                         "available; lower 'batch', 'test_length' or the robot count")
 
 
 # ----------------------------------------------------------------------
 # Memory: estimated from the shapes the simulator allocates, checked before allocating.
 
 def memory_estimate(w: World, runs: int | None = None, record: bool = False) -> int:
-    """Bytes one batch of `w` needs while it simulates, plus (for `runs` runs kept by the caller)
-    their results and, with `record`, their trajectories.  An estimate from the array shapes of
-    kbt.sim.engine (the engine may call this to refuse a batch before allocating it)."""
-    n, B = w.n_robots, w.batch
+    """Bytes one unit of work of `w` needs while it simulates (a batch of `w.batch` runs for pymunk,
+    one run for kbt's engine), plus (for `runs` runs kept by the caller) their results and, with
+    `record`, their trajectories.  An estimate from the array shapes the engines allocate
+    (kbt.sim.engine, kbt.sim.native), so that a simulation that cannot fit is refused before it starts."""
+    n = w.n_robots
+    pymunk = getattr(w, "physics", "pymunk") == "pymunk"
+    B = w.batch if pymunk else 1
     N = n * B
     n_ticks = -(-w.n_steps // w.tick_steps)
-    per_batch = (
+    # per robot and control step: pose, motor, carrying (both engines); blackboard and draws (kbt's)
+    per_tick = 34 if pymunk else 34 + 40 + 64
+    per_unit = (
         B * w.n_steps * n * 2 * 4  # per-step motion noise, float32
         + N * (n + 16) * 8  # inboxes
         + N * (w.median_window + 24 * w.smoothing_window + 40 * 8)  # filters and per-robot state
         + (w.tick_steps + w.message_steps) * 100  # the phase groups
-        + N * 2000  # pymunk bodies and shapes
-        + (n_ticks * N * 34 if record else 0)  # the batch's trajectories
+        + (N * 2000 if pymunk else 64 << 20)  # pymunk's bodies and shapes; the C core's grids (at most 4M cells)
+        + (n_ticks * N * per_tick if record else 0)  # the unit's trajectories
     )
     kept = 0
     if runs is not None:
-        kept = runs * (300 + (n_ticks * n * (34 + 60) if record else 0))  # results; a record's columns
-    return per_batch + kept
+        kept = runs * (300 + (n_ticks * n * (per_tick + 60) if record else 0))  # results; the record's columns
+    return per_unit + kept
 
 
 def memory_limit() -> int:
