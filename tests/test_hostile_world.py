@@ -129,7 +129,9 @@ def test_any_override_is_either_a_simulable_world_or_a_usage_error(data):
     ({"physics_rate": 1000, "control_rate": 0.05, "test_length": 100}, "control_rate"),
     ({"test_length": 86400, "physics_rate": 1000}, "test_length"),
     ({"grid_cols": 60, "grid_rows": 60, "batch": 1000, "arena_width": 10, "arena_height": 10,
-      "test_length": 3000}, "memory"),
+      "test_length": 3000, "physics": "pymunk"}, "one batch of 1000 runs needs about"),
+    ({"grid_cols": 60, "grid_rows": 60, "arena_width": 10, "arena_height": 10, "test_length": 86400,
+      "physics_rate": 100, "velocity_damping": 5}, "one run needs about"),
 ])
 def test_worlds_the_model_cannot_mean_are_refused(data, word):
     with pytest.raises(UsageError, match=word):
@@ -147,13 +149,13 @@ def test_memory_is_estimated_before_allocating_with_the_figure():
 
 
 def test_memory_estimate_bounds_the_real_allocation():
-    # The engine's arrays for one batch are within the estimate (noise, records, filters).
+    # The pymunk engine's arrays for one batch are within the estimate (noise, records, filters).
     import numpy as np
 
     from kbt.parse import parse_tree
     from kbt.sim.engine import Batch
 
-    w = World(test_length=50.0, batch=3)
+    w = World(test_length=50.0, batch=3, physics="pymunk")
     b = Batch(parse_tree("mf()"), w, 0, range(3), record=True)
     arrays = [v for v in vars(b).values() if isinstance(v, np.ndarray)]
     assert sum(a.nbytes for a in arrays) <= memory_estimate(w, record=True)

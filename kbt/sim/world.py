@@ -325,8 +325,8 @@ def memory_estimate(w: World, runs: int | None = None, record: bool = False) -> 
     B = w.batch if pymunk else 1
     N = n * B
     n_ticks = -(-w.n_steps // w.tick_steps)
-    # per robot and control step: pose, motor, carrying (both engines); blackboard and draws (kbt's)
-    per_tick = 34 if pymunk else 34 + 40 + 64
+    # per robot and control step: pose, motor, carrying, blackboard and (up to 16) probm draws
+    per_tick = 34 + 40 + 64
     per_unit = (
         B * w.n_steps * n * 2 * 4  # per-step motion noise, float32
         + N * (n + 16) * 8  # inboxes
