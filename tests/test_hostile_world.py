@@ -103,11 +103,12 @@ def _magnitudes(name: str):
 
 @st.composite
 def _overrides(draw):
-    names = draw(st.lists(st.sampled_from(NUMERIC), min_size=1, max_size=4, unique=True))
+    names = draw(st.lists(st.sampled_from(NUMERIC), min_size=1, max_size=draw(st.sampled_from([1, 2, 4])),
+                          unique=True))
     return {n: draw(_magnitudes(n)) for n in names}
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=600, deadline=None)
 @given(_overrides())
 def test_any_override_is_either_a_simulable_world_or_a_usage_error(data):
     try:
@@ -126,6 +127,10 @@ def test_any_override_is_either_a_simulable_world_or_a_usage_error(data):
     ({"message_rate": 1e-9}, "message_rate"),
     ({"control_rate": 1e-9}, "control_rate"),
     ({"sensing_rate": 1e300}, "sensing_rate"),
+    ({"sensing_rate": 20}, "sensing_rate' must be at most physics_rate"),
+    ({"control_rate": 20}, "control_rate' must be at most physics_rate"),
+    ({"message_rate": 20}, "message_rate' must be at most physics_rate"),
+    ({"sensing_rate": 0.01, "test_length": 10}, "sensing_rate' must be at least 1 / test_length"),
     ({"physics_rate": 1000, "control_rate": 0.05, "test_length": 100}, "control_rate"),
     ({"test_length": 86400, "physics_rate": 1000}, "test_length"),
     ({"grid_cols": 60, "grid_rows": 60, "batch": 1000, "arena_width": 10, "arena_height": 10,
