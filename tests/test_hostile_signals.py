@@ -68,10 +68,10 @@ def _wait_gone(pids, bound: float = HANG) -> list[int]:
     return [p for p in pids if _alive(p)]
 
 
-def _start_sim(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, list[int]]:
-    """A long `kbt sim --workers 2` (about a minute on 2 cores), once both workers are simulating."""
+def _start_sim(tmp_path: Path, *extra: str, runs: int = 4000) -> tuple[subprocess.Popen, list[int]]:
+    """A long `kbt sim --workers 2` (4000 runs: minutes on 2 cores), once both workers are simulating."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.Popen([sys.executable, "-m", "kbt", "sim", str(FIG5), "--runs", "400", "--workers", "2",
+    p = subprocess.Popen([sys.executable, "-m", "kbt", "sim", str(FIG5), "--runs", str(runs), "--workers", "2",
                           *extra], cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                          start_new_session=True)
     end = time.monotonic() + HANG
@@ -102,7 +102,7 @@ def test_one_ctrl_c_stops_at_once_and_leaves_nothing_running(tmp_path):
     took = time.monotonic() - t0
     assert rc == 130, err
     assert "interrupted" in err and "Traceback" not in err, err
-    assert took < 10, f"exit took {took:.1f} s after Ctrl-C"  # a batch takes longer; the run, a minute
+    assert took < 10, f"exit took {took:.1f} s after Ctrl-C"  # finishing the simulation takes minutes
     assert _wait_gone(workers, 10) == []
 
 
@@ -121,7 +121,7 @@ def test_two_quick_ctrl_c_do_not_deadlock(tmp_path):
 
 
 def test_sigterm_exits_143_and_leaves_no_temporary_file(tmp_path):
-    p, workers = _start_sim(tmp_path, "--record", "out.npz")
+    p, workers = _start_sim(tmp_path, "--record", "out.npz", runs=400)
     p.send_signal(signal.SIGTERM)  # the parent only, as `kill PID` does
     rc, err = _finish(p)
     assert rc == 143, err
