@@ -32,6 +32,7 @@ COMMANDS = {
     "simplify": "kbt.cli.simplify:simplify",
     "size": "kbt.cli.size:size",
     "compile": "kbt.cli.compile:compile_",
+    "firmware": "kbt.cli.firmware:firmware",
 }
 
 
