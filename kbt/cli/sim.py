@@ -32,8 +32,11 @@ def _write(path: str, data: bytes, what: str) -> None:
 @click.option("--trails", metavar="FILE.png|.svg", help="Draw run 0's robot paths (the paper's Fig 4).")
 @click.option("--record", "record_file", metavar="FILE.npz",
               help="Write every robot's pose, motor and carrying state per control step (columnar .npz).")
+@click.option("--controller", type=click.Choice(["model", "firmware"]), default="model", show_default=True,
+              help="model: kbt's controller model; firmware: every robot runs the C program of `kbt firmware` "
+                   "(host build, needs a C compiler).")
 def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, as_json: bool,
-        trails: str | None, record_file: str | None) -> None:
+        trails: str | None, record_file: str | None, controller: str) -> None:
     """Simulate a tree over many runs and print its fitness."""
     from kbt.resources import resources
     from kbt.sim.parallel import simulate_many
@@ -54,6 +57,12 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
     def want_record(batch: int) -> bool:
         return record_file is not None or (trails is not None and batch == first_batch)
 
+    if controller == "firmware" and (trails or record_file):
+        raise UsageError(f"{'--trails' if trails else '--record'}: not available with --controller firmware")
+    if controller == "firmware":
+        from kbt.firmware.sim import simulate_firmware
+
+        simulate_many = simulate_firmware  # noqa: F811
     console = stderr_console()
     n_batches = -(-runs // world.batch)
     if console.is_terminal:
@@ -81,7 +90,8 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         _write(record_file, record_bytes(results, world, seed, format_tree(tree)), "record")
 
     res = resources(tree)
-    report = {"tree": "<stdin>" if file == "-" else file, "runs": runs, "seed": seed, "k": res.k,
+    report = {"tree": "<stdin>" if file == "-" else file, "controller": controller, "runs": runs, "seed": seed,
+              "k": res.k,
               "r_usage": res.r_usage, "food_max": world.food_max} | summary(results)
     if as_json:
         print_json(report)

@@ -15,7 +15,7 @@ from ..errors import KbtError, UsageError
 from . import AVR_FLAGS, FLASH_LIMIT, RAM_BYTES, c_source
 
 INSTALL_AVR = "apt-get install gcc-avr avr-libc binutils-avr"
-INSTALL_CC = "apt-get install gcc (or set CC to a C compiler)"
+INSTALL_CC = "apt-get install gcc, or set CC"
 
 
 class ToolMissing(KbtError):
