@@ -137,9 +137,9 @@ TREE_TEXTS = [
     "mf()",
     "selm2(seqm2(ifgecon(detected_food, 0.5), ml()), mf())",
     # every sensor entry steers something, send_signal and scratchpad written
-    "seqm4(set(send_signal, 1.0), selm3(seqm2(ifltcon(delta_dist_food, 0.0), mf()), "
-    "seqm2(ifgecon(delta_density, 0.0), mr()), seqm2(ifgevar(received_signal, carrying_food), ml())), "
-    "set(scratchpad, 0.25), probm2(0.3, successl(), set(send_signal, 0.0)))",
+    ("seqm4(set(send_signal, 1.0), selm3(seqm2(ifltcon(delta_dist_food, 0.0), mf()), "
+     "seqm2(ifgecon(delta_density, 0.0), mr()), seqm2(ifgevar(received_signal, carrying_food), ml())), "
+     "set(scratchpad, 0.25), probm2(0.3, successl(), set(send_signal, 0.0)))"),
 ]
 
 
@@ -192,10 +192,8 @@ def test_whole_millimetres_by_design():
     model.tick(draw)
     fw.rx(0, payload(1, 0, 0, 0, 7, 500), round(37.4))
     model.receive(1, 0, 0, 0.0, 7, 0.5, 0.0374)
-    for k in range(1, 17):
+    for k in range(1, 17):  # to the next control step (every sample reads the gap, as the model's prefill)
         fw.loop(0, k)
-        if due(k // 4 + 1, k, 8) and k % 4 == 0:
-            model.sample(GAP)
     model.tick(draw)
     view = fw.view(0)
     assert view.dist_food == 37 and model.dist_f == pytest.approx(0.0374)
@@ -234,7 +232,7 @@ def test_message_layout_and_signal():
     tree = parse_tree("seqm2(set(send_signal, 0.75), mf())", "t")
     regions = [FOOD] * 40
     steps = list(run_both(tree, Config(), regions, [[] for _ in regions]))
-    _, view, _, msg = steps[1]
+    _, _, _, msg = steps[1]
     uid, sig, hf, df, hn, dn = struct.unpack("<HBBHBH", msg[:9])
     assert (uid, sig, hf, df, hn, dn) == (0, 1, 0, 0, 7, 500)
     assert msg[9] == 0  # type NORMAL
@@ -260,12 +258,12 @@ def test_make_check_in_generated_dir(tmp_path):
     need("make")
     out = tmp_path / "fw"
     r = subprocess.run([sys.executable, "-m", "kbt", "firmware", str(TREES / "paper_fig5.bt"), "-o", str(out)],
-                       capture_output=True, text=True)
+                       check=False, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    r = subprocess.run(["make", "check"], cwd=out, capture_output=True, text=True)
+    r = subprocess.run(["make", "check"], check=False, cwd=out, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert "bytes of flash of 28672" in r.stdout
-    r = subprocess.run(["make"], cwd=out, capture_output=True, text=True)
+    r = subprocess.run(["make"], check=False, cwd=out, capture_output=True, text=True)
     assert r.returncode != 0 and "KILOLIB" in r.stderr
 
 

@@ -20,8 +20,8 @@ FILES = {"Makefile", "bt.c", "bt.h", "bt_tree.h", "controller.c", "kbt_config.h"
 def run(*args, stdin: str | None = None, env: dict | None = None):
     if args[0] != "sim":
         args = ("firmware", *args)
-    return subprocess.run([sys.executable, "-m", "kbt", *args], capture_output=True, text=True, input=stdin,
-                          env=(os.environ | env) if env else None)
+    return subprocess.run([sys.executable, "-m", "kbt", *args], check=False, capture_output=True, text=True,
+                          input=stdin, env=(os.environ | env) if env else None)
 
 
 def listing(d: Path) -> set[str]:

@@ -62,7 +62,7 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
     if controller == "firmware":
         from kbt.firmware.sim import simulate_firmware
 
-        simulate_many = simulate_firmware  # noqa: F811
+        simulate_many = simulate_firmware
     console = stderr_console()
     n_batches = -(-runs // world.batch)
     if console.is_terminal:

@@ -81,9 +81,9 @@ class Config:
             v = getattr(world, key)
             if abs(v - round(v)) > 1e-9:
                 raise UsageError(f"world parameter '{key}' must be a whole number of Hz for the firmware, got {v:g}")
-            vals[name] = int(round(v))
+            vals[name] = round(v)
         vals.update(median_window=world.median_window, smoothing=world.smoothing_window,
-                    hop_limit=world.hop_limit, far_mm=int(round(world.far_distance * 1000)))
+                    hop_limit=world.hop_limit, far_mm=round(world.far_distance * 1000))
         vals.update(overrides)
         return cls(**vals)
 
@@ -186,7 +186,7 @@ def makefile() -> str:
     return MAKEFILE.format(flags=" ".join(AVR_FLAGS), flash=FLASH_LIMIT)
 
 
-def program_files(tree: Node, source: str, config: Config = Config(), budget: Budget = DEFAULT_BUDGET,  # noqa: B008
+def program_files(tree: Node, source: str, config: Config = Config(), budget: Budget = DEFAULT_BUDGET,
                   force: bool = False) -> dict[str, str]:
     """Every file of the program, name -> text (refuses a tree over budget unless `force`)."""
     files = {"bt_tree.h": c_header(tree, source, "bt_tree", budget, force)}

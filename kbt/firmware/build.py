@@ -36,7 +36,7 @@ def _write(files: dict[str, str], where: Path) -> None:
 
 
 def _run(cmd: list[str], where: Path, what: str) -> str:
-    proc = subprocess.run(cmd, cwd=where, capture_output=True, text=True)
+    proc = subprocess.run(cmd, check=False, cwd=where, capture_output=True, text=True)
     if proc.returncode != 0:
         first = (proc.stderr or proc.stdout).strip().splitlines()
         raise KbtError(f"{what} failed: {' '.join(cmd[:1])}: {first[0] if first else 'exit ' + str(proc.returncode)}")

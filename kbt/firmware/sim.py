@@ -61,9 +61,10 @@ def firmware_for(tree: Node, world, config: Config | None = None) -> Firmware:
 
 def run_batch_firmware(tree: Node, world, seed: int, batch: int, config: Config | None = None):
     """Simulate batch `batch` whole with the firmware controller: its runs' results."""
-    from ..sim.engine import Batch, RunResult, batch_runs
-    from ..sim import _kernels as K
     import pymunk.batch as pb
+
+    from ..sim import _kernels as K
+    from ..sim.engine import Batch, RunResult, batch_runs
 
     if getattr(world, "physics", "pymunk") != "pymunk":  # the firmware's world loop drives pymunk's bodies
         import dataclasses
