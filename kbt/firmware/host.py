@@ -79,10 +79,9 @@ class Firmware:
         lib.kbt_host_counts.argtypes = [_D(np.uint16, flags="C"), _D(np.uint16, flags="C")]
         lib.kbt_world_config.argtypes = [_D(np.float64, flags="C")]
         lib.kbt_world_boot.argtypes = [_D(np.float64, flags="C"), _D(np.float64, flags="C")]
-        lib.kbt_world_step.argtypes = [
-            ctypes.c_int64, _D(np.float64, flags="C"), _D(np.float64, flags="C"), _D(np.int64, flags="C"),
-            _D(np.float64, flags="C"), _D(np.float64, flags="C"), _D(np.float32, flags="C"),
-            _D(np.uint64, flags="C"), _D(np.float64, flags="C")]
+        # the per-step call takes raw addresses (kbt.firmware.sim checks the arrays' types once):
+        # numpy's ndpointer checks would cost more than the step's C work
+        lib.kbt_world_step.argtypes = [ctypes.c_int64] + [ctypes.c_void_p] * 8
         self.n = 0
 
     # -- robots

@@ -91,12 +91,19 @@ def run_batch_firmware(tree: Node, world, seed: int, batch: int, config: Config 
     fw.lib.kbt_world_boot(pos, cx)
     step_fn = fw.lib.kbt_world_step
     dt = world.dt
+    arrays = ((pos, np.float64, N * K.POS_STRIDE), (cx, np.float64, N), (phase, np.int64, N), (bias_v, np.float64, N),
+              (bias_w, np.float64, N), (noise, np.float32, noise.size), (keys, np.uint64, N),
+              (drive, np.float64, N * K.DRIVE_STRIDE))
+    for a, dtype, size in arrays:
+        if a.dtype != dtype or not a.flags.c_contiguous or a.size < size:
+            raise RuntimeError("kbt firmware: unexpected world array layout")
+    addresses = [a.ctypes.data for a, _, _ in arrays]
     for step in range(world.n_steps):
         gbuf.clear()
         get(space, fields_get, gbuf)
-        if step % 128 == 0 and sim._read_poses().ctypes.data != pos.ctypes.data:
+        if step % 128 == 0 and sim._read_poses().ctypes.data != addresses[0]:
             raise RuntimeError("pymunk.batch moved its buffer")
-        step_fn(step, pos, cx, phase, bias_v, bias_w, noise, keys, drive)
+        step_fn(step, *addresses)
         set_(space, fields_set, dbuf)
         space.step(dt)
     deliveries, pickups = fw.counts()
