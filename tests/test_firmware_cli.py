@@ -140,3 +140,24 @@ def test_sim_controller_firmware_missing_compiler():
 def test_sim_controller_firmware_refuses_trails(tmp_path):
     res = run("sim", str(FIG5), "--controller", "firmware", "--trails", str(tmp_path / "t.png"))
     assert res.returncode == 2 and "--trails: not available with --controller firmware" in res.stderr
+
+
+def test_wheel_carries_the_firmware_sources(tmp_path):
+    import zipfile
+
+    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w",
+                            str(tmp_path / "dist"), str(ROOT)], check=False, capture_output=True, text=True,
+                           timeout=300)
+    assert build.returncode == 0, build.stderr
+    (wheel,) = (tmp_path / "dist").glob("kbt-*.whl")
+    with zipfile.ZipFile(wheel) as zf:
+        names = set(zf.namelist())
+        zf.extractall(tmp_path / "site")
+    assert {"kbt/firmware/c/controller.c", "kbt/firmware/c/kbt_host.c", "kbt/firmware/c/kbt_kilolib/kilolib.h",
+            "kbt/firmware/c/kbt_kilolib/kilolib_stub.c"} <= names
+    probe = ("from kbt.firmware import program_files; from kbt.parse import parse_tree; "
+             "print(sorted(program_files(parse_tree('mf()'), 't')))")
+    run_ = subprocess.run([sys.executable, "-c", probe], check=False, capture_output=True, text=True, cwd=tmp_path,
+                          env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin"}, timeout=120)
+    assert run_.returncode == 0, run_.stderr
+    assert "kbt_kilolib/kilolib.h" in run_.stdout
