@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import click
@@ -39,7 +40,7 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         trails: str | None, record_file: str | None, controller: str) -> None:
     """Simulate a tree over many runs and print its fitness."""
     from kbt.resources import resources
-    from kbt.sim.parallel import simulate_many
+    from kbt.sim.parallel import simulate_many, total_runs
     from kbt.sim.report import summary
     from kbt.sim.world import World
 
@@ -52,10 +53,8 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
     for out in (trails, record_file):
         if out and not Path(out).resolve().parent.is_dir():
             raise UsageError(f"{out}: no such folder to write into")
-    first_batch = 0  # run 0's batch: the one --trails draws from
-
-    def want_record(batch: int) -> bool:
-        return record_file is not None or (trails is not None and batch == first_batch)
+    def want_record(run: int) -> bool:
+        return record_file is not None or (trails is not None and run == 0)  # --trails draws run 0
 
     if controller == "firmware" and (trails or record_file):
         raise UsageError(f"{'--trails' if trails else '--record'}: not available with --controller firmware")
@@ -63,9 +62,9 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         from kbt.firmware.sim import simulate_firmware
 
         simulate_many = simulate_firmware
-    console = stderr_console()
-    n_batches = -(-runs // world.batch)
-    if console.is_terminal:
+    # rich only for a terminal: piped runs (--json in pipelines, evolution scripts) start faster without it
+    console = stderr_console() if sys.stderr.isatty() else None
+    if console is not None and console.is_terminal:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
         progress = Progress(TextColumn("simulating"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
@@ -74,7 +73,7 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         progress = None
     if progress is not None:
         with progress:
-            task = progress.add_task("sim", total=n_batches * world.batch)
+            task = progress.add_task("sim", total=total_runs(world, range(runs)))
             results = simulate_many(tree, world, seed, range(runs), workers=workers, record=want_record,
                                     on_batch=lambda rs: progress.advance(task, len(rs)))
     else:

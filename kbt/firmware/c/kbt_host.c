@@ -352,15 +352,32 @@ KBT_EXPORT void kbt_host_counts(uint16_t *deliveries, uint16_t *pickups)
 /* World parameters (kbt/firmware/sim.py fills them, in this order). */
 enum {
     W_NEST2, W_FOOD2, W_RANGE2, W_RECEPT, W_DT, W_MSG_STEPS, W_FWD, W_TURN, W_TURN_FWD, W_OFFSET,
-    W_SIG_V, W_SIG_W, W_DAMP, W_DAMP_I, W_N_LOCAL, W_TICKS_PER_STEP, W_N_STEPS, W_N
+    W_SIG_V, W_SIG_W, W_DAMP, W_DAMP_I, W_N_LOCAL, W_TICKS_PER_STEP, W_N_STEPS, W_LAYOUT, W_N
 };
 static double W[W_N];
 
-/* pymunk.batch records (kbt/sim/_kernels.py): angle, x, y, vx, vy, w; force x, y, torque */
+/* Two layouts of the bodies' state, 6 doubles a robot (W_LAYOUT):
+ *   0: pymunk.batch records (kbt/sim/_kernels.py): angle, x, y, vx, vy, w; the output is
+ *      the drive itself, force x, y and torque (kbt sim's pymunk engine);
+ *   1: kbt's engine (kbt.sim.native.Arena): x, y, angle, vx, vy, w; the output is the goal
+ *      velocities vx, vy, w, which the arena turns into the same force and torque. */
 #define POS_STRIDE 6
 #define DRIVE_STRIDE 3
+static int pos_a = 0, pos_x = 1, pos_y = 2;
 
-KBT_EXPORT void kbt_world_config(const double *params) { memcpy(W, params, sizeof W); }
+KBT_EXPORT void kbt_world_config(const double *params)
+{
+    memcpy(W, params, sizeof W);
+    if (W[W_LAYOUT] == 1.0) {
+        pos_x = 0;
+        pos_y = 1;
+        pos_a = 2;
+    } else {
+        pos_a = 0;
+        pos_x = 1;
+        pos_y = 2;
+    }
+}
 
 static uint8_t region_at(double x, double y)
 {
@@ -381,7 +398,7 @@ KBT_EXPORT void kbt_world_boot(const double *pos, const double *cx)
 {
     int r;
     for (r = 0; r < n_robots; r++) {
-        robots[r].region = region_at(pos[r * POS_STRIDE + 1] - cx[r], pos[r * POS_STRIDE + 2]);
+        robots[r].region = region_at(pos[r * POS_STRIDE + pos_x] - cx[r], pos[r * POS_STRIDE + pos_y]);
         kbt_host_boot(r, 0);
     }
 }
@@ -409,7 +426,7 @@ KBT_EXPORT void kbt_world_step(int64_t step, const double *pos, const double *cx
         if (m < 0) {
             continue;
         }
-        robots[r].region = region_at(pos[r * POS_STRIDE + 1] - cx[r], pos[r * POS_STRIDE + 2]);
+        robots[r].region = region_at(pos[r * POS_STRIDE + pos_x] - cx[r], pos[r * POS_STRIDE + pos_y]);
         k0 = ticks_at(m);
         k1 = ticks_at(m + 1);
         for (k = k0; k < k1; k++) {
@@ -431,16 +448,16 @@ KBT_EXPORT void kbt_world_step(int64_t step, const double *pos, const double *cx
             continue;
         }
         h0 = mix64(mix64(mix64(keys[r] ^ (1ull * 0x9E3779B97F4A7C15ull)) ^ (uint64_t)step) ^ ((uint64_t)me << 32));
-        x = pos[r * POS_STRIDE + 1];
-        y = pos[r * POS_STRIDE + 2];
+        x = pos[r * POS_STRIDE + pos_x];
+        y = pos[r * POS_STRIDE + pos_y];
         for (other = 0; other < n_local; other++) {
             double dx, dy, d2, u, mm;
             if (other == me) {
                 continue;
             }
             t = arena * n_local + other;
-            dx = pos[t * POS_STRIDE + 1] - x;
-            dy = pos[t * POS_STRIDE + 2] - y;
+            dx = pos[t * POS_STRIDE + pos_x] - x;
+            dy = pos[t * POS_STRIDE + pos_y] - y;
             d2 = dx * dx + dy * dy;
             if (d2 > W[W_RANGE2]) {
                 continue;
@@ -464,14 +481,20 @@ KBT_EXPORT void kbt_world_step(int64_t step, const double *pos, const double *cx
             v = (code == 3 ? W[W_FWD] : W[W_TURN_FWD]) + W[W_SIG_V] * z[0] + bias_v[r];
             w = (code == 1 ? W[W_TURN] : code == 2 ? -W[W_TURN] : 0.0) + W[W_SIG_W] * z[1] + bias_w[r];
         }
-        a = p[0] + p[5] * dt;
+        a = p[pos_a] + p[5] * dt; /* the heading when the drive acts */
         c = cos(a);
         s = sin(a);
         side = W[W_OFFSET] * w;
         vx = v * c - side * s;
         vy = v * s + side * c;
-        out[0] = (vx - p[3]) * W[W_DAMP];
-        out[1] = (vy - p[4]) * W[W_DAMP];
-        out[2] = (w - p[5]) * W[W_DAMP_I];
+        if (W[W_LAYOUT] == 1.0) {
+            out[0] = vx;
+            out[1] = vy;
+            out[2] = w;
+        } else {
+            out[0] = (vx - p[3]) * W[W_DAMP];
+            out[1] = (vy - p[4]) * W[W_DAMP];
+            out[2] = (w - p[5]) * W[W_DAMP_I];
+        }
     }
 }
