@@ -1,6 +1,6 @@
 """The firmware controller against kbt sim's controller model, over many runs (README, kbt firmware).
 
-    python benchmarks/firmware_vs_model.py [--runs 200] [--seed 0]
+    python benchmarks/firmware_vs_model.py [--runs 200] [--seed 0] [--physics kbt|pymunk]
 
 For trees/forward.bt and trees/paper_fig5.bt: the same runs (same start
 headings, phases, biases, noise and reception draws) simulated with the
@@ -51,10 +51,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--physics", choices=("kbt", "pymunk"), default="kbt")
     args = ap.parse_args()
-    world = World()
+    world = World(physics=args.physics)
     simulate(read_tree(str(ROOT / TREES[0])), world, args.seed, range(1))  # compile the model's kernels first
-    print(f"{args.runs} runs each, seed {args.seed}")
+    print(f"{args.runs} runs each, seed {args.seed}, physics {args.physics}")
     print(f"{'tree':20} {'model':>16} {'firmware':>16} {'diff/sem':>8} {'same food':>10} {'model s':>8}"
           f" {'firmware s':>10}")
     for path in TREES:

@@ -131,10 +131,13 @@ def test_sim_controller_firmware_json():
     assert report["food"]["total"] > 0 and len(report["per_run"]) == 10
 
 
-def test_sim_controller_firmware_missing_compiler():
-    res = run("sim", str(FIG5), "--runs", "10", "--controller", "firmware", env={"CC": "no-such-cc-kbt"})
+def test_sim_controller_firmware_missing_compiler(tmp_path):
+    world = tmp_path / "world.toml"
+    world.write_text('physics = "pymunk"\n')  # kbt's engine would ask for the compiler first
+    res = run("sim", str(FIG5), "--runs", "10", "--controller", "firmware", "--world", str(world),
+              env={"CC": "no-such-cc-kbt"})
     assert res.returncode == 2 and "no C compiler" in res.stderr and "apt-get install gcc" in res.stderr
-    assert "Traceback" not in res.stderr
+    assert "Traceback" not in res.stderr and res.stderr.count("\n") == 1
 
 
 def test_sim_controller_firmware_refuses_trails(tmp_path):

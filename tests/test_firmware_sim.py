@@ -2,7 +2,7 @@
 
 Every robot runs the program of `kbt firmware` (kbt_host.c's world loop, one
 C call a physics step); the world (bodies, start, noise, biases, reception
-draws) is kbt sim's.  The slow tests hold the two controllers' mean fitness
+draws) is kbt sim's, on kbt's engine and on pymunk's.  The slow tests hold the two controllers' mean fitness
 over 200 runs within 3 combined standard errors, for trees/forward.bt and
 trees/paper_fig5.bt (figures: benchmarks/firmware_vs_model.py, README).
 """
@@ -41,11 +41,12 @@ def close(a: np.ndarray, b: np.ndarray, k: float = 3.0) -> tuple[bool, float]:
     return abs(a.mean() - b.mean()) <= k * sem, float((b.mean() - a.mean()) / sem)
 
 
-def test_deterministic_and_close_on_ten_runs():
+@pytest.mark.parametrize("physics", ["kbt", "pymunk"])
+def test_deterministic_and_close_on_ten_runs(physics):
     from kbt.firmware.sim import simulate_firmware
 
     tree = read_tree(str(ROOT / "trees" / "paper_fig5.bt"))
-    w = World()
+    w = World(physics=physics)
     a = simulate_firmware(tree, w, 3, range(10))
     b = simulate_firmware(tree, w, 3, range(10))
     assert [(r.food, r.pickups) for r in a] == [(r.food, r.pickups) for r in b]
@@ -69,12 +70,13 @@ def test_the_classifier_matters():
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("physics", ["kbt", "pymunk"])
 @pytest.mark.parametrize("name", ["forward", "paper_fig5"])
-def test_200_runs_match_the_model(name):
+def test_200_runs_match_the_model(name, physics):
     from kbt.firmware.sim import simulate_firmware
 
     tree = read_tree(str(ROOT / "trees" / f"{name}.bt"))
-    w = World()
+    w = World(physics=physics)
     model = fitness(simulate(tree, w, 0, range(200)))
     firmware = fitness(simulate_firmware(tree, w, 0, range(200), workers=2))
     ok, z = close(model, firmware)
@@ -82,11 +84,12 @@ def test_200_runs_match_the_model(name):
 
 
 @pytest.mark.slow
-def test_workers_do_not_change_results():
+@pytest.mark.parametrize("physics", ["kbt", "pymunk"])
+def test_workers_do_not_change_results(physics):
     from kbt.firmware.sim import simulate_firmware
 
     tree = read_tree(str(ROOT / "trees" / "paper_fig5.bt"))
-    w = World(test_length=30.0)
+    w = World(test_length=30.0, physics=physics)
     one = simulate_firmware(tree, w, 5, range(20))
     two = simulate_firmware(tree, w, 5, range(20), workers=2)
     assert [(r.run, r.food, r.pickups) for r in one] == [(r.run, r.food, r.pickups) for r in two]
