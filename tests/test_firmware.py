@@ -267,6 +267,30 @@ def test_make_check_in_generated_dir(tmp_path):
     assert r.returncode != 0 and "KILOLIB" in r.stderr
 
 
+def test_make_links_a_kilolib_layout_and_checks_the_flash_limit(tmp_path):
+    """`make KILOLIB=DIR` compiles against DIR/kilolib.h and links DIR/build/kilolib.a (here kbt's stand-in
+    laid out as kilolib is), writes the .hex, and fails over the flash limit."""
+    avr = need("avr-gcc")
+    need("make")
+    out = tmp_path / "fw"
+    r = subprocess.run([sys.executable, "-m", "kbt", "firmware", str(TREES / "paper_fig5.bt"), "-o", str(out),
+                        "--no-size"], check=False, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    lib = tmp_path / "kilolib"
+    (lib / "build").mkdir(parents=True)
+    shutil.copy(out / "kbt_kilolib" / "kilolib.h", lib / "kilolib.h")
+    subprocess.run([avr, "-mmcu=atmega328p", "-Os", "-I", str(lib), "-c", str(out / "kbt_kilolib" / "kilolib_stub.c"),
+                    "-o", str(lib / "stub.o")], check=True)
+    subprocess.run([shutil.which("avr-ar") or "avr-ar", "rcs", str(lib / "build" / "kilolib.a"), str(lib / "stub.o")],
+                   check=True)
+    r = subprocess.run(["make", f"KILOLIB={lib}"], check=False, cwd=out, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    hexfile = (out / "controller.hex").read_text()
+    assert hexfile.startswith(":") and hexfile.rstrip().endswith(":00000001FF")
+    r = subprocess.run(["make", "check", "FLASH_LIMIT=1000"], check=False, cwd=out, capture_output=True, text=True)
+    assert r.returncode != 0 and "over the 1000 below the bootloader" in r.stderr
+
+
 def test_host_world_counts_shape():
     """The C world loop runs the robots and counts food per robot."""
     tree = parse_tree("mf()", "t")
