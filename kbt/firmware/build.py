@@ -114,7 +114,10 @@ def host_compiler() -> str:
 
 
 def _cache_dir() -> Path:
-    base = os.environ.get("KBT_CACHE") or os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    """kbt's per-user cache (as kbt.sim.native's): $KBT_CACHE_DIR, else $XDG_CACHE_HOME/kbt, else ~/.cache/kbt."""
+    if os.environ.get("KBT_CACHE_DIR"):
+        return Path(os.environ["KBT_CACHE_DIR"]) / "firmware"
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "kbt" / "firmware"
 
 
@@ -147,4 +150,4 @@ def host_library(files: dict[str, str]) -> Path:
             return lib
         except OSError:
             continue
-    raise UsageError("cannot write the host build of the firmware: no writable cache folder (set KBT_CACHE)")
+    raise UsageError("cannot write the host build of the firmware: no writable cache folder (set KBT_CACHE_DIR)")
