@@ -43,9 +43,12 @@ def _write(path: str, data: bytes, what: str) -> None:
 @click.option("--coverage", is_flag=True,
               help="Count, per node, ticks and SUCCESS/FAILURE/RUNNING over all runs and robots (replayed "
                    "through the reference interpreter); nodes never ticked are marked.")
+@click.option("--controller", type=click.Choice(["model", "firmware"]), default="model", show_default=True,
+              help="model: kbt's controller model; firmware: every robot runs the C program of `kbt firmware` "
+                   "(host build, needs a C compiler).")
 def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, as_json: bool,
         trails: str | None, record_file: str | None, animate: str | None, fps: float, speed: float | None,
-        coverage: bool) -> None:
+        coverage: bool, controller: str) -> None:
     """Simulate a tree over many runs and print its fitness."""
     from kbt.resources import resources
     from kbt.sim.parallel import simulate_many, total_runs
@@ -88,6 +91,15 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
             except ReplayError as err:
                 raise UsageError(f"--coverage: {err}") from None
 
+    if controller == "firmware":
+        for flag, given in (("--trails", trails), ("--record", record_file), ("--animate", animate),
+                            ("--coverage", coverage)):
+            if given:
+                raise UsageError(f"{flag}: not available with --controller firmware (it records no trajectories)")
+    if controller == "firmware":
+        from kbt.firmware.sim import simulate_firmware
+
+        simulate_many = simulate_firmware
     # rich only for a terminal: piped runs (--json in pipelines, evolution scripts) start faster without it
     console = stderr_console() if sys.stderr.isatty() else None
     if console is not None and console.is_terminal:
@@ -120,7 +132,8 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         _write(record_file, record_bytes(results, world, seed, format_tree(tree)), "record")
 
     res = resources(tree)
-    report = {"tree": "<stdin>" if file == "-" else file, "runs": runs, "seed": seed, "k": res.k,
+    report = {"tree": "<stdin>" if file == "-" else file, "controller": controller, "runs": runs, "seed": seed,
+              "k": res.k,
               "r_usage": res.r_usage, "food_max": world.food_max} | summary(results)
     if cov is not None:
         report["coverage"] = cov.to_json()
