@@ -59,7 +59,10 @@ def short_world(tmp_path_factory):
 STDOUT_COMMANDS = [["fmt", FORWARD], ["size", FORWARD], ["size", "--json", FORWARD], ["simplify", FIG5],
                    ["simplify", "--json", FIG5], ["show", FORWARD], ["show", "--dot", FORWARD], ["compile", FORWARD],
                    ["sim", FORWARD, "--runs", "1", "--world", "WORLD", "--json"],
-                   ["sim", FORWARD, "--runs", "1", "--world", "WORLD"], ["--help"], ["--version"], ["fmt", "--help"]]
+                   ["sim", FORWARD, "--runs", "1", "--world", "WORLD"], ["--help"], ["--version"], ["fmt", "--help"],
+                   ["convert", FORWARD, "--to", "json"], ["convert", FORWARD, "--to", "btcpp"],
+                   ["trace", FORWARD, "--run", "0", "--world", "WORLD", "--json"],
+                   ["trace", FORWARD, "--run", "0", "--world", "WORLD"]]
 
 
 @pytest.mark.parametrize("cmd", STDOUT_COMMANDS, ids=lambda c: " ".join(map(str, c[:2])).replace(str(ROOT), ""))
@@ -99,7 +102,9 @@ def _writers(out: Path, world: Path, evrun: Path) -> list[list]:
     return [["simplify", FIG5, "-o", out], ["compile", FIG5, "-o", out],
             ["sim", FORWARD, "--runs", "1", "--world", world, "--record", out],
             ["sim", FORWARD, "--runs", "1", "--world", world, "--trails", out],
-            ["plot", evrun, "-o", out]]
+            ["plot", evrun, "-o", out], ["convert", FIG5, "--to", "json", "-o", out],
+            ["trace", FORWARD, "--run", "0", "--world", world, "--btlog", out],
+            ["sim", FORWARD, "--runs", "1", "--world", world, "--animate", out]]
 
 
 @pytest.fixture(scope="module")
@@ -111,15 +116,19 @@ def evrun(tmp_path_factory):
     return d
 
 
-def _suffix(cmd) -> str:
-    return {"simplify": ".bt", "compile": ".h", "plot": ".png"}.get(cmd, ".npz")
+def _suffix(cmd: list) -> str:
+    if "--trails" in cmd:
+        return ".png"
+    if "--animate" in cmd:
+        return ".gif"
+    return {"simplify": ".bt", "compile": ".h", "plot": ".png", "convert": ".json", "trace": ".btlog"}.get(
+        cmd[0], ".npz")
 
 
 @pytest.mark.parametrize("case", ["directory", "missing folder", "read-only file"])
 def test_every_output_path_is_refused_the_same_way(tmp_path, short_world, evrun, case):
     for i, cmd in enumerate(_writers(Path("X"), short_world, evrun)):
-        suffix = ".png" if "--trails" in cmd else _suffix(cmd[0])
-        target = tmp_path / f"out{i}{suffix}"
+        target = tmp_path / f"out{i}{_suffix(cmd)}"
         if case == "directory":
             target.mkdir()
         elif case == "missing folder":
@@ -152,7 +161,7 @@ def test_outputs_are_checked_before_simulating(tmp_path, monkeypatch):
 
 def test_outputs_are_written_through_a_symbolic_link_keeping_it(tmp_path, short_world, evrun):
     for i, cmd in enumerate(_writers(Path("X"), short_world, evrun)):
-        suffix = ".png" if "--trails" in cmd else _suffix(cmd[0])
+        suffix = _suffix(cmd)
         target, link = tmp_path / f"t{i}{suffix}", tmp_path / f"l{i}{suffix}"
         target.write_text("old\n")
         target.chmod(0o640)

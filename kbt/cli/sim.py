@@ -10,7 +10,7 @@ from kbt.errors import UsageError
 from kbt.format import format_tree
 from kbt.io import check_writable, read_tree, write_atomic
 
-from .common import json_option, print_json, stderr_console, stdout_console, tree_file
+from .common import FiniteFloat, json_option, print_json, stderr_console, stdout_console, tree_file
 
 
 def _write(path: str, data: bytes, what: str) -> None:
@@ -34,9 +34,9 @@ def _write(path: str, data: bytes, what: str) -> None:
               help="Write every robot's pose, motor and carrying state per control step (columnar .npz).")
 @click.option("--animate", metavar="FILE.gif|.mp4",
               help="Animate run 0: robots as discs with heading, coloured by carrying, time and food delivered.")
-@click.option("--fps", type=click.FloatRange(min=1, max=60), default=10, show_default=True,
+@click.option("--fps", type=FiniteFloat(min=1, max=60), default=10, show_default=True,
               help="Animation frames per second.")
-@click.option("--speed", type=click.FloatRange(min=0, min_open=True),
+@click.option("--speed", type=FiniteFloat(min=0, min_open=True),
               help="Animation speed, simulated seconds per second of video [default: a frame every control "
                    "step, fps x 0.5 s]; higher speeds skip control steps.")
 @click.option("--coverage", is_flag=True,
