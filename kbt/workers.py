@@ -10,14 +10,16 @@ a second Ctrl-C during that stop cannot interrupt it half-way.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import contextlib
-import multiprocessing
 import os
 import signal
 import threading
 import time
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # imported when a pool is made: commands that never make one start faster
+    import concurrent.futures as cf
 
 ORPHAN_POLL = 0.25  # s between a worker's checks that its parent is alive
 
@@ -53,6 +55,9 @@ def workers_note(requested: int, option: str = "--workers") -> str | None:
 
 
 def new_pool(workers: int) -> cf.ProcessPoolExecutor:
+    import concurrent.futures as cf
+    import multiprocessing
+
     return cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                                   initializer=worker_init)
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 
 from ..nodes import Node
-from ..workers import worker_pool
 from .engine import RunResult, _check_runs, run_unit, units_of
 from .world import World
 
@@ -43,8 +42,7 @@ def simulate_many(tree: Node, world: World, seed: int, runs: Iterable[int], *, w
         for u, rec in zip(units, recs):
             take(run_unit(tree, world, seed, u, rec))
     else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+        from ..workers import worker_pool
 
         # Tasks of a few units each (one run is a few ms with kbt's engine); results do not depend on it.
         size = max(1, len(units) // (4 * workers))
