@@ -42,7 +42,7 @@ class Counting:
 
 
 CFG = EvolveConfig(generations=12, population=12, lineages=2, final_runs=7, seed=5,
-                   world={"runs": 3, "batch": 3}, command="test")
+                   world={"runs": 3, "batch": 3}, command="test", savings=False)
 
 
 def _run(tmp_path, name="run", cfg=CFG, fn=None, stop=None):
@@ -75,7 +75,8 @@ def test_same_seed_same_run_and_other_seed_other_run(tmp_path):
 def test_elite_are_not_reevaluated_and_duplicates_run_once(tmp_path):
     ev, _, fn = _run(tmp_path)
     per_gen: dict[tuple[int, int], list[str]] = {}
-    n_final = 3  # batches of 3 runs: 0-2, 3-5, 6
+    bests = [ev.lineage_best(lin).tree for lin in ev.lineages]
+    n_final = 3 * len(set(bests))  # each lineage's best (once a tree), in batches of 3 runs: 0-2, 3-5, 6
     for text, seed, start, stop in fn.calls[:-n_final]:
         assert (start, stop) == (0, 3)  # world runs = simulations per evaluation
         per_gen.setdefault(seed, []).append(text)
@@ -89,10 +90,14 @@ def test_elite_are_not_reevaluated_and_duplicates_run_once(tmp_path):
     for lin in ev.checkpoint()["lineages"]:
         for row in lin["history"][1:]:
             assert row["evaluations"] + row["cached"] == CFG.population - CFG.variation.elite
-    # The final re-evaluation of the overall best: one task a batch of runs.
+    # The final re-evaluation of every lineage's best: one task a batch of runs.
     final = fn.calls[-n_final:]
-    assert [(s, e) for _, _, s, e in final] == [(0, 3), (3, 6), (6, 7)]
-    assert {t for t, _, _, _ in final} == {ev.best().tree}
+    assert [(s, e) for _, _, s, e in final] == [(0, 3), (3, 6), (6, 7)] * len(set(bests))
+    assert [t for t, _, _, _ in final[::3]] == list(dict.fromkeys(bests))
+    assert ev.best().tree in bests
+    entries = ev.final["lineages"]
+    assert [e["lineage"] for e in entries] == [0, 1] and [e["tree"] for e in entries] == bests
+    assert ev.final["tree"] == ev.best().tree
 
 
 def test_best_fitness_never_drops_and_outputs_agree(tmp_path):
@@ -126,7 +131,7 @@ def test_interrupted_and_resumed_equals_uninterrupted(tmp_path, stop_after):
     def stop() -> int:
         # Ask to stop in the middle of generation `stop_after` (after a few tasks).
         ev = holder["ev"]
-        if ev.generation == stop_after - 1 and ev.final is None:
+        if ev.generation == stop_after - 1 and not ev.final_complete:
             checks["n"] += 1
             return 143 if checks["n"] > 3 else 0
         return 0
@@ -196,14 +201,23 @@ def test_bad_checkpoints_are_clear_errors(tmp_path, content, message):
         Evolution.resume(tmp_path, Evaluator("{}", Counting()))
 
 
-def test_corrupt_tree_in_checkpoint_names_the_file(tmp_path):
+@pytest.mark.parametrize("lineage, index, tree, message", [
+    (0, 0, "seqm2(mf())", "seqm2 takes 2 children, got 1"),
+    (1, 4, "seqm2(mf(), bogus())", "bogus"),
+    (1, 11, "seqm2(mf(), ", "invalid tree"),
+    (0, 3, "seqm8(mf(), mf(), mf(), mf(), mf(), mf(), mf(), mf())", "outside the evolved primitive set"),
+])
+def test_invalid_tree_in_checkpoint_names_lineage_and_individual(tmp_path, lineage, index, tree, message):
     _run(tmp_path, cfg=EvolveConfig(**{**CFG.__dict__, "generations": 2, "final_runs": 0}))
     path = tmp_path / "run" / CHECKPOINT
     ckpt = json.loads(path.read_text())
-    ckpt["lineages"][0]["population"][0]["tree"] = "seqm2(mf())"
+    ckpt["lineages"][lineage]["population"][index]["tree"] = tree
     path.write_text(json.dumps(ckpt))
-    with pytest.raises(TreeError, match="checkpoint.json"):
+    with pytest.raises(UsageError) as info:
         Evolution.resume(tmp_path / "run", Evaluator("{}", Counting()))
+    text = str(info.value)
+    assert f"checkpoint.json: lineage {lineage}, individual {index}: " in text and message in text
+    assert "\n" not in text and not isinstance(info.value, TreeError)
 
 
 @pytest.mark.parametrize("change, message", [

@@ -18,7 +18,7 @@ EXIT_SIGINT, EXIT_SIGTERM = 130, 143
 
 # Options that define a run; the checkpoint fixes them, so --resume refuses them.
 RUN_OPTIONS = ("output", "generations", "population", "seed", "lineages", "final_runs", "world", "sims",
-               "test_length",
+               "test_length", "strategy", "migration_interval", "migrants", "savings", "max_simulations",
                "elite", "tournament", "crossover", "mut_subtree", "mut_shrink", "mut_node", "mut_ephemeral",
                "max_depth", "init_min_depth", "init_max_depth", "subtree_min_depth", "subtree_max_depth",
                "hof_size")
@@ -32,8 +32,17 @@ Defaults are the paper's Table 3. Writes RUN_DIR/:
   history.csv         per lineage and generation: max/mean/median/min fitness,
                       tree sizes, evaluations, wall time
   hall_of_fame.json   the best distinct trees seen
-  final.json          the final re-evaluation (per-run fitness)
+  final.json          the final re-evaluation of every lineage's best (per-run
+                      fitness); `kbt report RUN_DIR` tabulates it (Table 4)
   checkpoint.json     everything needed to continue (written every generation)
+
+\b
+Strategies (--strategy): paper (Table 3, the default); noise (the elite are
+re-evaluated on every generation's fresh seed and keep the mean of all their
+evaluations); islands (every --migration-interval generations the --migrants
+best of each lineage replace the worst of the next, in a ring).
+--max-simulations caps the simulations of the evolution (for comparisons at
+an equal budget): no generation starts that could exceed it.
 
 \b
 Ctrl-C or SIGTERM stops at once, keeps the last complete checkpoint and exits
@@ -44,28 +53,42 @@ Results are identical for any --workers and on any Dask cluster.
 
 
 class _Stop:
-    """First SIGINT/SIGTERM: ask the loop to stop (it polls). Second: abort now."""
+    """First SIGINT/SIGTERM: ask the loop to stop (it polls). Second: abort now.
+
+    Once the run is complete (`finished()`), a signal only notes itself: the
+    outputs are whole, the summary is still printed and the exit code is 0.
+    The handlers stay installed to the end of the process, so no signal meets
+    the default action (death without a summary) in the last moments.
+    """
 
     def __init__(self):
         self.code = 0
-        self._old = {}
+        self.late = 0
+        self.done = False
 
     def __enter__(self):
         for sig in (signal.SIGINT, signal.SIGTERM):
-            self._old[sig] = signal.signal(sig, self._handle)
+            signal.signal(sig, self._handle)
         return self
 
     def _handle(self, signum, frame):
+        if self.done:
+            self.late = signum
+            return
         if self.code:
             raise KeyboardInterrupt
         self.code = EXIT_SIGINT if signum == signal.SIGINT else EXIT_SIGTERM
 
+    def finished(self) -> None:
+        self.done = True
+
     def __call__(self) -> int:
-        return self.code
+        return 0 if self.done else self.code
 
     def __exit__(self, *exc):
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
+        # Keep handling signals until the process ends: a finished run only
+        # notes them; an unfinished one is already on its way out.
+        self.done = True
 
 
 class _Bar:
@@ -160,12 +183,24 @@ _prob = click.FloatRange(0.0, 1.0)
 @_opt("--subtree-min-depth", click.IntRange(min=1), 1, "Subtree mutation: fewest levels of the new subtree.")
 @_opt("--subtree-max-depth", click.IntRange(min=1), 3, "Subtree mutation: most levels of the new subtree.")
 @_opt("--hof-size", click.IntRange(min=1), 10, "Trees kept in the hall of fame.")
+@click.option("--strategy", type=click.Choice(["paper", "noise", "islands"]), default="paper", show_default=True,
+              help="Search strategy (see above).")
+@_opt("--migration-interval", click.IntRange(min=1), 5, "islands: generations between migrations.")
+@_opt("--migrants", click.IntRange(min=1), 1, "islands: individuals each lineage sends to the next.")
+@click.option("--savings/--no-savings", default=True, show_default=True,
+              help="Exact savings: trees that never move get fitness 0 unsimulated, trees whose simplified "
+                   "forms agree share one simulation (same results, fewer simulations).")
+@_opt("--max-simulations", click.IntRange(min=0), 0,
+      "Budget of simulations for the evolution (0: none); the run ends before a generation that could "
+      "exceed it.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar or messages on stderr.")
 @json_option
 @click.pass_context
 def evolve(ctx: click.Context, **opts) -> None:
     from kbt.evolve import Evolution, EvolveConfig, Variation, make_evaluator
-    from kbt.evolve.run import CHECKPOINT
+    from kbt.evolve.lock import RunLock
+    from kbt.evolve.run import CHECKPOINT, header_safe
+    from kbt.evolve.schema import load_checkpoint
     from kbt.resources import Budget
     from kbt.sim import World
 
@@ -174,26 +209,26 @@ def evolve(ctx: click.Context, **opts) -> None:
     scheduler_timeout = opts.pop("scheduler_timeout")
     if scheduler and workers > 1:
         raise UsageError("--workers and --scheduler: choose one (a Dask cluster has its own workers)")
+    given = [name for name in RUN_OPTIONS
+             if ctx.get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE]
     if resume:
-        given = [name for name in RUN_OPTIONS
-                 if ctx.get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE]
         if given:
             flags = ", ".join("--" + n.replace("_", "-") if n != "output" else "-o" for n in given)
             raise UsageError(f"--resume keeps the run's own settings; drop {flags}")
         out = Path(resume)
-        config_world = _checkpoint_world(out / CHECKPOINT)
     else:
+        if opts["strategy"] != "islands":
+            extra = [n for n in ("migration_interval", "migrants") if n in given]
+            if extra:
+                raise UsageError(f"--{extra[0].replace('_', '-')} is an option of --strategy islands, "
+                                 f"not of --strategy {opts['strategy']}")
         out = Path(opts["output"] or f"runs/seed{opts['seed']}")
-        if (out / CHECKPOINT).exists():
-            raise UsageError(f"{out} already holds a run: continue it with --resume {out}, "
-                             "or choose another -o")
         world = World.load(opts["world"]) if opts["world"] else World()
         world_dict = world.to_dict()
         overrides = {k: v for k, v in (("runs", opts["sims"]), ("test_length", opts["test_length"]))
                      if v is not None}
         if overrides:
             world_dict = World.from_dict({**world_dict, **overrides}, "--sims/--test-length").to_dict()
-        config_world = world_dict
         variation = Variation(
             elite=opts["elite"], tournament=opts["tournament"], crossover=opts["crossover"],
             mut_subtree=opts["mut_subtree"], mut_shrink=opts["mut_shrink"], mut_node=opts["mut_node"],
@@ -204,45 +239,75 @@ def evolve(ctx: click.Context, **opts) -> None:
         config = EvolveConfig(
             generations=opts["generations"], population=opts["population"], lineages=opts["lineages"],
             final_runs=opts["final_runs"], seed=opts["seed"], hof_size=opts["hof_size"],
-            variation=variation, world=world_dict, command=_command_line(ctx))
+            variation=variation, world=world_dict, command=_command_line(ctx),
+            strategy=opts["strategy"], migration_interval=opts["migration_interval"],
+            migrants=opts["migrants"], savings=opts["savings"], max_simulations=opts["max_simulations"])
         config.check()
 
-    world_json = json.dumps(config_world, sort_keys=True)
     bar = _Bar(quiet)
-    with _Stop() as stop, make_evaluator(world_json, workers, scheduler, scheduler_timeout) as evaluator:
+    with _Stop() as stop, RunLock(out):
+        # Under the lock: nobody else can create, continue or change this run now.
         if resume:
-            run = Evolution.resume(out, evaluator, bar, stop)
+            config = EvolveConfig.from_dict(load_checkpoint(out / CHECKPOINT)["config"])
+        elif (out / CHECKPOINT).exists():
+            raise UsageError(f"{out} already holds a run: continue it with --resume {out}, "
+                             "or choose another -o")
+        if not scheduler:
+            workers = _cap_workers(workers, config, quiet)
+        world_json = json.dumps(config.world, sort_keys=True)
+        with make_evaluator(world_json, workers, scheduler, scheduler_timeout) as evaluator:
+            if resume:
+                run = Evolution.resume(out, evaluator, bar, stop)
+            else:
+                run = Evolution(config, out, evaluator, bar, stop)
+            if not quiet:
+                cfg = run.config
+                what = ("resuming at generation " + str(run.generation + 1)) if resume else "starting"
+                click.echo(f"kbt evolve: {what}: {cfg.lineages} lineage(s) x {cfg.generations} generations x "
+                           f"{cfg.population} trees, {cfg.sims} simulations each, strategy {cfg.strategy}, "
+                           f"on {evaluator.description} -> {header_safe(str(out))}", err=True)
+            try:
+                summary = run.run()
+            finally:
+                bar.close()
+            stop.finished()
+        if as_json:
+            print_json(summary)
         else:
-            run = Evolution(config, out, evaluator, bar, stop)
+            best = summary["best"]
+            click.echo(f"best fitness {best['fitness']:.6g} (lineage {best['lineage']}, "
+                       f"generation {best['generation']}): {header_safe(str(out / 'best.bt'))}")
+            if "final" in summary:
+                f = summary["final"]
+                n = len(summary.get("final_lineages", [])) or 1
+                click.echo(f"re-evaluated over {f['runs']} simulations: {f['mean']:.6g} (sd {f['std']:.3g}); "
+                           f"{n} lineage best(s) re-evaluated, see: kbt report {header_safe(str(out))}")
+        if stop.late:
+            click.echo("kbt evolve: a signal arrived after the run was complete; its outputs are whole",
+                       err=True)
+
+
+def _cap_workers(workers: int, config, quiet: bool) -> int:
+    """At most one worker a task of the largest step; a warning above the cores this process may use."""
+    import math
+    import os
+
+    batch = int(config.world.get("batch", 10))
+    most = max(config.lineages * config.population,
+               config.lineages * math.ceil(config.final_runs / max(batch, 1)), 1)
+    if workers > most:
         if not quiet:
-            cfg = run.config
-            what = ("resuming at generation " + str(run.generation + 1)) if resume else "starting"
-            click.echo(f"kbt evolve: {what}: {cfg.lineages} lineage(s) x {cfg.generations} generations x "
-                       f"{cfg.population} trees, {cfg.sims} simulations each, on {evaluator.description} "
-                       f"-> {out}", err=True)
-        try:
-            summary = run.run()
-        finally:
-            bar.close()
-    if as_json:
-        print_json(summary)
-        return
-    best = summary["best"]
-    click.echo(f"best fitness {best['fitness']:.6g} (lineage {best['lineage']}, "
-               f"generation {best['generation']}): {out / 'best.bt'}")
-    if "final" in summary:
-        f = summary["final"]
-        click.echo(f"re-evaluated over {f['runs']} simulations: {f['mean']:.6g} (sd {f['std']:.3g})")
-
-
-def _checkpoint_world(path: Path) -> dict:
-    from kbt.evolve.run import load_checkpoint
-
-    data = load_checkpoint(path)
+            click.echo(f"kbt evolve: --workers {workers} capped at {most}: no step of this run has more "
+                       "tasks", err=True)
+        workers = most
     try:
-        return dict(data["config"]["world"])
-    except (KeyError, TypeError, ValueError):
-        raise UsageError(f"{path}: not a valid kbt evolve checkpoint (no world)") from None
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    if workers > cores and not quiet:
+        click.echo(f"kbt evolve: warning: --workers {workers} is more than the {cores} core(s) here; "
+                   "the workers will share them", err=True)
+    return workers
 
 
 def _command_line(ctx: click.Context) -> str:
@@ -257,6 +322,9 @@ def _command_line(ctx: click.Context) -> str:
                 or ctx.get_parameter_source(param.name) != click.core.ParameterSource.COMMANDLINE):
             continue
         value = ctx.params[param.name]
+        if getattr(param, "is_flag", False) and param.secondary_opts:
+            words.append(param.opts[0] if value else param.secondary_opts[0])
+            continue
         flag = max(param.opts, key=len)
         words += [flag, str(value)]
     return shlex.join(words)

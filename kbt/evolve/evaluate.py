@@ -172,6 +172,7 @@ class DaskEvaluator(Evaluator):
         from distributed import Client
 
         self.address = address
+        check_scheduler_address(address, timeout)
         try:
             self.client = Client(address, timeout=timeout, set_as_default=False)
         except (OSError, TimeoutError) as err:
@@ -215,6 +216,42 @@ class DaskEvaluator(Evaluator):
 
     def close(self) -> None:
         self.client.close()
+
+
+def check_scheduler_address(address: str, timeout: float = 20.0) -> None:
+    """A one-line UsageError, quickly, unless `address` names a reachable Dask scheduler address.
+
+    Malformed addresses, hosts that do not resolve and TCP ports nobody
+    listens on are refused before Dask's client retries until its timeout.
+    """
+    import socket
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:
+        scheme, loc = parse_address(address)
+    except (ValueError, TypeError) as err:
+        raise UsageError(f"--scheduler {address}: not a Dask address ({err}); "
+                         "expected e.g. tcp://10.0.0.5:8786") from None
+    if scheme not in ("tcp", "tls", "ws", "wss"):
+        return  # inproc, ucx: nothing to check here
+    try:
+        host, port = parse_host_port(loc)
+    except (ValueError, TypeError) as err:
+        raise UsageError(f"--scheduler {address}: not a Dask address ({err}); "
+                         "expected e.g. tcp://10.0.0.5:8786") from None
+    if not host or not 0 < int(port) < 65536:
+        raise UsageError(f"--scheduler {address}: not a Dask address (host and port 1..65535 needed); "
+                         "expected e.g. tcp://10.0.0.5:8786")
+    try:
+        with socket.create_connection((host, int(port)), timeout=max(0.1, min(timeout, 5.0))):
+            pass
+    except socket.gaierror as err:
+        raise UsageError(f"--scheduler {address}: cannot connect to a Dask scheduler: unknown host {host!r} "
+                         f"({err.strerror})") from None
+    except OSError as err:
+        raise UsageError(f"--scheduler {address}: cannot connect to a Dask scheduler: "
+                         f"{err.strerror or err}") from None
 
 
 def _missing_module(err: BaseException | None) -> str | None:

@@ -27,12 +27,13 @@ class FitnessMax(base.Fitness):
 
 
 class Individual(gp.PrimitiveTree):
-    """A DEAP tree with a (maximised) fitness and the generation it was evaluated in."""
+    """A DEAP tree with a (maximised) fitness, the generation it was evaluated in, its evaluations."""
 
     def __init__(self, content):
         super().__init__(content)
         self.fitness = FitnessMax()
         self.born = -1
+        self.evals: list[float] = []  # the fitness of each evaluation (strategy `noise` averages them)
 
 
 @dataclass(frozen=True)

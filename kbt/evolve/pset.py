@@ -20,6 +20,7 @@ import random
 from deap import gp
 
 from ..nodes import SPECS, Arg, NodeSpec, f32
+from ..resources import Budget
 
 COMPOSITE_ARITIES = (2, 3, 4)
 COUNT_RANGE = (1, 9)
@@ -177,6 +178,22 @@ def _bt_choices() -> tuple[tuple, tuple]:
     return leaves, inner
 
 
+class TreeBudgetError(ValueError):
+    """Random trees of the asked depths do not fit the kilobot's tree budget."""
+
+
+# No tree of more nodes fits the kilobot's tree memory: every node takes at
+# least 2 bytes (REFERENCE section 6), so such a tree has r_usage > 1 and
+# fitness 0.  Generating one is wasted work and, for deep bounds, unbounded
+# (4**20 nodes at 20 full levels), so the generator gives up at this size.
+MAX_NODES = Budget().tree_bytes // 2
+ATTEMPTS = 100  # fresh tries before a generator's depth bounds are declared unworkable
+
+
+class _TooBig(Exception):
+    pass
+
+
 def generate(pset: gp.PrimitiveSetTyped, min_: int, max_: int, type_: type | None = None,
              full: bool = False) -> list:
     """A random expression of `type_` with min_..max_ BT levels (DEAP's `generate`, typed for kbt).
@@ -187,7 +204,23 @@ def generate(pset: gp.PrimitiveSetTyped, min_: int, max_: int, type_: type | Non
     (a terminal, a comparison or a set) at the last level, an inner node
     below `min_` (and always, for `full`), otherwise a leaf with the
     probability that a uniform pick among all BT nodes is one.
+
+    A tree growing past MAX_NODES behaviour-tree nodes is abandoned and a new
+    one drawn; after ATTEMPTS abandoned trees in a row, TreeBudgetError.  No
+    tree of at most 5 levels (the paper's bounds) can reach MAX_NODES, so for
+    those the draws are exactly those of the unbounded generator.
     """
+    for _ in range(ATTEMPTS):
+        try:
+            return _generate(pset, min_, max_, type_, full)
+        except _TooBig:
+            continue
+    raise TreeBudgetError(f"random trees of {min_}..{max_} levels do not fit the kilobot's tree memory "
+                          f"(at most {MAX_NODES} nodes): {ATTEMPTS} tries in a row grew past it; "
+                          "lower the minimum depth")
+
+
+def _generate(pset, min_: int, max_: int, type_, full: bool) -> list:
     if type_ is None:
         type_ = pset.ret
     if type_ is not BT:
@@ -197,11 +230,15 @@ def generate(pset: gp.PrimitiveSetTyped, min_: int, max_: int, type_: type | Non
     height = random.randint(min_, max_)
     expr: list = []
     stack = [(1, BT)]
+    nodes = 0
     while stack:
         level, t = stack.pop()
         if t is not BT:
             expr.append(pset.mapping[EPHEMERALS[t][0]]())
             continue
+        nodes += 1
+        if nodes > MAX_NODES:
+            raise _TooBig
         if level >= height:
             node = random.choice(leaves)
         elif full or level < min_:
@@ -212,6 +249,30 @@ def generate(pset: gp.PrimitiveSetTyped, min_: int, max_: int, type_: type | Non
         for arg in reversed(getattr(node, "args", ())):
             stack.append((level + 1, arg))
     return expr
+
+
+def probe_generators(v) -> None:
+    """Raise TreeBudgetError now if `v`'s initial or subtree depth bounds cannot give trees in budget.
+
+    Draws from a private stream and restores the global `random` state, so a
+    run that passes the probe is the run it would have been without it.
+    """
+    state = random.getstate()
+    try:
+        random.seed(0)
+        for name, lo, hi in (("--init-min-depth/--init-max-depth", v.init_min_depth, v.init_max_depth),
+                             ("--subtree-min-depth/--subtree-max-depth", v.subtree_min_depth,
+                              v.subtree_max_depth)):
+            if hi <= 5:
+                continue  # cannot reach MAX_NODES (see `generate`)
+            try:
+                for full in (False, True):
+                    for _ in range(3):
+                        generate(primitive_set(), lo, hi, full=full and name.startswith("--init"))
+            except TreeBudgetError as err:
+                raise TreeBudgetError(f"{name} {lo}..{hi}: {err}") from None
+    finally:
+        random.setstate(state)
 
 
 def gen_grow(pset: gp.PrimitiveSetTyped, min_: int, max_: int, type_: type | None = None) -> list:

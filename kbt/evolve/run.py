@@ -8,27 +8,42 @@ are independent streams and never depend on a worker):
     Every individual of that generation is simulated on the same starting
     configurations (runs 0..sims-1 of that seed): a fair comparison between
     siblings, and identical trees get identical fitness, so caching fitness
-    by canonical text within a generation changes nothing.  Elite keep the
-    fitness they were given when first evaluated (the paper does not
-    re-evaluate them).
-  - the final re-evaluation: runs 0..final_runs-1 of `seed_for(S, FINAL)`.
+    by canonical text within a generation changes nothing.  Under the
+    `paper` and `islands` strategies elite keep the fitness they were given
+    when first evaluated (the paper does not re-evaluate them); under `noise`
+    they are re-evaluated on every generation's fresh seed and their fitness
+    is the mean of all their evaluations.
+  - the final re-evaluation: runs 0..final_runs-1 of `seed_for(S, FINAL)`,
+    for the best individual of every lineage.
 
 Lineages advance in lock-step: generation G of every lineage is bred (each
 from its own saved `random` state), then all their evaluations go out as one
-batch, which keeps many workers busy.
+batch, which keeps many workers busy.  With `savings` (kbt/evolve/savings.py)
+trees that never move get fitness 0 unsimulated and trees whose simplified
+forms agree share one simulation; results are the same either way.
+
+Strategies (`EvolveConfig.strategy`):
+  - `paper`: Table 3 as the paper ran it.
+  - `noise`: as `paper`, but survivors (the elite) are re-evaluated with each
+    generation's fresh seed and carry the mean over all their evaluations.
+  - `islands`: as `paper`, and every `migration_interval` generations the
+    `migrants` best of lineage L replace the worst of lineage L+1 (a ring).
 
 Every generation ends with the outputs rewritten atomically and, last, the
 checkpoint: JSON with the configuration, each lineage's population (DSL text
 and fitness), its `random` state and history, the hall of fame and the
 generation number.  A resumed run reloads exactly that state, so it finishes
-exactly as the uninterrupted run would have.
+exactly as the uninterrupted run would have.  The final re-evaluation is
+checkpointed lineage by lineage.
 """
 
 from __future__ import annotations
 
+import copy
 import csv
 import io
 import json
+import math
 import random
 import statistics
 import time
@@ -38,14 +53,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import UsageError
-from ..io import read_file, write_atomic
+from ..errors import TreeError, UsageError
+from ..io import write_atomic
 from ..nodes import tree_bytes
 from ..parse import parse_tree
-from .convert import from_node, text_of, to_node
+from .convert import NotInPrimitiveSet, from_node, text_of, to_node
 from .evaluate import Evaluator, Interrupted, Task, mean_fitness
 from .operators import Individual, Variation, breed, new_individual
-from .pset import bt_depth, bt_size
+from .pset import TreeBudgetError, bt_depth, bt_size, probe_generators
+from .savings import motionless_world, savings_key
 
 CHECKPOINT = "checkpoint.json"
 HISTORY = "history.csv"
@@ -56,15 +72,24 @@ FINAL = "final.json"
 FORMAT = "kbt-evolve-checkpoint"
 VERSION = 1
 
+STRATEGIES = ("paper", "noise", "islands")
 LINEAGE, EVAL, FINAL_STREAM = 0, 1, 2
 HISTORY_COLUMNS = ("lineage", "generation", "max", "mean", "median", "min", "nodes_mean", "nodes_max",
-                   "bytes_mean", "depth_max", "evaluations", "cached", "simulations", "wall_time", "elapsed")
+                   "bytes_mean", "depth_max", "evaluations", "cached", "static", "merged", "simulations",
+                   "saved", "wall_time", "elapsed")
 TIMING_COLUMNS = ("wall_time", "elapsed")  # the only columns that differ between identical runs
+# The columns that differ between a run with savings and the same run without.
+SAVINGS_COLUMNS = ("evaluations", "static", "merged", "simulations", "saved")
 
 
 def seed_for(*keys: int) -> int:
     """A 32-bit seed for the stream named by `keys` (run seed first)."""
     return int(np.random.SeedSequence(list(keys)).generate_state(1)[0])
+
+
+def dumps(data) -> str:
+    """JSON as every kbt evolve file holds it: never NaN or Infinity."""
+    return json.dumps(data, indent=1, allow_nan=False) + "\n"
 
 
 @dataclass(frozen=True)
@@ -78,6 +103,11 @@ class EvolveConfig:
     variation: Variation = field(default_factory=Variation)
     world: dict = field(default_factory=dict, compare=False, hash=False)  # World.to_dict()
     command: str = ""
+    strategy: str = "paper"
+    migration_interval: int = 5  # islands: generations between migrations
+    migrants: int = 1  # islands: individuals each lineage sends
+    savings: bool = True  # exact savings (kbt/evolve/savings.py)
+    max_simulations: int = 0  # 0: no budget; else no generation starts that could exceed it
 
     @property
     def sims(self) -> int:
@@ -93,7 +123,9 @@ class EvolveConfig:
                                 ("--hof-size", self.hof_size, 1), ("--elite", v.elite, 0),
                                 ("--tournament", v.tournament, 1), ("--max-depth", v.max_depth, 1),
                                 ("--init-min-depth", v.init_min_depth, 1),
-                                ("--subtree-min-depth", v.subtree_min_depth, 1)):
+                                ("--subtree-min-depth", v.subtree_min_depth, 1),
+                                ("--migration-interval", self.migration_interval, 1),
+                                ("--migrants", self.migrants, 1), ("--max-simulations", self.max_simulations, 0)):
             if value < lo:
                 problems.append(f"{name} must be at least {lo}, got {value}")
         if v.elite >= self.population:
@@ -109,8 +141,24 @@ class EvolveConfig:
                 problems.append(f"--{what}-max-depth {hi} is below --{what}-min-depth {lo}")
             if hi > v.max_depth:
                 problems.append(f"--{what}-max-depth {hi} exceeds --max-depth {v.max_depth}")
+        if self.strategy not in STRATEGIES:
+            problems.append(f"--strategy {self.strategy!r}: choose one of {', '.join(STRATEGIES)}")
+        if self.strategy == "islands":
+            if self.lineages < 2:
+                problems.append(f"--strategy islands needs at least 2 lineages, got --lineages {self.lineages}")
+            if self.migrants > self.population - v.elite:
+                problems.append(f"--migrants {self.migrants} would replace elite: at most "
+                                f"{self.population - v.elite} in a population of {self.population} "
+                                f"with --elite {v.elite}")
+        if self.max_simulations and self.max_simulations < self.lineages * self.population * self.sims:
+            problems.append(f"--max-simulations {self.max_simulations} does not cover generation 0 "
+                            f"({self.lineages * self.population * self.sims} simulations)")
         if problems:
             raise UsageError("; ".join(problems))
+        try:
+            probe_generators(v)
+        except TreeBudgetError as err:
+            raise UsageError(str(err)) from None
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -126,6 +174,11 @@ class EvolveConfig:
         d = dict(d)
         d["variation"] = Variation(**d.get("variation", {}))
         return cls(**d)
+
+    def worst_generation(self) -> int:
+        """The most simulations one generation after the first can use."""
+        per = self.population if self.strategy == "noise" else self.population - self.variation.elite
+        return self.lineages * per * self.sims
 
 
 @dataclass
@@ -159,6 +212,11 @@ class Progress:
     def final(self, done: int, total: int) -> None: ...
 
 
+def sem(runs: list[float]) -> float:
+    """Standard error of the mean (sample sd / sqrt(n)); 0 for fewer than two runs."""
+    return statistics.stdev(runs) / math.sqrt(len(runs)) if len(runs) > 1 else 0.0
+
+
 class Evolution:
     """One run: K lineages of the paper's GP, then the final re-evaluation."""
 
@@ -171,20 +229,40 @@ class Evolution:
         self.progress = progress or Progress()
         # should_stop() returns 0 to go on, or the exit code to stop with.
         self.should_stop = should_stop or (lambda: 0)
-        self.world_json = json.dumps(config.world, sort_keys=True)
         self.generation = -1  # last complete generation
         self.lineages: list[Lineage] = []
         self.hall_of_fame: list[Best] = []
         self.elapsed = 0.0
         self.evaluations = 0
+        # The final re-evaluation: None before it starts; while running
+        # {"seed", "runs", "lineages": [entries so far]}; complete when it also
+        # has the overall best's fields ("tree", "mean", ...).
         self.final: dict | None = None
+        self.static_ok = config.savings and motionless_world(config.world)
 
     # ------------------------------------------------------------------ running
 
     @property
+    def simulations(self) -> int:
+        """Simulations run during evolution (the final re-evaluation not counted)."""
+        return sum(int(r["simulations"]) for lin in self.lineages for r in lin.history)
+
+    @property
+    def evolved(self) -> bool:
+        """No further generation: the last one is done, or the next could exceed the budget."""
+        cfg = self.config
+        if self.generation >= cfg.generations - 1:
+            return True
+        return bool(cfg.max_simulations and self.generation >= 0
+                    and self.simulations + cfg.worst_generation() > cfg.max_simulations)
+
+    @property
+    def final_complete(self) -> bool:
+        return self.final is not None and "tree" in self.final
+
+    @property
     def done(self) -> bool:
-        return self.generation == self.config.generations - 1 and (
-            self.final is not None or self.config.final_runs == 0)
+        return self.evolved and (self.final_complete or self.config.final_runs == 0)
 
     def run(self) -> dict:
         """Run (or continue) to the end; returns the summary."""
@@ -192,14 +270,14 @@ class Evolution:
         if self.generation < 0:
             # The configuration alone: a run stopped before its first
             # generation completes can still be resumed.
-            write_atomic(self.out / CHECKPOINT, json.dumps(self.checkpoint(), indent=1) + "\n")
+            write_atomic(self.out / CHECKPOINT, dumps(self.checkpoint()))
         self.progress.begin(self.config.generations, self.generation + 1, self.config.lineages)
-        while self.generation < self.config.generations - 1:
+        while not self.evolved:
             self._check_stop()
             self._step()
         if not self.done:
             self._check_stop()
-            self._final()
+            self.reevaluate(self.config.final_runs)
         self._write_outputs()
         return self.summary()
 
@@ -209,8 +287,12 @@ class Evolution:
             raise self._interrupted(code)
 
     def _interrupted(self, code: int) -> Interrupted:
-        where = (f"after generation {self.generation}" if self.generation >= 0
-                 else "before the first generation was complete")
+        if self.evolved and self.generation >= 0:
+            where = "during the final re-evaluation"
+        elif self.generation >= 0:
+            where = f"after generation {self.generation}"
+        else:
+            where = "before the first generation was complete"
         return Interrupted(f"kbt evolve: interrupted {where}; the checkpoint in {self.out} is intact; "
                            f"continue with: kbt evolve --resume {self.out}", code)
 
@@ -221,49 +303,91 @@ class Evolution:
         except Interrupted:
             raise self._interrupted(self.should_stop() or 130) from None
 
-    def _step(self) -> None:
+    def _breed(self, g: int) -> list[tuple[list[Individual], tuple]]:
         cfg, v = self.config, self.config.variation
-        g = self.generation + 1
-        t0 = time.perf_counter()
-        bred: list[tuple[list[Individual], tuple]] = []
+        bred = []
         for li in range(cfg.lineages):
+            self._check_stop()
             if g == 0:
                 # The one place a lineage's DEAP stream is seeded.
                 random.seed(seed_for(cfg.seed, LINEAGE, li))
-                pop = [new_individual(v) for _ in range(cfg.population)]
+                try:
+                    pop = [new_individual(v) for _ in range(cfg.population)]
+                except TreeBudgetError as err:
+                    raise UsageError(str(err)) from None
             else:
                 lineage = self.lineages[li]
                 random.setstate(lineage.rng)
-                pop = breed(lineage.population, v)
+                try:
+                    pop = breed(lineage.population, v)
+                except TreeBudgetError as err:
+                    raise UsageError(str(err)) from None
+            for ind in pop:
+                if not ind.fitness.valid:
+                    ind.evals = []
             bred.append((pop, random.getstate()))
+        return bred
 
-        # One batch for all lineages; identical (text, seed) pairs run once.
-        tasks: dict[tuple[str, int], Task] = {}
+    def _step(self) -> None:
+        cfg = self.config
+        g = self.generation + 1
+        t0 = time.perf_counter()
+        bred = self._breed(g)
+
+        # One batch for all lineages.  Identical (text, seed) pairs run once;
+        # with savings, so do trees with one savings key, and trees that
+        # never move are not simulated at all.
+        tasks: dict[tuple, Task] = {}
+        keys: dict[tuple[str, int], tuple | None] = {}  # (text, seed) -> task key, None: fitness 0
         wanted: list[list[tuple[int, tuple[str, int]]]] = []
+        counts: list[dict] = []
         for li, (pop, _) in enumerate(bred):
             seed = seed_for(cfg.seed, EVAL, li, g)
-            need = []
+            need, count = [], {"static": 0, "merged": 0, "sims": 0}
             for j, ind in enumerate(pop):
-                if not ind.fitness.valid:
-                    key = (text_of(ind), seed)
-                    tasks.setdefault(key, Task(key[0], seed, 0, cfg.sims))
-                    need.append((j, key))
+                if ind.fitness.valid and cfg.strategy != "noise":
+                    continue
+                text = text_of(ind)
+                need.append((j, (text, seed)))
+                if (text, seed) in keys:
+                    continue
+                key: tuple | None = (text, seed)
+                if cfg.savings:
+                    skey = savings_key(text)
+                    if skey is None and self.static_ok:
+                        count["static"] += 1
+                        key = None
+                    elif skey is not None:
+                        key = ("savings", skey, seed)
+                        if key in tasks:
+                            count["merged"] += 1
+                keys[(text, seed)] = key
+                if key is not None and key not in tasks:
+                    tasks[key] = Task(text, seed, 0, cfg.sims)
+                    count["sims"] += 1
             wanted.append(need)
-        results = {key: mean_fitness(runs)
-                   for key, runs in zip(tasks, self._map(list(tasks.values()), self.progress.evaluated))}
+            counts.append(count)
+        done = self._map(list(tasks.values()), self.progress.evaluated)
+        by_key = {key: mean_fitness(runs) for key, runs in zip(tasks, done)}
+        results = {tk: (by_key[k] if k is not None else 0.0) for tk, k in keys.items()}
 
         wall = time.perf_counter() - t0
         elapsed = self.elapsed + wall
         lineages, new_best = [], []
-        for li, ((pop, rng), need) in enumerate(zip(bred, wanted)):
+        for li, ((pop, rng), need, count) in enumerate(zip(bred, wanted, counts)):
             for j, key in need:
-                pop[j].fitness.values = (results[key],)
-                pop[j].born = g
-                new_best.append(Best(key[0], results[key], li, g))
+                ind = pop[j]
+                ind.evals = [*ind.evals, results[key]]
+                ind.fitness.values = (statistics.fmean(ind.evals) if len(ind.evals) > 1 else ind.evals[0],)
+                if len(ind.evals) == 1:
+                    ind.born = g
+                    new_best.append(Best(key[0], results[key], li, g))
             history = list(self.lineages[li].history) if g else []
             unique = len({key for _, key in need})
-            history.append(self._stats(li, g, pop, unique, len(need) - unique, wall, elapsed))
+            history.append(self._stats(li, g, pop, unique, len(need) - unique, count, wall, elapsed))
             lineages.append(Lineage(li, rng, pop, history))
+        if cfg.strategy == "islands" and g > 0 and g % cfg.migration_interval == 0:
+            _migrate([lin.population for lin in lineages], cfg.migrants)
 
         # Commit the generation.
         self.lineages, self.generation, self.elapsed = lineages, g, elapsed
@@ -273,10 +397,11 @@ class Evolution:
         fits = [ind.fitness.values[0] for lin in lineages for ind in lin.population]
         self.progress.generation(g, max(fits), statistics.fmean(fits), len(tasks))
 
-    def _stats(self, li: int, g: int, pop: list[Individual], unique: int, cached: int,
+    def _stats(self, li: int, g: int, pop: list[Individual], unique: int, cached: int, count: dict,
                wall: float, elapsed: float) -> dict:
         fits = [ind.fitness.values[0] for ind in pop]
         sizes = [bt_size(ind) for ind in pop]
+        sims = self.config.sims
         return {
             "lineage": li, "generation": g,
             "max": max(fits), "mean": statistics.fmean(fits), "median": statistics.median(fits),
@@ -284,7 +409,9 @@ class Evolution:
             "nodes_mean": statistics.fmean(sizes), "nodes_max": max(sizes),
             "bytes_mean": statistics.fmean(tree_bytes(to_node(ind)) for ind in pop),
             "depth_max": max(bt_depth(ind) for ind in pop),
-            "evaluations": unique, "cached": cached, "simulations": unique * self.config.sims,
+            "evaluations": count["sims"], "cached": cached, "static": count["static"],
+            "merged": count["merged"], "simulations": count["sims"] * sims,
+            "saved": (count["static"] + count["merged"]) * sims,
             "wall_time": round(wall, 3), "elapsed": round(elapsed, 3),
         }
 
@@ -300,34 +427,59 @@ class Evolution:
         merged.sort(key=lambda b: -b.fitness)  # stable: ties keep the earlier
         self.hall_of_fame = merged[: self.config.hof_size]
 
+    def lineage_best(self, lin: Lineage) -> Best:
+        """The fittest individual of one lineage's current population (ties: the first)."""
+        best = None
+        for ind in lin.population:
+            f = ind.fitness.values[0]
+            if best is None or f > best.fitness:
+                best = Best(text_of(ind), f, lin.index, ind.born)
+        assert best is not None
+        return best
+
     def best(self) -> Best:
         """The fittest individual of the current populations (ties: lowest lineage, then position)."""
         best = None
         for lin in self.lineages:
-            for ind in lin.population:
-                f = ind.fitness.values[0]
-                if best is None or f > best.fitness:
-                    best = Best(text_of(ind), f, lin.index, ind.born)
+            b = self.lineage_best(lin)
+            if best is None or b.fitness > best.fitness:
+                best = b
         assert best is not None
         return best
 
-    def _final(self) -> None:
+    def reevaluate(self, runs: int) -> None:
+        """The final re-evaluation: every lineage's best over `runs` simulations, one lineage at a
+        time, checkpointed after each; entries already done with `runs` simulations are kept."""
         cfg = self.config
-        best = self.best()
         seed = seed_for(cfg.seed, FINAL_STREAM)
+        old = self.final or {}
+        entries = [e for e in old.get("lineages", []) if e["runs"] == runs and e["seed"] == seed]
+        known = {e["tree"]: e["fitness"] for e in entries}
+        if old.get("tree") and old.get("runs") == runs and old.get("seed") == seed:
+            known.setdefault(old["tree"], old["fitness"])  # a run from before per-lineage finals
+        done = {e["lineage"] for e in entries}
+        self.final = {"seed": seed, "runs": runs, "lineages": entries}
         # The simulator runs whole batches of `world.batch` runs: one task a batch.
         step = int(cfg.world.get("batch", 10))
-        tasks = [Task(best.tree, seed, i, min(i + step, cfg.final_runs))
-                 for i in range(0, cfg.final_runs, step)]
-        t0 = time.perf_counter()
-        runs = [f for chunk in self._map(tasks, self.progress.final) for f in chunk]
-        self.elapsed += time.perf_counter() - t0
-        self.final = {
-            "tree": best.tree, "lineage": best.lineage, "generation": best.generation,
-            "evolution_fitness": best.fitness, "seed": seed, "runs": cfg.final_runs,
-            "mean": mean_fitness(runs),
-            "std": statistics.pstdev(runs), "fitness": runs,
-        }
+        for lin in self.lineages:
+            if lin.index in done:
+                continue
+            self._check_stop()
+            best = self.lineage_best(lin)
+            if best.tree in known:
+                values = known[best.tree]
+            else:
+                tasks = [Task(best.tree, seed, i, min(i + step, runs)) for i in range(0, runs, step)]
+                t0 = time.perf_counter()
+                values = [f for chunk in self._map(tasks, self.progress.final) for f in chunk]
+                self.elapsed += time.perf_counter() - t0
+                known[best.tree] = values
+            entries.append(_final_entry(best, seed, runs, values))
+            entries.sort(key=lambda e: e["lineage"])
+            write_atomic(self.out / CHECKPOINT, dumps(self.checkpoint()))
+        overall = self.best()
+        top = next(e for e in entries if e["lineage"] == overall.lineage)
+        self.final = {**top, "lineages": entries}
         self._write_outputs()
 
     # ------------------------------------------------------------------ outputs
@@ -335,9 +487,16 @@ class Evolution:
     def summary(self) -> dict:
         best = self.best()
         out = {"run_dir": str(self.out), "generations": self.generation + 1, "lineages": self.config.lineages,
-               "best": best.as_dict(), "evaluations": self.evaluations, "elapsed": round(self.elapsed, 3)}
-        if self.final is not None:
-            out["final"] = {k: self.final[k] for k in ("mean", "std", "runs", "seed")}
+               "strategy": self.config.strategy, "best": best.as_dict(), "evaluations": self.evaluations,
+               "simulations": self.simulations,
+               "saved": sum(int(r["saved"]) for lin in self.lineages for r in lin.history),
+               "elapsed": round(self.elapsed, 3)}
+        if self.final_complete:
+            out["final"] = {k: self.final[k] for k in ("mean", "std", "sem", "runs", "seed") if k in self.final}
+            if "lineages" in self.final:
+                out["final_lineages"] = [{k: e[k] for k in ("lineage", "tree", "evolution_fitness",
+                                                            "generation", "mean", "std", "sem")}
+                                         for e in self.final["lineages"]]
         return out
 
     def _write_outputs(self) -> None:
@@ -346,12 +505,12 @@ class Evolution:
         # what the other files already show.
         write_atomic(self.out / HISTORY, self.history_csv())
         hof = [b.as_dict() for b in self.hall_of_fame]
-        write_atomic(self.out / HALL_OF_FAME, json.dumps(hof, indent=1) + "\n")
+        write_atomic(self.out / HALL_OF_FAME, dumps(hof))
         write_atomic(self.out / BEST, self.best_text())
         write_atomic(self.out / BEST_SIMPLIFIED, self.simplified_text())
-        if self.final is not None:
-            write_atomic(self.out / FINAL, json.dumps(self.final, indent=1) + "\n")
-        write_atomic(self.out / CHECKPOINT, json.dumps(self.checkpoint(), indent=1) + "\n")
+        if self.final_complete:
+            write_atomic(self.out / FINAL, dumps(self.final))
+        write_atomic(self.out / CHECKPOINT, dumps(self.checkpoint()))
 
     def history_csv(self) -> str:
         buf = io.StringIO()
@@ -364,16 +523,19 @@ class Evolution:
 
     def _header(self, best: Best, what: str) -> list[str]:
         cfg = self.config
-        lines = [f"# kbt evolve: {what}, lineage {best.lineage}, generation {best.generation}",
-                 f"# fitness {best.fitness:.6g} (mean of {cfg.sims} simulations during evolution)"]
-        if self.final is not None and self.final["tree"] == best.tree:
-            lines.append(f"# re-evaluated: {self.final['mean']:.6g} mean over {self.final['runs']} "
+        how = f"mean of {cfg.sims} simulations during evolution"
+        if cfg.strategy == "noise":
+            how = f"mean of {cfg.sims}-simulation evaluations during evolution, averaged over every evaluation"
+        lines = [f"kbt evolve: {what}, lineage {best.lineage}, generation {best.generation}",
+                 f"fitness {best.fitness:.6g} ({how})"]
+        if self.final_complete and self.final["tree"] == best.tree:
+            lines.append(f"re-evaluated: {self.final['mean']:.6g} mean over {self.final['runs']} "
                          f"simulations (sd {self.final['std']:.3g})")
-        lines.append(f"# seed {cfg.seed}, {self.generation + 1} of {cfg.generations} generations, "
-                     f"{cfg.lineages} lineage(s)")
+        lines.append(f"seed {cfg.seed}, strategy {cfg.strategy}, {self.generation + 1} of {cfg.generations} "
+                     f"generations, {cfg.lineages} lineage(s)")
         if cfg.command:
-            lines.append(f"# command: {cfg.command}")
-        return lines
+            lines.append(f"command: {cfg.command}")
+        return ["# " + header_safe(line) for line in lines]
 
     def best_text(self) -> str:
         from ..format import format_tree
@@ -395,6 +557,7 @@ class Evolution:
     # ------------------------------------------------------------------ checkpoints
 
     def checkpoint(self) -> dict:
+        noise = self.config.strategy == "noise"
         return {
             "format": FORMAT, "version": VERSION,
             "config": self.config.to_dict(),
@@ -404,7 +567,8 @@ class Evolution:
             "lineages": [{
                 "index": lin.index,
                 "rng": _rng_to_json(lin.rng),
-                "population": [{"tree": text_of(ind), "fitness": ind.fitness.values[0], "born": ind.born}
+                "population": [{"tree": text_of(ind), "fitness": ind.fitness.values[0], "born": ind.born,
+                                **({"evals": list(ind.evals)} if noise else {})}
                                for ind in lin.population],
                 "history": lin.history,
             } for lin in self.lineages],
@@ -415,45 +579,74 @@ class Evolution:
     @classmethod
     def resume(cls, out_dir: str | Path, evaluator: Evaluator, progress: Progress | None = None,
                should_stop: Callable[[], int] | None = None) -> Evolution:
+        from .schema import load_checkpoint
+
         path = Path(out_dir) / CHECKPOINT
-        data = load_checkpoint(path)
+        data = load_checkpoint(path)  # validated against the schema: the rest cannot fail on types
+        config = EvolveConfig.from_dict(data["config"])
         try:
-            config = EvolveConfig.from_dict(data["config"])
             ev = cls(config, out_dir, evaluator, progress, should_stop)
-            ev.generation = int(data["generation"])
-            ev.elapsed = float(data["elapsed"])
-            ev.evaluations = int(data["evaluations"])
-            ev.lineages = [Lineage(int(d["index"]), _rng_from_json(d["rng"]),
-                                   [_individual(p, path) for p in d["population"]],
-                                   list(d["history"])) for d in data["lineages"]]
-            ev.hall_of_fame = [Best(**b) for b in data["hall_of_fame"]]
-            ev.final = data["final"]
-        except (KeyError, TypeError, ValueError) as err:
-            raise UsageError(f"{path}: not a valid kbt evolve checkpoint "
-                             f"({type(err).__name__}: {err})") from None
-        if len(ev.lineages) != (config.lineages if ev.generation >= 0 else 0) or not (
-                -1 <= ev.generation < config.generations):
-            raise UsageError(f"{path}: checkpoint does not match its own configuration")
+        except UsageError as err:
+            raise UsageError(f"{path}: config: {err}") from None
+        ev.generation = data["generation"]
+        ev.elapsed = float(data["elapsed"])
+        ev.evaluations = data["evaluations"]
+        ev.lineages = [Lineage(d["index"], _rng_from_json(d["rng"]),
+                               [_individual(p, path, li, j) for j, p in enumerate(d["population"])],
+                               list(d["history"])) for li, d in enumerate(data["lineages"])]
+        ev.hall_of_fame = [Best(**b) for b in data["hall_of_fame"]]
+        ev.final = data["final"]
         return ev
 
 
-def load_checkpoint(path: Path) -> dict:
-    text = read_file(path, missing=f"{path.parent}: no {CHECKPOINT} here, nothing to resume")
+def _final_entry(best: Best, seed: int, runs: int, values: list[float]) -> dict:
+    return {"lineage": best.lineage, "tree": best.tree, "generation": best.generation,
+            "evolution_fitness": best.fitness, "seed": seed, "runs": runs,
+            "mean": mean_fitness(values) if values else 0.0,
+            "std": statistics.pstdev(values) if values else 0.0, "sem": sem(values), "fitness": values}
+
+
+def _migrate(pops: list[list[Individual]], k: int) -> None:
+    """Ring migration: the k best of each population replace the k worst of the next (in place)."""
+    def order(pop):  # best first, ties by position
+        return sorted(range(len(pop)), key=lambda j: -pop[j].fitness.values[0])
+
+    emigrants = [[copy.deepcopy(pop[j]) for j in order(pop)[:k]] for pop in pops]
+    for i, pop in enumerate(pops):
+        worst = order(pop)[::-1][:k]
+        for j, ind in zip(sorted(worst), emigrants[i - 1]):
+            pop[j] = ind
+
+
+def header_safe(text: str) -> str:
+    """One header line: line breaks and other unprintable characters escaped (\\n, \\x0c, \\u2028)."""
+    out = []
+    for c in text:
+        if c.isprintable() or c == " ":
+            out.append(c)
+        elif c == "\n":
+            out.append("\\n")
+        elif c == "\t":
+            out.append("\\t")
+        elif c == "\r":
+            out.append("\\r")
+        else:
+            out.append(f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}")
+    return "".join(out)
+
+
+def _individual(entry: dict, source: Path, lineage: int, index: int) -> Individual:
+    where = f"{source}: lineage {lineage}, individual {index}"
     try:
-        data = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise UsageError(f"{path}:{err.lineno}:{err.colno}: not valid JSON: {err.msg}") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise UsageError(f"{path}: not a kbt evolve checkpoint")
-    if data.get("version") != VERSION:
-        raise UsageError(f"{path}: checkpoint version {data.get('version')}, this kbt reads {VERSION}")
-    return data
-
-
-def _individual(entry: dict, source: Path) -> Individual:
-    ind = Individual(from_node(parse_tree(entry["tree"], str(source))))
+        ind = Individual(from_node(parse_tree(entry["tree"], where)))
+    except TreeError as err:
+        p = err.problems[0]
+        raise UsageError(f"{where}: invalid tree: {p.message} (column {p.col} of its text)") from None
+    except NotInPrimitiveSet as err:
+        raise UsageError(f"{where}: tree outside the evolved primitive set: {err}") from None
     ind.fitness.values = (float(entry["fitness"]),)
-    ind.born = int(entry["born"])
+    ind.born = entry["born"]
+    ind.evals = [float(x) for x in entry.get("evals", [entry["fitness"]])]
     return ind
 
 
