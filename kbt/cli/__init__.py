@@ -29,6 +29,7 @@ COMMANDS = {
     "sim": "kbt.cli.sim:sim",
     "evolve": "kbt.cli.evolve:evolve",
     "plot": "kbt.cli.plot:plot",
+    "report": "kbt.cli.report:report",
     "simplify": "kbt.cli.simplify:simplify",
     "size": "kbt.cli.size:size",
     "compile": "kbt.cli.compile:compile_",
