@@ -89,4 +89,4 @@ def savings_key(text: str) -> tuple | None:
     simple = simplify(tree)
     if not any(isinstance(n, Move) for n in walk(simple)):
         return None
-    return (format_tree(simple, compact=True), probm_tags(simple), resources(tree).k)
+    return (format_tree(simple, compact=True).rstrip("\n"), probm_tags(simple), resources(tree).k)
