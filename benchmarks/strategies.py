@@ -95,8 +95,9 @@ def table(results: list[dict], args) -> str:
                    f"[{r['best_ci'][0]:.4f}, {r['best_ci'][1]:.4f}] | {r['median']:.4f} "
                    f"[{r['median_ci'][0]:.4f}, {r['median_ci'][1]:.4f}] | "
                    f"{r['evolution_simulations']} + {r['final_simulations']} | {r['saved_simulations']} |")
-    world = f"test_length {args.test_length or 'the world default'} s" + (f", world {args.world}" if args.world
-                                                                          else "")
+    world = f"world {args.world}" if args.world else "the paper's world"
+    if args.test_length:
+        world += f" with test_length {args.test_length:g} s"
     out.append("")
     out.append(f"Budget {args.budget} simulations of evolution per strategy, {args.lineages} lineages of "
                f"{args.population}, {world}, seed {args.seed}; each lineage's best re-evaluated over "

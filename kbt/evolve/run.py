@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import TreeError, UsageError
+from ..errors import KbtError, TreeError, UsageError
 from ..io import write_atomic
 from ..nodes import tree_bytes
 from ..parse import parse_tree
@@ -368,6 +368,7 @@ class Evolution:
             wanted.append(need)
             counts.append(count)
         done = self._map(list(tasks.values()), self.progress.evaluated)
+        _check_finite(tasks.values(), done)
         by_key = {key: mean_fitness(runs) for key, runs in zip(tasks, done)}
         results = {tk: (by_key[k] if k is not None else 0.0) for tk, k in keys.items()}
 
@@ -471,7 +472,9 @@ class Evolution:
             else:
                 tasks = [Task(best.tree, seed, i, min(i + step, runs)) for i in range(0, runs, step)]
                 t0 = time.perf_counter()
-                values = [f for chunk in self._map(tasks, self.progress.final) for f in chunk]
+                chunks = self._map(tasks, self.progress.final)
+                _check_finite(tasks, chunks)
+                values = [f for chunk in chunks for f in chunk]
                 self.elapsed += time.perf_counter() - t0
                 known[best.tree] = values
             entries.append(_final_entry(best, seed, runs, values))
@@ -597,6 +600,15 @@ class Evolution:
         ev.hall_of_fame = [Best(**b) for b in data["hall_of_fame"]]
         ev.final = data["final"]
         return ev
+
+
+def _check_finite(tasks, results) -> None:
+    """Fitness values are finite numbers; anything else is a broken simulator, never saved."""
+    for task, runs in zip(tasks, results):
+        for i, f in zip(range(task.start, task.stop), runs):
+            if not (isinstance(f, float | int) and math.isfinite(f)):
+                raise KbtError(f"kbt evolve: the simulator returned fitness {f!r} for run {i} of seed "
+                               f"{task.seed} of tree {task.text[:80]}; nothing of this generation was saved")
 
 
 def _final_entry(best: Best, seed: int, runs: int, values: list[float]) -> dict:
