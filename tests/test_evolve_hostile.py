@@ -24,8 +24,7 @@ import sys
 import time
 
 import pytest
-from test_evolve_cli import ENV, kbt
-from test_evolve_cli import world as world  # noqa: F401  (fixture)
+from test_evolve_cli import ENV, SMALL_WORLD, kbt
 from test_evolve_loop import CFG, Counting
 
 from kbt.errors import KbtError, UsageError
@@ -36,6 +35,13 @@ from kbt.evolve.pset import MAX_NODES, TreeBudgetError, bt_size, generate, primi
 from kbt.evolve.run import BEST, CHECKPOINT, Evolution, EvolveConfig, header_safe
 from kbt.evolve.schema import load_checkpoint
 from kbt.parse import parse_tree
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    path = tmp_path_factory.mktemp("world") / "small.toml"
+    path.write_text(SMALL_WORLD)
+    return path
 
 
 @pytest.fixture(scope="module")
@@ -211,7 +217,7 @@ def _popen(*args):
                             stderr=subprocess.PIPE, text=True, env=ENV)
 
 
-def test_the_run_directory_is_locked_for_the_runs_whole_life(world, tmp_path):  # noqa: F811
+def test_the_run_directory_is_locked_for_the_runs_whole_life(world, tmp_path):
     run = tmp_path / "run"
     args = ["evolve", "-o", str(run), "--world", str(world), "--generations", "40", "--population", "10",
             "--final-runs", "0", "--seed", "1", "-q"]
@@ -237,7 +243,7 @@ def test_the_run_directory_is_locked_for_the_runs_whole_life(world, tmp_path):  
             first.communicate()
 
 
-def test_two_runs_started_together_one_wins(world, tmp_path):  # noqa: F811
+def test_two_runs_started_together_one_wins(world, tmp_path):
     run = tmp_path / "race"
     args = ["evolve", "-o", str(run), "--world", str(world), "--generations", "2", "--population", "4",
             "--final-runs", "0", "-q"]
@@ -298,7 +304,7 @@ def test_deep_init_on_the_command_line_is_one_line_and_quick(tmp_path):
     assert len(proc.stderr.strip().splitlines()) == 1
 
 
-def test_sigterm_during_initialisation_stops_the_run(world, tmp_path):  # noqa: F811
+def test_sigterm_during_initialisation_stops_the_run(world, tmp_path):
     # Many lineages of deep trees: initialisation takes seconds, and polls for signals per lineage.
     run = tmp_path / "init"
     p = _popen("evolve", "-o", str(run), "--world", str(world), "--lineages", "3000", "--population", "25",
@@ -327,7 +333,7 @@ def test_header_values_are_escaped_so_best_bt_parses(tmp_path, hostile):
         assert all(line.startswith("# ") for line in text.split("\n")[: len(header)])
 
 
-def test_output_directory_with_a_newline_on_the_command_line(world, tmp_path):  # noqa: F811
+def test_output_directory_with_a_newline_on_the_command_line(world, tmp_path):
     out = tmp_path / "nl\nx"
     kbt("evolve", "-o", str(out), "--world", str(world), "--generations", "2", "--population", "4",
         "--final-runs", "0", "-q")
@@ -351,7 +357,7 @@ def test_bad_scheduler_addresses_are_refused_at_once(tmp_path, address, message)
     assert len(proc.stderr.strip().splitlines()) == 1
 
 
-def test_workers_are_capped_at_the_tasks_and_warned_above_the_cores(world, tmp_path):  # noqa: F811
+def test_workers_are_capped_at_the_tasks_and_warned_above_the_cores(world, tmp_path):
     from kbt.cli.evolve import _cap_workers
 
     cfg = EvolveConfig(population=4, lineages=2, final_runs=30, world={"batch": 10})

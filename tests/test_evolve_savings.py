@@ -18,8 +18,7 @@ import zlib
 
 import numpy as np
 import pytest
-from test_evolve_cli import kbt
-from test_evolve_cli import world as world  # noqa: F401  (fixture)
+from test_evolve_cli import SMALL_WORLD, kbt
 
 from kbt.evolve.convert import text_of
 from kbt.evolve.evaluate import Evaluator
@@ -32,6 +31,13 @@ from kbt.simplify import simplify
 
 SMALL = {"test_length": 20.0, "nest_radius": 0.06, "food_radius": 0.1, "grid_cols": 3, "grid_rows": 3,
          "grid_spacing": 0.04, "fitness_distance": 0.04, "runs": 3, "batch": 3}
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    path = tmp_path_factory.mktemp("world") / "small.toml"
+    path.write_text(SMALL_WORLD)
+    return path
 
 
 def _random_trees(n: int, seed: int) -> list[str]:
@@ -61,12 +67,12 @@ def test_can_move_follows_the_simplifier_analysis(text, moves):
 def test_trees_that_never_move_score_zero_in_the_simulator():
     from kbt.sim import World, simulate
 
-    world = World.from_dict({**World().to_dict(), **SMALL})
-    assert motionless_world(world.to_dict()) and motionless_world(World().to_dict())
+    small = World.from_dict({**World().to_dict(), **SMALL})
+    assert motionless_world(small.to_dict()) and motionless_world(World().to_dict())
     still = [t for t in _random_trees(300, 1) if savings_key(t) is None][:6]
     assert len(still) == 6
     for text in still:
-        results = simulate(parse_tree(text), world, 5, range(3), record=True)
+        results = simulate(parse_tree(text), small, 5, range(3), record=True)
         assert [r.fitness for r in results] == [0.0, 0.0, 0.0]
         for r in results:  # nobody moves at all
             pos = np.asarray(r.trajectory.x), np.asarray(r.trajectory.y)
@@ -89,15 +95,15 @@ def test_motionless_world_condition(overrides, ok):
 def test_a_tree_simulates_exactly_like_its_simplified_form():
     from kbt.sim import World, simulate
 
-    world = World.from_dict({**World().to_dict(), **SMALL})
+    small = World.from_dict({**World().to_dict(), **SMALL})
     checked = 0
     for text in _random_trees(200, 2):
         tree = parse_tree(text)
         simple = simplify(tree)
         if simple == tree or savings_key(text) is None:
             continue
-        a = simulate(tree, world, 9, range(2), record=True)
-        b = simulate(simple, world, 9, range(2), record=True)
+        a = simulate(tree, small, 9, range(2), record=True)
+        b = simulate(simple, small, 9, range(2), record=True)
         for ra, rb in zip(a, b):
             assert (ra.food, ra.pickups) == (rb.food, rb.pickups)
             assert np.array_equal(np.asarray(ra.trajectory.x), np.asarray(rb.trajectory.x))
@@ -160,7 +166,7 @@ def test_savings_change_nothing_but_the_counters(tmp_path, strategy):
     assert _strip_checkpoint(json.loads((on / CHECKPOINT).read_text())) == \
         _strip_checkpoint(json.loads((off / CHECKPOINT).read_text()))
     ev_on, fn_on = runs[True]
-    ev_off, fn_off = runs[False]
+    ev_off, _ = runs[False]
     rows = [r for lin in ev_on.lineages for r in lin.history]
     static = sum(r["static"] for r in rows)
     merged = sum(r["merged"] for r in rows)
@@ -172,7 +178,7 @@ def test_savings_change_nothing_but_the_counters(tmp_path, strategy):
     assert sum(r["saved"] for lin in ev_off.lineages for r in lin.history) == 0
 
 
-def test_savings_with_the_simulator_write_the_same_files(world, tmp_path):  # noqa: F811
+def test_savings_with_the_simulator_write_the_same_files(world, tmp_path):
     args = ["--world", str(world), "--generations", "5", "--population", "10", "--lineages", "2",
             "--final-runs", "6", "--seed", "11", "-q"]
     kbt("evolve", "-o", str(tmp_path / "on"), *args)

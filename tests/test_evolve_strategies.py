@@ -12,14 +12,19 @@ import signal
 import statistics
 
 import pytest
+from test_evolve_cli import SMALL_WORLD, _start, _wait_for_generation, kbt, state
+from test_evolve_loop import CFG, Counting, _no_timing, _state
 
 from kbt.errors import UsageError
 from kbt.evolve.evaluate import Evaluator, Interrupted, mean_fitness
 from kbt.evolve.run import CHECKPOINT, EVAL, Evolution, EvolveConfig, seed_for
 
-from test_evolve_cli import _start, _wait_for_generation, kbt, state
-from test_evolve_cli import world as world  # noqa: F401  (fixture)
-from test_evolve_loop import CFG, Counting, _no_timing, _state
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    path = tmp_path_factory.mktemp("world") / "small.toml"
+    path.write_text(SMALL_WORLD)
+    return path
 
 
 def _cfg(**change) -> EvolveConfig:
@@ -171,7 +176,7 @@ def _sargs(world, out, strategy):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["noise", "islands"])
-def test_strategies_with_the_simulator_one_and_two_workers_and_kill_resume(world, tmp_path, strategy):  # noqa: F811
+def test_strategies_with_the_simulator_one_and_two_workers_and_kill_resume(world, tmp_path, strategy):
     kbt(*_sargs(world, tmp_path / "w1", strategy), "-q")
     ref = state(tmp_path / "w1")
     assert ref["checkpoint"]["config"]["strategy"] == strategy

@@ -7,8 +7,7 @@ import math
 import statistics
 
 import pytest
-from test_evolve_cli import kbt
-from test_evolve_cli import world as world  # noqa: F401  (fixture)
+from test_evolve_cli import SMALL_WORLD, kbt
 from test_evolve_loop import CFG, Counting
 
 from kbt.errors import UsageError
@@ -17,6 +16,13 @@ from kbt.evolve.report import lineage_rows, markdown, ranked, reevaluate, summar
 from kbt.evolve.run import CHECKPOINT, FINAL, Evolution, EvolveConfig
 from kbt.parse import parse_tree
 from kbt.simplify import Size, simplify
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    path = tmp_path_factory.mktemp("world") / "small.toml"
+    path.write_text(SMALL_WORLD)
+    return path
 
 
 def _run(tmp_path, name="run", **change):
@@ -112,7 +118,7 @@ def test_report_reads_runs_from_before_per_lineage_finals(tmp_path):
     assert all(r["mean"] is not None for r in lineage_rows(tmp_path / "run"))
 
 
-def test_report_on_the_command_line(world, tmp_path):  # noqa: F811
+def test_report_on_the_command_line(world, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     for d, seed in ((a, "1"), (b, "2")):
         kbt("evolve", "-o", str(d), "--world", str(world), "--generations", "3", "--population", "6",

@@ -17,6 +17,7 @@ import socket
 import sys
 import time
 from pathlib import Path
+from typing import Self
 
 from ..errors import UsageError
 
@@ -29,7 +30,7 @@ class RunLock:
         self.what = what
         self.fd: int | None = None
 
-    def __enter__(self) -> RunLock:
+    def __enter__(self) -> Self:
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
         except FileExistsError:
