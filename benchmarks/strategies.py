@@ -121,16 +121,30 @@ def main() -> int:
     p.add_argument("--workers", type=int, default=1, help="per strategy")
     p.add_argument("--parallel", action="store_true", help="run the strategies at the same time")
     p.add_argument("--report-only", action="store_true", help="only tabulate existing run directories")
+    p.add_argument("--reuse", action="append", default=[], metavar="STRATEGY=RUN_DIR",
+                   help="tabulate this finished run for STRATEGY instead of running it (e.g. the paper's "
+                        "25-lineage reproduction, paper=runs/paper25); repeatable")
     args = p.parse_args()
 
     base = Path(args.out)
     base.mkdir(parents=True, exist_ok=True)
     strategies = args.strategies.split(",")
+    reuse = {}
+    for item in args.reuse:
+        name, sep, path = item.partition("=")
+        if not sep or not path:
+            p.error(f"--reuse {item!r}: expected STRATEGY=RUN_DIR")
+        reuse[name] = Path(path)
+        if name not in strategies:
+            strategies.append(name)
+    dirs = {s: reuse.get(s, base / s) for s in strategies}
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     t0 = time.time()
     if not args.report_only:
         procs = []
         for s in strategies:
+            if s in reuse:
+                continue
             cmd = command(args, s, base / s)
             print("$", " ".join(cmd), flush=True)
             proc = subprocess.Popen(cmd, env=env)
@@ -143,7 +157,7 @@ def main() -> int:
             if proc.wait() != 0:
                 print(f"{s}: kbt evolve exited {proc.returncode}", file=sys.stderr)
                 return 1
-    results = [summarise(s, base / s) for s in strategies]
+    results = [summarise(s, dirs[s]) for s in strategies]
     text = table(results, args)
     (base / "strategies.json").write_text(json.dumps({"args": vars(args), "results": results,
                                                       "wall_seconds": round(time.time() - t0, 1)}, indent=1))

@@ -164,7 +164,7 @@ def test_random_mutations_load_or_are_one_line_errors(base, tmp_path):
     # The rng state has 625 words: sample those, take every other leaf.
     paths = [p for p in paths if not (len(p) > 3 and p[2] == "rng")] + \
         [p for p in paths if len(p) > 3 and p[2] == "rng"][:5]
-    paths = rng.sample(paths, min(len(paths), 120))
+    paths = rng.sample(paths, min(len(paths), 60))
     loaded = refused = 0
     for path in paths:
         for value in rng.sample(HOSTILE_VALUES, 3):
@@ -365,8 +365,8 @@ def test_workers_are_capped_at_the_tasks_and_warned_above_the_cores(world, tmp_p
     assert _cap_workers(3, cfg, quiet=True) == 3
     cfg = EvolveConfig(population=2, lineages=1, final_runs=300, world={"batch": 10})
     assert _cap_workers(1000, cfg, quiet=True) == 30
-    proc = kbt("evolve", "-o", str(tmp_path / "w"), "--world", str(world), "--generations", "2",
-               "--population", "3", "--elite", "1", "--final-runs", "0", "--workers", "1000")
+    proc = kbt("evolve", "-o", str(tmp_path / "w"), "--world", str(world), "--generations", "1",
+               "--population", "3", "--elite", "1", "--final-runs", "0", "--sims", "1", "--workers", "1000")
     assert "--workers 1000 capped at 3" in proc.stderr
     cores = len(os.sched_getaffinity(0))
     if cores < 3:

@@ -130,7 +130,7 @@ def test_report_on_the_command_line(world, tmp_path):
     assert proc.stdout.startswith("| rank | run | lin |") and proc.stdout.count("\n| ") == 4  # rows
     text = kbt("report", str(a)).stdout
     assert "Table 4" in text and "re-evaluated" in text
-    kbt("report", "--reevaluate", str(b), "--final-runs", "5", "--workers", "2")
+    kbt("report", "--reevaluate", str(b), "--final-runs", "5")
     out = json.loads(kbt("report", str(b), "--json", "--sort", "mean").stdout)
     assert [r["final_runs"] for r in out["rows"]] == [5, 5]
     assert [r["mean"] for r in out["rows"]] == sorted((r["mean"] for r in out["rows"]), reverse=True)

@@ -132,7 +132,7 @@ class _Bar:
 
     def final(self, done: int, total: int) -> None:
         if self.bar:
-            self.bar.update(self.task, gen="final", info=f"re-evaluating the best: {done}/{total} batches")
+            self.bar.update(self.task, gen="final", info=f"re-evaluating a lineage best: {done}/{total} batches")
 
     def close(self) -> None:
         if self.bar:

@@ -97,6 +97,7 @@ def _reevaluate(run_dirs, final_runs, workers, scheduler, quiet: bool) -> None:
             with RunLock(d, "kbt report --reevaluate"):
                 world = load_checkpoint(__import__("pathlib").Path(d) / CHECKPOINT)["config"]["world"]
                 bar = _Bar(quiet)
+                bar.begin(1, 0, 1)  # the bar shows "final" and the batches of the lineage in flight
                 with make_evaluator(json.dumps(world, sort_keys=True), workers, scheduler) as evaluator:
                     try:
                         n = rep.reevaluate(d, final_runs, evaluator, bar, stop)
