@@ -78,8 +78,10 @@ def test_reevaluate_fills_a_run_without_final_and_resumes_after_a_stop(tmp_path)
         calls["n"] += 1
         return 130 if data["final"] and len(data["final"]["lineages"]) == 1 else 0
 
-    with pytest.raises(Interrupted):
+    with pytest.raises(Interrupted) as info:
         reevaluate(tmp_path / "cut", 7, Evaluator("{}", Counting()), should_stop=stop)
+    assert "during the final re-evaluation" in str(info.value)
+    assert f"continue with: kbt report --reevaluate {tmp_path / 'cut'}" in str(info.value)
     fn = Counting()
     assert reevaluate(tmp_path / "cut", 7, Evaluator("{}", fn)) == 1  # only the missing lineage
     assert len(fn.calls) == 3  # one lineage, batches of 3 runs: 0-2, 3-5, 6

@@ -181,6 +181,7 @@ def reevaluate(run_dir: str | Path, runs: int | None, evaluator, progress=None,
     from .run import Evolution
 
     ev = Evolution.resume(run_dir, evaluator, progress, should_stop)
+    ev.resume_command = f"kbt report --reevaluate {run_dir}"
     if not ev.evolved:
         raise UsageError(f"{run_dir}: the run is not finished (generation {ev.generation + 1} of "
                          f"{ev.config.generations}): continue it with kbt evolve --resume {run_dir}")

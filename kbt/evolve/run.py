@@ -239,6 +239,7 @@ class Evolution:
         # has the overall best's fields ("tree", "mean", ...).
         self.final: dict | None = None
         self.static_ok = config.savings and motionless_world(config.world)
+        self.resume_command = ""  # what the interruption message tells to run (default: kbt evolve --resume)
 
     # ------------------------------------------------------------------ running
 
@@ -293,8 +294,9 @@ class Evolution:
             where = f"after generation {self.generation}"
         else:
             where = "before the first generation was complete"
+        again = self.resume_command or f"kbt evolve --resume {self.out}"
         return Interrupted(f"kbt evolve: interrupted {where}; the checkpoint in {self.out} is intact; "
-                           f"continue with: kbt evolve --resume {self.out}", code)
+                           f"continue with: {again}", code)
 
     def _map(self, tasks: list[Task], report: Callable[[int, int], None]) -> list[list[float]]:
         try:
