@@ -12,7 +12,7 @@ import signal
 import statistics
 
 import pytest
-from test_evolve_cli import SMALL_WORLD, _start, _wait_for_generation, kbt, state
+from test_evolve_cli import ENV, SMALL_WORLD, _cluster, _start, _wait_for_generation, kbt, state
 from test_evolve_loop import CFG, Counting, _no_timing, _state
 
 from kbt.errors import UsageError
@@ -189,3 +189,12 @@ def test_strategies_with_the_simulator_one_and_two_workers_and_kill_resume(world
     proc.communicate(timeout=60)
     kbt("evolve", "--resume", str(run), "-q", "--workers", "2")
     assert state(run) == ref
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("strategy", ["noise", "islands"])
+def test_strategies_on_a_dask_cluster_give_the_same_run(world, tmp_path, strategy):
+    kbt(*_sargs(world, tmp_path / "local", strategy), "-q")
+    with _cluster(tmp_path / "dask", 2, ENV) as (address, _, _):
+        kbt(*_sargs(world, tmp_path / "d", strategy), "-q", "--scheduler", address)
+    assert state(tmp_path / "d") == state(tmp_path / "local")
