@@ -28,3 +28,13 @@ def stdout_console():
     from rich.console import Console
 
     return Console()
+
+
+def warn_not_simulated(world) -> None:
+    """Say on stderr which of the world's parameters this engine does not model yet (they are ignored)."""
+    from kbt.sim.presets import not_simulated
+
+    missing = not_simulated(world)
+    if missing:
+        click.echo(f"kbt: note: this simulator does not model {', '.join(missing)} yet; they are ignored "
+                   "(benchmarks/KILOBOX.md)", err=True)

@@ -12,7 +12,7 @@ import click
 
 from kbt.errors import UsageError
 
-from .common import json_option, print_json, stderr_console
+from .common import json_option, print_json, stderr_console, warn_not_simulated
 
 EXIT_SIGINT, EXIT_SIGTERM = 130, 143
 
@@ -140,8 +140,9 @@ _prob = click.FloatRange(0.0, 1.0)
       "Simulations re-evaluating the overall best at the end (0: skip).")
 @click.option("--resume", "resume", type=click.Path(file_okay=False), default=None, metavar="RUN_DIR",
               help="Continue the run in RUN_DIR from its checkpoint (its settings are kept).")
-@click.option("--world", type=click.Path(dir_okay=False), default=None, metavar="FILE.toml",
-              help="World parameters, as for kbt sim (default: the paper's world).")
+@click.option("--world", multiple=True, metavar="FILE.toml|PRESET",
+              help="World parameters, as for kbt sim: a TOML file or a preset (kilobox), repeatable, later "
+                   "ones overriding earlier ones (default: the paper's world).")
 @click.option("--sims", type=click.IntRange(min=1), default=None,
               help="Simulations per fitness evaluation.  [default: the world's `runs`, 10]")
 @click.option("--test-length", type=click.FloatRange(min=0, min_open=True), default=None, metavar="SECONDS",
@@ -187,7 +188,8 @@ def evolve(ctx: click.Context, **opts) -> None:
         if (out / CHECKPOINT).exists():
             raise UsageError(f"{out} already holds a run: continue it with --resume {out}, "
                              "or choose another -o")
-        world = World.load(opts["world"]) if opts["world"] else World()
+        world = World.resolve(opts["world"])
+        warn_not_simulated(world)
         world_dict = world.to_dict()
         overrides = {k: v for k, v in (("runs", opts["sims"]), ("test_length", opts["test_length"]))
                      if v is not None}

@@ -9,8 +9,11 @@ import click
 from kbt.errors import UsageError
 from kbt.format import format_tree
 from kbt.io import read_tree, write_atomic
+from kbt.sim.presets import describe_presets
 
-from .common import json_option, print_json, stderr_console, stdout_console, tree_file
+PRESET_HELP = describe_presets()
+
+from .common import json_option, print_json, stderr_console, stdout_console, tree_file, warn_not_simulated
 
 
 def _write(path: str, data: bytes, what: str) -> None:
@@ -27,12 +30,15 @@ def _write(path: str, data: bytes, what: str) -> None:
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed.")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
               help="Local worker processes (results are identical for any number).")
-@click.option("--world", "world_file", metavar="FILE.toml", help="Override world parameters from a TOML file.")
+@click.option("--world", "world_specs", multiple=True, metavar="FILE.toml|PRESET",
+              help="World parameters: a TOML file of overrides, or a built-in preset by name; repeat to "
+                   "layer them, later ones overriding earlier ones (--world kilobox --world over.toml). "
+                   f"Presets: {PRESET_HELP}.  [default: the paper's world]")
 @json_option
 @click.option("--trails", metavar="FILE.png|.svg", help="Draw run 0's robot paths (the paper's Fig 4).")
 @click.option("--record", "record_file", metavar="FILE.npz",
               help="Write every robot's pose, motor and carrying state per control step (columnar .npz).")
-def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, as_json: bool,
+def sim(file: str, runs: int, seed: int, workers: int, world_specs: tuple[str, ...], as_json: bool,
         trails: str | None, record_file: str | None) -> None:
     """Simulate a tree over many runs and print its fitness."""
     from kbt.resources import resources
@@ -41,7 +47,8 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
     from kbt.sim.world import World
 
     tree = read_tree(file)
-    world = World.load(world_file) if world_file else World()
+    world = World.resolve(world_specs)
+    warn_not_simulated(world)
     if trails:
         from kbt.sim.trails import trails_format
 

@@ -16,6 +16,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 from ..errors import UsageError
@@ -24,6 +25,11 @@ from ..io import read_file
 
 def _p(default: Any, doc: str, unit: str = "", check: str = "positive") -> Any:
     return field(default=default, metadata={"doc": doc, "unit": unit, "check": check})
+
+
+def _k(default: Any, doc: str, unit: str, kind: str) -> Any:
+    """A parameter that is not a plain number: checked by `_check_kind` (kind 'poses' or 'choice:a,b')."""
+    return field(default=default, metadata={"doc": doc, "unit": unit, "check": kind, "kind": kind})
 
 
 @dataclass(frozen=True)
@@ -72,6 +78,46 @@ class World:
     fitness_speed: float = _p(8e-3, "v_avg of equation 1", "m/s")
     fitness_distance: float = _p(0.1, "fn_dist of equation 1 (nest edge to food edge)", "m")
     runs: int = _p(10, "simulations per fitness evaluation")
+    # Where the authors' simulator kilobox differs (the `kilobox` preset, kbt/sim/presets.py; see
+    # benchmarks/KILOBOX.md).  Each default keeps the paper's model above unchanged.
+    start_poses: tuple = _k(
+        (), "fixed start poses (x, y, heading) relative to the arena centre, one per robot, robot i at "
+        "pose i; empty: the start grid with headings uniform in (-pi, pi)", "m, m, rad", "poses")
+    kilotick: float = _p(
+        0.0, "0: the tree, the region sensor and messages run on the physics clock at control_rate, "
+        "sensing_rate and message_rate; > 0: each robot keeps its own kilobot clock ticking at this period "
+        "(kilobox: 0.032768), ticks its tree every control_kiloticks and samples every sensing_kiloticks "
+        "of it, and sends every 1/message_rate s of its own time", "s", "nonnegative")
+    control_kiloticks: int = _p(17, "with kilotick > 0: kilobot ticks between tree ticks (kilobox: 17)")
+    sensing_kiloticks: int = _p(5, "with kilotick > 0: kilobot ticks between region samples (kilobox: 5)")
+    clock_rate_sd: float = _p(
+        0.0, "with kilotick > 0: sigma of each robot's clock rate, 1 + N(0, this) local seconds per "
+        "second (kilobox: 0.025)", "", "nonnegative")
+    clock_offset: float = _p(
+        0.0, "with kilotick > 0: each robot's clock starts uniform in [0, this] s ahead (kilobox: 0.2)", "s",
+        "nonnegative")
+    region_filter: str = _k(
+        "median", "how the region sensor filters its last median_window samples: 'median' (codes ordered "
+        "nest < gap < food) or 'majority' (a region only if more than half the samples agree, else the "
+        "gap: kilobox)", "", "choice:median,majority")
+    initial_density: float = _p(
+        0.0, "the density moving average (and the density of the tick before the first) starts full of "
+        "this (kilobox: 1000)", "1/m^2", "nonnegative")
+    distance_resolution: float = _p(
+        0.0, "received distances are truncated to a multiple of this; 0: exact (kilobox: whole mm, 0.001)",
+        "m", "nonnegative")
+    gradient_ties: str = _k(
+        "shortest", "among the offers with the fewest hops since the last tick: the 'shortest' resulting "
+        "distance, or the 'first' heard (kilobox)", "", "choice:shortest,first")
+    hops_without_messages: str = _k(
+        "limit", "a tick that heard no message: hop counts go to hop_limit ('limit'), or keep their last "
+        "value while distances go to far_distance ('keep': kilobox)", "", "choice:limit,keep")
+    restitution: float = _p(
+        0.0, "restitution of contacts (kilobox: 0.1, which Box2D applies only above 0.01 m/s)", "",
+        "probability")
+    wall_radius: float = _p(
+        0.0, "the walls' skin: segments this thick on each side (kilobox: Box2D's chain radius, 0.001)", "m",
+        "nonnegative")
     # Physics engine and batching.
     velocity_damping: float = _p(
         5.0, "the motors pull velocity and angular velocity toward their goals by a force m x this x "
@@ -88,8 +134,9 @@ class World:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            object.__setattr__(self, f.name, _check(f, getattr(self, f.name), ""))
+            object.__setattr__(self, f.name, _check_any(f, getattr(self, f.name), ""))
         _check_relations(self, "")
+        _check_kilobox_relations(self, "")
 
     # ------------------------------------------------------------------
     # Derived quantities, in one place.
@@ -138,7 +185,7 @@ class World:
                 close = difflib.get_close_matches(str(key), known, n=1)
                 hint = f" (did you mean '{close[0]}'?)" if close else ""
                 raise UsageError(f"{source}: unknown world parameter '{key}'{hint}")
-            values[key] = _check(known[key], value, f"{source}: ")
+            values[key] = _check_any(known[key], value, f"{source}: ")
         try:
             return cls(**values)
         except UsageError as err:
@@ -146,22 +193,31 @@ class World:
 
     @classmethod
     def load(cls, path: str | Path) -> World:
-        """A world from a TOML file of overrides (flat keys, or grouped in tables)."""
-        source = str(path)
-        text = read_file(path)
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as err:
-            raise UsageError(f"{source}: not valid TOML: {err}") from None
-        flat: dict[str, Any] = {}
-        for key, value in data.items():
-            # Tables only group keys for the reader ([motion], [messages], ...).
-            items = value.items() if isinstance(value, dict) else [(key, value)]
-            for k, v in items:
-                if k in flat:
-                    raise UsageError(f"{source}: world parameter '{k}' given twice")
-                flat[k] = v
-        return cls.from_dict(flat, source)
+        """A world from a TOML file of overrides (flat keys, or grouped in tables).
+
+        A top-level `preset = "NAME"` key starts from that preset (kbt/sim/presets.py);
+        the file's other keys override it.
+        """
+        return cls.from_dict(_file_overrides(path), str(path))
+
+    @classmethod
+    def preset(cls, name: str) -> World:
+        """The built-in world `name` (`kbt.sim.presets.PRESETS`)."""
+        return cls.from_dict(_preset_overrides(name, "world"), f"preset '{name}'")
+
+    @classmethod
+    def resolve(cls, specs: Sequence[str | Path]) -> World:
+        """`--world SPEC ...`: preset names and TOML files, each overriding those before it.
+
+        No specs: the paper's world.  A spec that names a preset is that preset
+        (write ./NAME for a file called NAME).  Errors name the spec that caused them.
+        """
+        merged: dict[str, Any] = {}
+        world = cls()
+        for spec in specs:
+            merged.update(_spec_overrides(spec))
+            world = cls.from_dict(merged, str(spec))
+        return world
 
     @classmethod
     def describe(cls) -> list[tuple[str, Any, str, str]]:
@@ -227,3 +283,110 @@ def _check_relations(w: World, where: str) -> None:
                          "the two shapes' coefficients)")
     if w.n_steps < 1:
         raise UsageError(f"{where}world parameter 'test_length' must be at least one physics step")
+
+
+# ----------------------------------------------------------------------
+# Presets and the parameters that are not plain numbers (kilobox's).
+
+
+def _preset_overrides(name: Any, where: str) -> dict[str, Any]:
+    from .presets import PRESETS
+
+    if not isinstance(name, str) or name not in PRESETS:
+        close = difflib.get_close_matches(str(name), PRESETS, n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        raise UsageError(f"{where}: unknown world preset {name!r}{hint}; presets: {', '.join(PRESETS)}")
+    return dict(PRESETS[name].overrides)
+
+
+def _file_overrides(path: str | Path) -> dict[str, Any]:
+    """A TOML world file's overrides, flattened, with its `preset` (if any) applied underneath."""
+    source = str(path)
+    text = read_file(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise UsageError(f"{source}: not valid TOML: {err}") from None
+    base: dict[str, Any] = {}
+    if "preset" in data:
+        base = _preset_overrides(data.pop("preset"), f"{source}: key 'preset'")
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        # Tables only group keys for the reader ([motion], [messages], ...).
+        items = value.items() if isinstance(value, dict) else [(key, value)]
+        for k, v in items:
+            if k in flat:
+                raise UsageError(f"{source}: world parameter '{k}' given twice")
+            flat[k] = v
+    return {**base, **flat}
+
+
+def _spec_overrides(spec: str | Path) -> dict[str, Any]:
+    from .presets import PRESETS
+
+    if isinstance(spec, str) and spec in PRESETS:
+        return dict(PRESETS[spec].overrides)
+    if not Path(spec).exists():
+        close = difflib.get_close_matches(str(spec), PRESETS, n=1)
+        hint = f" (did you mean the preset '{close[0]}'?)" if close else ""
+        raise UsageError(f"{spec}: no such file, nor a world preset{hint} (presets: {', '.join(PRESETS)})")
+    return _file_overrides(spec)
+
+
+def _check_any(f: dataclasses.Field, value: Any, where: str) -> Any:
+    kind = f.metadata.get("kind")
+    return _check(f, value, where) if kind is None else _check_kind(f, kind, value, where)
+
+
+def _check_kind(f: dataclasses.Field, kind: str, value: Any, where: str) -> Any:
+    name = f.name
+    if kind.startswith("choice:"):
+        choices = kind.split(":", 1)[1].split(",")
+        if value not in choices:
+            raise UsageError(f"{where}world parameter '{name}' must be one of "
+                             f"{', '.join(repr(c) for c in choices)}, got {value!r}")
+        return value
+    if kind == "poses":
+        if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
+            raise UsageError(f"{where}world parameter '{name}' must be a list of [x, y, heading], got {value!r}")
+        out = []
+        for i, pose in enumerate(value):
+            ok = isinstance(pose, (list, tuple)) and len(pose) == 3 and all(
+                not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in pose)
+            if not ok:
+                raise UsageError(f"{where}world parameter '{name}': pose {i} must be [x, y, heading] "
+                                 f"(finite numbers), got {pose!r}")
+            out.append(tuple(float(v) for v in pose))
+        return tuple(out)
+    raise AssertionError(f"unknown parameter kind {kind}")
+
+
+def _check_kilobox_relations(w: World, where: str) -> None:
+    """Constraints between the parameters above (each names the parameter to change)."""
+    poses = w.start_poses
+    if poses:
+        if len(poses) != w.n_robots:
+            raise UsageError(f"{where}world parameter 'start_poses' must give one pose per robot "
+                             f"(grid_cols x grid_rows = {w.n_robots}), got {len(poses)}")
+        hw, hh = w.arena_width / 2 - w.robot_radius, w.arena_height / 2 - w.robot_radius
+        for i, (x, y, _a) in enumerate(poses):
+            if not (abs(x) < hw and abs(y) < hh):
+                raise UsageError(f"{where}world parameter 'start_poses': pose {i} ({x:g}, {y:g}) puts the "
+                                 "robot through a wall")
+        for i in range(len(poses)):
+            for j in range(i):
+                if math.dist(poses[i][:2], poses[j][:2]) < 2 * w.robot_radius:
+                    raise UsageError(f"{where}world parameter 'start_poses': poses {j} and {i} overlap "
+                                     f"(centres less than the robot diameter {2 * w.robot_radius:g} apart)")
+    if w.kilotick > 0:
+        # Each event period must span at least one physics step, or events would be lost.
+        for key in ("control_kiloticks", "sensing_kiloticks"):
+            if getattr(w, key) * w.kilotick < w.dt:
+                raise UsageError(f"{where}world parameter '{key}': {key} x kilotick must be at least one "
+                                 f"physics step ({w.dt:g} s)")
+        if 1.0 / w.message_rate < w.dt:
+            raise UsageError(f"{where}world parameter 'message_rate' must be at most physics_rate with "
+                             "kilotick > 0")
+        if w.clock_rate_sd > 0.2:
+            raise UsageError(f"{where}world parameter 'clock_rate_sd' must be at most 0.2 (a clock that "
+                             f"may run backwards), got {w.clock_rate_sd:g}")
