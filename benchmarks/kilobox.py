@@ -24,8 +24,11 @@ from which branch bh_tree is extracted) and it
    controller's blackboard order (Btdisperse, evokilo1.cpp: 0 motors,
    1 send_signal, 2 scratchpad, 3 detected_food, 4 received_signal, 5 density,
    6 delta_density, 7 delta_dist_food, 8 delta_dist_nest, 9 carrying_food),
-   and runs `Testbed -g --seed S world` for seeds first..first+runs-1;
-4. runs the same tree through kbt (`kbt.sim.simulate`, seeds 0..runs-1 of
+   and runs `Testbed -g --seed S world` for seeds first, first + stride, ...
+   (stride 100: robot u of seed S draws from mt19937(S + u), kilolib.h:448,
+   so seeds closer than 25 share 24 robots' random streams and are not
+   independent runs);
+4. runs the same tree through kbt (`kbt.sim.simulate`, runs 0..runs-1 of
    --kbt-seed) in the paper's world and in the kilobox preset (when kbt has it)
    and prints both, fitness = food / food_max (kilobox has no memory
    derating; kbt's k is 1 for every tree here and reported).
@@ -252,7 +255,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("checkout", type=Path, help="a kilobox work tree, or a bare git directory (branch bh_tree)")
     ap.add_argument("trees", nargs="+", help="kbt tree files")
     ap.add_argument("--runs", type=int, default=200, help="runs per tree and simulator [200]")
-    ap.add_argument("--first-seed", type=int, default=1, help="kilobox seeds first..first+runs-1 [1]")
+    ap.add_argument("--first-seed", type=int, default=1, help="kilobox's first seed [1]")
+    ap.add_argument("--seed-stride", type=int, default=100,
+                    help="kilobox seeds first, first+stride, ... [100]: robot u of seed S draws from "
+                         "mt19937(S + u), so seeds closer than the 25 robots share random streams")
     ap.add_argument("--kbt-seed", type=int, default=0, help="kbt's seed (runs 0..runs-1) [0]")
     ap.add_argument("--kbt-world", action="append", default=None,
                     help="kbt worlds to run: 'default' and/or a preset name (repeatable) [default, kilobox]")
@@ -270,7 +276,9 @@ def main(argv: list[str] | None = None) -> int:
     binary, world_file = build(args.checkout.resolve(), args.work, log)
     world_text = world_file.read_text()
     worlds = {} if args.no_kbt else kbt_worlds(args.kbt_world or ["default", "kilobox"])
-    report = {"kilobox": {"branch": BRANCH, "seeds": [args.first_seed, args.first_seed + args.runs - 1]},
+    seeds = range(args.first_seed, args.first_seed + args.runs * args.seed_stride, args.seed_stride)
+    report = {"kilobox": {"branch": BRANCH, "seeds": f"{seeds.start}, {seeds.start + seeds.step}, ..., "
+                                                      f"{seeds[-1]}"},
               "kbt_seed": args.kbt_seed, "trees": {}}
     for path in args.trees:
         tree = read_tree(path)
@@ -278,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
         wpath = world_file.parent / f"kbt_{Path(path).stem}.world"
         wpath.write_text(world_with_tree(world_text, text))
         t0 = time.monotonic()
-        foods = [run_kilobox(binary, wpath, s) for s in range(args.first_seed, args.first_seed + args.runs)]
+        foods = [run_kilobox(binary, wpath, s) for s in seeds]
         log(f"{path}: kilobox {args.runs} runs in {time.monotonic() - t0:.0f} s")
         from kbt.sim.world import World
 
