@@ -207,3 +207,14 @@ def test_fig5_translates_to_kilobox_world_file_tree():
         "seqm2(set(1,0.001),ifgtcon(9,0.5))")
     with pytest.raises(kb.Untranslatable):
         kb.to_kilobox(parse_tree("seqm5(mf(), mf(), mf(), mf(), mf())"))
+
+
+def test_evolve_takes_a_preset(tmp_path):
+    over = _toml(tmp_path, "short.toml", "test_length = 3\n")
+    out = tmp_path / "run"
+    res = _kbt("evolve", "-o", str(out), "--world", "kilobox", "--world", str(over), "--generations", "1",
+               "--population", "5", "--sims", "1", "--final-runs", "0", "-q")
+    assert res.returncode == 0, res.stderr
+    world = json.loads((out / "checkpoint.json").read_text())["config"]["world"]
+    assert World.from_dict(world) == World.from_dict(
+        {**World.preset("kilobox").to_dict(), "test_length": 3.0, "runs": 1})
