@@ -16,7 +16,7 @@ from kbt.errors import UsageError
 from kbt.io import read_tree
 from kbt.sim import World, simulate
 from kbt.sim.engine import Batch
-from kbt.sim.presets import NOT_SIMULATED, PRESETS, not_simulated
+from kbt.sim.presets import KILOBOX_PARAMETERS, NOT_SIMULATED, PRESETS, not_simulated
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -68,7 +68,8 @@ def test_default_world_keeps_todays_model():
 
 def test_every_new_parameter_is_documented_and_listed():
     names = {f.name for f in fields(World)}
-    assert set(NOT_SIMULATED) <= names
+    assert set(KILOBOX_PARAMETERS) <= names
+    assert all(set(v) <= set(KILOBOX_PARAMETERS) for v in NOT_SIMULATED.values())
     for name, _default, _unit, doc in World.describe():
         assert doc, name
     for preset in PRESETS.values():
@@ -154,7 +155,7 @@ def test_errors_name_the_spec_that_caused_them(tmp_path):
 
 
 # ----------------------------------------------------------------------
-# Simulating (the engine ignores what it does not model yet; see NOT_SIMULATED)
+# Simulating (kbt's engine models all of kilobox's parameters but restitution; see NOT_SIMULATED)
 
 
 def test_kilobox_world_simulates_deterministically():
@@ -173,7 +174,7 @@ def test_cli_world_preset_and_override(tmp_path):
     over = _toml(tmp_path, "over.toml", "test_length = 5\n")
     res = _kbt("sim", "trees/forward.bt", "--runs", "1", "--world", "kilobox", "--world", str(over), "--json")
     assert res.returncode == 0, res.stderr
-    assert "does not model start_poses" in res.stderr  # says what it ignores
+    assert "does not model restitution" in res.stderr and "start_poses" not in res.stderr  # what it ignores
     assert json.loads(res.stdout)["runs"] == 1
     res = _kbt("sim", "trees/forward.bt", "--world", "kilobx")
     assert res.returncode == 2 and "did you mean the preset 'kilobox'" in res.stderr
@@ -218,3 +219,86 @@ def test_evolve_takes_a_preset(tmp_path):
     world = json.loads((out / "checkpoint.json").read_text())["config"]["world"]
     assert World.from_dict(world) == World.from_dict(
         {**World.preset("kilobox").to_dict(), "test_length": 3.0, "runs": 1})
+
+
+# ----------------------------------------------------------------------
+# The kilobox parameters in kbt's engine
+
+
+def _world(**over) -> World:
+    return World.from_dict({**World().to_dict(), **over})
+
+
+def test_fixed_start_poses_are_where_robots_start():
+    from kbt.parse import parse_tree
+
+    poses = [[(i % 5 - 2) * 0.06, (i // 5 - 2) * 0.06, 0.1 * i - 1.2] for i in range(25)]
+    w = _world(start_poses=poses, test_length=2.0)
+    res = simulate(parse_tree("successl()"), w, 3, [0, 1], record=True)  # nobody moves
+    for r in res:
+        tr = r.trajectory
+        assert tr.x[0] == pytest.approx([p[0] for p in poses], abs=1e-12)
+        assert tr.y[0] == pytest.approx([p[1] for p in poses], abs=1e-12)
+        assert tr.heading[0] == pytest.approx([p[2] for p in poses], abs=1e-12)
+    # Without them, headings are random and differ between runs.
+    free = simulate(parse_tree("successl()"), _world(test_length=2.0), 3, [0, 1], record=True)
+    assert list(free[0].trajectory.heading[0]) != list(free[1].trajectory.heading[0])
+
+
+def test_wall_radius_is_a_smaller_arena():
+    # Walls of radius r touch discs where bare walls r further in would; regions are centred.
+    tree = read_tree(str(ROOT / "trees/forward.bt"))
+    a = simulate(tree, _world(wall_radius=0.05, test_length=120.0), 1, range(4))
+    b = simulate(tree, _world(arena_width=2.9, arena_height=1.9, test_length=120.0), 1, range(4))
+    assert [(r.food, r.pickups) for r in a] == [(r.food, r.pickups) for r in b]
+    c = simulate(tree, _world(test_length=120.0), 1, range(4))
+    assert [(r.food, r.pickups) for r in a] != [(r.food, r.pickups) for r in c]
+
+
+_KT = {"kilotick": 0.032768}
+
+
+@pytest.mark.parametrize("base, over", [
+    ({}, {"start_poses": [list(p) for p in World.preset("kilobox").start_poses]}),
+    ({}, _KT),
+    (_KT, {"clock_rate_sd": 0.025}),
+    (_KT, {"clock_offset": 0.2}),
+    ({"median_window": 8}, {"region_filter": "majority"}),
+    ({}, {"initial_density": 1000.0}),
+    ({}, {"distance_resolution": 0.01}),  # (0.001, kilobox's, changes none of these twelve)
+    ({}, {"gradient_ties": "first"}),
+    ({}, {"hops_without_messages": "keep"}),
+    ({}, {"wall_radius": 0.02}),
+])
+def test_each_kilobox_parameter_reaches_the_engine(base, over):
+    # Each one alone changes some of twelve runs of the Fig 5 tree (which reads the gradients),
+    # and a world with it simulates the same twice, whatever the order of its runs.
+    from kbt.parse import parse_tree
+
+    tree = read_tree(str(ROOT / "trees/paper_fig5.bt"))
+    if "initial_density" in over:  # Fig 5 does not read the density: a tree that turns while it is high
+        tree = parse_tree("selm2(seqm2(ifgecon(density, 0.5), ml()), mf())")
+    before = simulate(tree, _world(**base), 4, range(12))
+    w = _world(**base, **over)
+    got = simulate(tree, w, 4, range(12))
+    assert [(r.food, r.pickups) for r in got] != [(r.food, r.pickups) for r in before]
+    again = simulate(tree, w, 4, [11, 3, 0])
+    assert [(r.food, r.pickups) for r in again] == [(got[i].food, got[i].pickups) for i in (11, 3, 0)]
+    assert not_simulated(w) == []
+
+
+def test_kilobox_defaults_leave_the_paper_world_alone():
+    # The kilobox parameters at their defaults, given explicitly, change nothing.
+    tree = read_tree(str(ROOT / "trees/paper_fig5.bt"))
+    plain = simulate(tree, _world(test_length=100.0), 2, range(6))
+    explicit = simulate(tree, _world(test_length=100.0, start_poses=[], kilotick=0.0, clock_rate_sd=0.0,
+                                     region_filter="median", initial_density=0.0, distance_resolution=0.0,
+                                     gradient_ties="shortest", hops_without_messages="limit",
+                                     wall_radius=0.0), 2, range(6))
+    assert [(r.food, r.pickups) for r in plain] == [(r.food, r.pickups) for r in explicit]
+
+
+def test_clock_mode_refuses_to_record():
+    with pytest.raises(UsageError, match="not supported with kilotick > 0"):
+        simulate(read_tree(str(ROOT / "trees/forward.bt")), _world(kilotick=0.032768, test_length=2.0), 0, [0],
+                 record=True)

@@ -36,5 +36,5 @@ def warn_not_simulated(world) -> None:
 
     missing = not_simulated(world)
     if missing:
-        click.echo(f"kbt: note: this simulator does not model {', '.join(missing)} yet; they are ignored "
-                   "(benchmarks/KILOBOX.md)", err=True)
+        click.echo(f"kbt: note: physics = \"{world.physics}\" does not model {', '.join(missing)}; "
+                   "they are ignored (benchmarks/KILOBOX.md)", err=True)

@@ -50,7 +50,9 @@ FLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fno-strict-aliasing", "-fPIC"
  P_INERTIA, P_DAMP, P_CELL,
  P_NEST2, P_FOOD2, P_RANGE2, P_RECEPT, P_HOP_LIMIT, P_FAR, P_SENSE_RATIO,
  P_FWD, P_TURN, P_TURN_FWD, P_OFFSET, P_SIG_V, P_SIG_W,
- P_TICK_STEPS, P_MSG_STEPS, P_MEDIAN, P_SMOOTH, P_N_STEPS, P_COUNT) = range(31)
+ P_TICK_STEPS, P_MSG_STEPS, P_MEDIAN, P_SMOOTH, P_N_STEPS,
+ P_KILOTICK, P_CTRL_KT, P_SENSE_KT, P_MSG_PERIOD, P_MAJORITY, P_INIT_DENS, P_DIST_RES, P_TIES_FIRST,
+ P_KEEP_HOPS, P_COUNT) = range(40)
 
 # pymunk's default Space.collision_bias: Chipmunk's cpfpow(1.0f - 0.1f, 60.0f), the
 # fraction of overlap left after one second (the single-precision 0.1f is Chipmunk's).
@@ -117,7 +119,7 @@ def library() -> ctypes.CDLL:
     lib = ctypes.CDLL(str(_library_path()))
     P = ctypes.POINTER
     d, i32, u8 = P(ctypes.c_double), P(ctypes.c_int32), P(ctypes.c_uint8)
-    lib.ksim_run.argtypes = [d, ctypes.c_int, d, d, i32, d, P(ctypes.c_float), ctypes.c_uint64, u8, ctypes.c_int,
+    lib.ksim_run.argtypes = [d, ctypes.c_int, d, d, i32, d, d, P(ctypes.c_float), ctypes.c_uint64, u8, ctypes.c_int,
                              i32, ctypes.c_int, P(ctypes.c_int64), P(_Records)]
     lib.ksim_run.restype = ctypes.c_int
     lib.ksim_arena_new.argtypes = [d, ctypes.c_int, d, d]
@@ -140,7 +142,8 @@ def params(w: World) -> np.ndarray:
 
     P = np.zeros(P_COUNT, dtype=np.float64)
     robot_f, wall_f = shape_frictions(w)
-    P[P_HALF_W], P[P_HALF_H] = w.arena_width / 2, w.arena_height / 2
+    # Walls of radius wall_radius touch a disc exactly where bare walls that much further in would.
+    P[P_HALF_W], P[P_HALF_H] = w.arena_width / 2 - w.wall_radius, w.arena_height / 2 - w.wall_radius
     P[P_RADIUS] = w.robot_radius
     P[P_DT] = w.dt
     P[P_SLOP] = w.collision_slop
@@ -166,6 +169,15 @@ def params(w: World) -> np.ndarray:
     P[P_TICK_STEPS], P[P_MSG_STEPS] = w.tick_steps, w.message_steps
     P[P_MEDIAN], P[P_SMOOTH] = w.median_window, w.smoothing_window
     P[P_N_STEPS] = w.n_steps
+    # kilobox's model (benchmarks/KILOBOX.md); zeros keep the paper's.
+    P[P_KILOTICK] = w.kilotick
+    P[P_CTRL_KT], P[P_SENSE_KT] = w.control_kiloticks, w.sensing_kiloticks
+    P[P_MSG_PERIOD] = 1.0 / w.message_rate
+    P[P_MAJORITY] = 1.0 if w.region_filter == "majority" else 0.0
+    P[P_INIT_DENS] = w.initial_density / 1000.0  # blackboard units
+    P[P_DIST_RES] = w.distance_resolution
+    P[P_TIES_FIRST] = 1.0 if w.gradient_ties == "first" else 0.0
+    P[P_KEEP_HOPS] = 1.0 if w.hops_without_messages == "keep" else 0.0
     return P
 
 
@@ -201,6 +213,18 @@ def run(tree: Node, world: World, seed: int, run_index: int, record: bool = Fals
     noise = np.empty((w.n_steps, n, 2), dtype=np.float32)
     rng.standard_normal(out=noise, dtype=np.float32)
     xy = np.ascontiguousarray(start_positions(w), dtype=np.float64)
+    # kilobox's parameters draw after everything above, so a run's other draws do not move.
+    clock = np.zeros((n, 2))
+    if w.kilotick > 0:
+        if record:
+            raise UsageError("recording (--record, --trails) is not supported with kilotick > 0 yet: robots "
+                             "tick at their own clocks")
+        clock[:, 0] = 1.0 + rng.standard_normal(n) * w.clock_rate_sd
+        clock[:, 1] = rng.uniform(0.0, w.clock_offset, n)
+    if w.start_poses:
+        poses = np.asarray(w.start_poses, dtype=np.float64)
+        xy = np.ascontiguousarray(poses[:, :2])
+        heading = np.ascontiguousarray(poses[:, 2])
     image, key_of, n_keys = _tree_image(tree)
     img = np.frombuffer(image, dtype=np.uint8)
     counts = np.zeros(3, dtype=np.int64)
@@ -217,7 +241,8 @@ def run(tree: Node, world: World, seed: int, run_index: int, record: bool = Fals
     lib = library()
     with _lock:
         status = lib.ksim_run(_ptr(P, ctypes.c_double), n, _ptr(xy, ctypes.c_double), _ptr(heading, ctypes.c_double),
-                              _ptr(phase, ctypes.c_int32), _ptr(bias, ctypes.c_double), _ptr(noise, ctypes.c_float),
+                              _ptr(phase, ctypes.c_int32), _ptr(bias, ctypes.c_double), _ptr(clock, ctypes.c_double),
+                              _ptr(noise, ctypes.c_float),
                               key, _ptr(img, ctypes.c_uint8), len(image), _ptr(key_of, ctypes.c_int32), n_keys,
                               _ptr(counts, ctypes.c_int64), ctypes.byref(recs) if recs is not None else None)
     if status == 1:

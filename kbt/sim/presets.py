@@ -72,26 +72,29 @@ PRESETS: dict[str, Preset] = {
     ),
 }
 
-# World parameters the simulator engine does not model yet (issue 15: the
-# engine implements them; benchmarks/KILOBOX.md gives the specification).  A
-# world that sets one of them away from its default runs as if it had not.
-NOT_SIMULATED: tuple[str, ...] = (
+# World parameters an engine does not model (benchmarks/KILOBOX.md gives the
+# specification); a world that sets one of them away from its default runs on
+# that engine as if it had not.  kbt's engine (physics = "kbt") models all of
+# kilobox's but restitution; the pymunk reference none of them.
+KILOBOX_PARAMETERS: tuple[str, ...] = (
     "start_poses", "kilotick", "control_kiloticks", "sensing_kiloticks", "clock_rate_sd", "clock_offset",
     "region_filter", "initial_density", "distance_resolution", "gradient_ties", "hops_without_messages",
     "restitution", "wall_radius",
 )
+NOT_SIMULATED: dict[str, tuple[str, ...]] = {"kbt": ("restitution",), "pymunk": KILOBOX_PARAMETERS}
 
 
 def not_simulated(world) -> list[str]:
-    """The parameters of `world` that differ from their defaults but that the engine ignores.
+    """The parameters of `world` that differ from their defaults but that its engine ignores.
 
     control_kiloticks, sensing_kiloticks, clock_rate_sd and clock_offset only
     act with kilotick > 0, so they count only then.
     """
     clock_only = {"control_kiloticks", "sensing_kiloticks", "clock_rate_sd", "clock_offset"}
+    ignored = NOT_SIMULATED.get(world.physics, KILOBOX_PARAMETERS)
     out = []
     for f in fields(world):
-        if f.name not in NOT_SIMULATED or getattr(world, f.name) == f.default:
+        if f.name not in ignored or getattr(world, f.name) == f.default:
             continue
         if f.name in clock_only and world.kilotick == 0:
             continue

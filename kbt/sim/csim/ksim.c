@@ -548,6 +548,11 @@ typedef struct {
 typedef struct {
     int phase, motor, carry, hops_f, hops_n, sig, sense_k, sense_next, sense_ptr, hist_ptr, ticks;
     double bias_v, bias_w, dist_f, dist_n, avg_f, avg_n, avg_d, angle, cos_a, sin_a;
+    /* the kilobot clock (P_KILOTICK > 0): rate, offset, last send's local time, last
+     * sample's and last tick's kilo tick counts, what is due this step (1 send, 2 sample) */
+    double rate, offs, last_msg;
+    long last_sense_k, last_tick_k;
+    int due;
 } robot_t;
 
 /* bt.c's draw hook: the draw of the probm at byte offset `node` for the robot ticking. */
@@ -586,8 +591,9 @@ static void clear_inbox(inbox_t *b, int window)
     (void)window;
 }
 
-static void gradient(int in_region, int any, double in_hops, double in_dist, int hop_limit, double far, int *hops,
-                     double *dist)
+/* *hops holds the last tick's hop count on entry (kept, with `keep`, through a tick without messages). */
+static void gradient(int in_region, int any, double in_hops, double in_dist, int hop_limit, double far, int keep,
+                     int *hops, double *dist)
 {
     if (in_region) {
         *hops = 0;
@@ -596,7 +602,9 @@ static void gradient(int in_region, int any, double in_hops, double in_dist, int
         *hops = (int)in_hops + 1;
         *dist = in_dist;
     } else {
-        *hops = hop_limit;
+        if (any || !keep) {
+            *hops = hop_limit;
+        }
         *dist = far;
     }
 }
@@ -639,6 +647,7 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
     const robot_t *sr = rob + me;
     double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2], recept = P[P_RECEPT];
     double ddx, ddy, d2, d, cand, hf = sr->hops_f, hn = sr->hops_n;
+    int ties_first = P[P_TIES_FIRST] != 0.0;
     uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0);
     const grid_t *g = &s->msg;
     int cx = g->cell_of[me] % g->gx, cy = g->cell_of[me] / g->gx, dx, dy, t, k, reach;
@@ -660,6 +669,9 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
                     continue;
                 }
                 d = sqrt(d2);
+                if (P[P_DIST_RES] > 0.0) {
+                    d = floor(d / P[P_DIST_RES]) * P[P_DIST_RES];
+                }
                 b = inbox + t;
                 if (dedup) {
                     /* a sender may be heard twice between ticks: density counts it once, at its latest distance */
@@ -686,12 +698,12 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
                     b->sig = 1;
                 }
                 cand = sr->dist_f + d;
-                if (hf < b->hops_f || (hf == b->hops_f && cand < b->dist_f)) {
+                if (hf < b->hops_f || (!ties_first && hf == b->hops_f && cand < b->dist_f)) {
                     b->hops_f = hf;
                     b->dist_f = cand;
                 }
                 cand = sr->dist_n + d;
-                if (hn < b->hops_n || (hn == b->hops_n && cand < b->dist_n)) {
+                if (hn < b->hops_n || (!ties_first && hn == b->hops_n && cand < b->dist_n)) {
                     b->hops_n = hn;
                     b->dist_n = cand;
                 }
@@ -701,12 +713,15 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
 }
 
 int ksim_run(const double *P, int n, const double *xy, const double *heading, const int32_t *phase,
-             const double *bias, const float *noise, uint64_t key, const uint8_t *image, int image_len,
+             const double *bias, const double *clock, const float *noise, uint64_t key, const uint8_t *image, int image_len,
              const int32_t *key_of, int n_keys, int64_t *counts, const ksim_records *rec)
 {
     int n_steps = (int)P[P_N_STEPS], ts = (int)P[P_TICK_STEPS], ms = (int)P[P_MSG_STEPS];
     int mw = (int)P[P_MEDIAN], sw = (int)P[P_SMOOTH], hop_limit = (int)P[P_HOP_LIMIT];
-    int dedup = ms < ts, cap, status = 0;
+    int clock_mode = P[P_KILOTICK] > 0.0, majority = P[P_MAJORITY] != 0.0, keep = P[P_KEEP_HOPS] != 0.0;
+    int dedup = clock_mode || ms < ts, cap, status = 0, n_due = 0;
+    long ctrl_kt = (long)P[P_CTRL_KT], sense_kt = (long)P[P_SENSE_KT];
+    double kilotick = P[P_KILOTICK], msg_period = P[P_MSG_PERIOD], init_dens = P[P_INIT_DENS];
     double far = P[P_FAR], dt = P[P_DT], offset = P[P_OFFSET], sig_v = P[P_SIG_V], sig_w = P[P_SIG_W];
     double v_cmd[4], w_cmd[4];
     ksim_arena *s = arena_new(P, n);
@@ -720,6 +735,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
     int32_t *start = malloc(sizeof(int32_t) * ((size_t)ts + 1));
     int32_t *sorder = malloc(sizeof(int32_t) * ((size_t)n + 1));
     int32_t *sstart = malloc(sizeof(int32_t) * ((size_t)ms + 1));
+    int32_t *due_tick = malloc(sizeof(int32_t) * ((size_t)n + 1)); /* clock mode: who ticks this step */
     int32_t *heard_id = NULL;
     double *heard_d = NULL;
     int i, j, r, step, p, q;
@@ -743,6 +759,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         heard_d = malloc(sizeof(double) * (size_t)n * cap);
     }
     if (!s || !rob || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
+        !due_tick ||
         (dedup && (!heard_id || !heard_d))) {
         status = 2;
         goto done;
@@ -760,20 +777,25 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         rb->hops_f = rb->hops_n = hop_limit;
         rb->dist_f = rb->dist_n = far;
         rb->avg_f = rb->avg_n = far;
-        rb->avg_d = 0.0;
+        rb->avg_d = init_dens;
+        if (clock_mode) {
+            rb->rate = clock[2 * i];
+            rb->offs = clock[2 * i + 1];
+        }
         rb->sense_next = rb->phase;
         rb->angle = heading[i];
         rb->cos_a = cos(heading[i]);
         rb->sin_a = sin(heading[i]);
         clear_inbox(inbox + i, 0);
-        code = region_of(xy[2 * i], xy[2 * i + 1], P);
+        /* The region window starts full of the start region; kilobox's (clock mode) all "none". */
+        code = clock_mode ? GAP : region_of(xy[2 * i], xy[2 * i + 1], P);
         for (j = 0; j < mw; j++) {
             sense[i * mw + j] = (int8_t)code;
         }
         for (j = 0; j < sw; j++) {
             hist[(i * 3 + 0) * sw + j] = far;
             hist[(i * 3 + 1) * sw + j] = far;
-            hist[(i * 3 + 2) * sw + j] = 0.0;
+            hist[(i * 3 + 2) * sw + j] = init_dens;
         }
         memcpy(trees + (size_t)i * image_len, image, (size_t)image_len);
         if (bt_init(trees + (size_t)i * image_len, (uint16_t)image_len) != 0) {
@@ -808,8 +830,47 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
     g_draw.key_of = key_of;
     for (step = 0; step < n_steps; step++) {
         int g = step % ts;
+        const int32_t *ticking = order + start[g];
+        int n_ticking = start[g + 1] - start[g];
+        if (clock_mode) {
+            /* Each robot's own clock: what is due now; sends (with the last tick's state),
+             * then samples, then ticks. */
+            n_due = 0;
+            for (i = 0; i < n; i++) {
+                robot_t *rb = rob + i;
+                double L = ((step + 1) * dt + rb->offs) * rb->rate;
+                long K = (long)floor(L / kilotick);
+                rb->due = 0;
+                if (L - rb->last_msg > msg_period) {
+                    rb->last_msg = L;
+                    rb->due |= 1;
+                }
+                if (K >= rb->last_sense_k + sense_kt) {
+                    rb->last_sense_k = K;
+                    rb->due |= 2;
+                }
+                if (K >= rb->last_tick_k + ctrl_kt) {
+                    rb->last_tick_k = K;
+                    due_tick[n_due++] = i;
+                }
+            }
+            for (i = 0; i < n; i++) {
+                if (rob[i].due & 1) {
+                    send(s, rob, inbox, i, step, key, P, dedup, heard_id, heard_d, cap);
+                }
+            }
+            for (i = 0; i < n; i++) {
+                robot_t *rb = rob + i;
+                if (rb->due & 2) {
+                    sense[i * mw + rb->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
+                    rb->sense_ptr = (rb->sense_ptr + 1) % mw;
+                }
+            }
+            ticking = due_tick;
+            n_ticking = n_due;
+        }
         /* Region samples due now (8 Hz on the 10 Hz clock: the latest state). */
-        for (i = 0; i < n; i++) {
+        for (i = 0; i < n && !clock_mode; i++) {
             robot_t *rb = rob + i;
             while (rb->sense_next == step) {
                 sense[i * mw + rb->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
@@ -819,14 +880,14 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
             }
         }
         /* The robots whose control phase is now: blackboard, tick, motors. */
-        for (q = start[g]; q < start[g + 1]; q++) {
+        for (q = 0; q < n_ticking; q++) {
             robot_t *rb;
             inbox_t *b;
             float *bb;
             uint8_t *tree;
             int n_nest = 0, n_gap = 0, region, in_food, in_nest, carry, hf, hn;
             double df, dn, dens, sf = 0.0, sn = 0.0, sd = 0.0, af, an, ad, a;
-            r = order[q];
+            r = ticking[q];
             rb = rob + r;
             b = inbox + r;
             tree = trees + (size_t)r * image_len;
@@ -835,7 +896,12 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
                 n_nest += c == NEST;
                 n_gap += c == GAP;
             }
-            region = n_nest > mw / 2 ? NEST : n_nest + n_gap > mw / 2 ? GAP : FOOD;
+            if (majority) {
+                /* kilobox: a region only if more than half the window holds it, else none (the gap) */
+                region = n_nest > mw / 2 ? NEST : mw - n_nest - n_gap > mw / 2 ? FOOD : GAP;
+            } else {
+                region = n_nest > mw / 2 ? NEST : n_nest + n_gap > mw / 2 ? GAP : FOOD;
+            }
             in_food = region == FOOD;
             in_nest = region == NEST;
             carry = rb->carry;
@@ -847,8 +913,10 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
                 counts[0]++;
             }
             rb->carry = carry;
-            gradient(in_food, b->any, b->hops_f, b->dist_f, hop_limit, far, &hf, &df);
-            gradient(in_nest, b->any, b->hops_n, b->dist_n, hop_limit, far, &hn, &dn);
+            hf = rb->hops_f;
+            hn = rb->hops_n;
+            gradient(in_food, b->any, b->hops_f, b->dist_f, hop_limit, far, keep, &hf, &df);
+            gradient(in_nest, b->any, b->hops_n, b->dist_n, hop_limit, far, keep, &hn, &dn);
             rb->hops_f = hf;
             rb->hops_n = hn;
             rb->dist_f = df;
@@ -924,7 +992,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         }
         /* Broadcasts: a robot's first message follows its first tick. */
         p = step % ms;
-        for (q = sstart[p]; q < sstart[p + 1]; q++) {
+        for (q = clock_mode ? 0 : sstart[p]; q < (clock_mode ? 0 : sstart[p + 1]); q++) {
             r = sorder[q];
             if (step >= rob[r].phase) {
                 send(s, rob, inbox, r, step, key, P, dedup, heard_id, heard_d, cap);
@@ -954,6 +1022,7 @@ done:
     free(start);
     free(sorder);
     free(sstart);
+    free(due_tick);
     free(bbs);
     free(trees);
     free(hist);

@@ -39,6 +39,13 @@ enum {
     P_NEST2, P_FOOD2, P_RANGE2, P_RECEPT, P_HOP_LIMIT, P_FAR, P_SENSE_RATIO,
     P_FWD, P_TURN, P_TURN_FWD, P_OFFSET, P_SIG_V, P_SIG_W,
     P_TICK_STEPS, P_MSG_STEPS, P_MEDIAN, P_SMOOTH, P_N_STEPS,
+    /* kilobox's model (world parameters of the same names; 0 = the paper's): the kilobot
+     * clock's period (0: none), kilo ticks between tree ticks and region samples, the
+     * message period on that clock (s), the majority region filter, the density the
+     * average starts at (blackboard units), distance truncation (m), first-heard ties,
+     * hop counts kept through a tick without messages */
+    P_KILOTICK, P_CTRL_KT, P_SENSE_KT, P_MSG_PERIOD, P_MAJORITY, P_INIT_DENS, P_DIST_RES, P_TIES_FIRST,
+    P_KEEP_HOPS,
     P_COUNT
 };
 
@@ -55,13 +62,21 @@ typedef struct {
 
 /* One run.  n robots start at xy[2r], xy[2r+1] with angle heading[r]; phase[r]
  * in [0, tick_steps); bias[2r], bias[2r+1] the linear and angular motor biases;
+ * clock[2r], clock[2r+1] robot r's clock rate and offset (s), read only when
+ * P_KILOTICK > 0: then at step s (0-based; kilobox updates its robots before
+ * each physics step, at t = (s + 1) dt) robot r's local time is
+ * L = ((s + 1) dt + offset) rate and its kilo tick count K = floor(L / P_KILOTICK);
+ * it sends when L exceeds its last send by more than P_MSG_PERIOD, samples the
+ * region when K exceeds its last sample's by at least P_SENSE_KT and ticks
+ * when K exceeds its last tick's by at least P_CTRL_KT (all starting at 0), in
+ * that order within a step; phase is then unused;
  * noise[(s*n + r)*2 + {0,1}] standard normals for step s; key the run's
  * 64-bit event key.  image: the tree's memory image (kbt.encode), image_len
  * bytes; key_of[off] the draw stream of the probm at byte offset off (-1
  * elsewhere), n_keys the number of streams.  counts[0] = food delivered,
  * counts[1] = pickups, counts[2] = contacts solved summed over the steps.  Returns 0, 1 for a bad image, 2 for no memory. */
 int ksim_run(const double *P, int n, const double *xy, const double *heading, const int32_t *phase,
-             const double *bias, const float *noise, uint64_t key, const uint8_t *image, int image_len,
+             const double *bias, const double *clock, const float *noise, uint64_t key, const uint8_t *image, int image_len,
              const int32_t *key_of, int n_keys, int64_t *counts, const ksim_records *rec);
 
 /* Physics only.  new: n discs at xy with angles a, at rest (NULL: no memory).
