@@ -45,7 +45,6 @@ import argparse
 import hashlib
 import json
 import math
-import os
 import re
 import shutil
 import statistics
@@ -86,7 +85,8 @@ CMAKE_NEW = "set (ADDITIONAL_LIBRARIES freeglut_static X11)"
 FINISH_OLD = '    printf("Sim about to finish\\n");\n'
 FINISH_NEW = FINISH_OLD + (
     "    // kbt benchmarks/kilobox.py: the run's food total (sum of the robots' metric()).\n"
-    '    { int f = 0; for (int i = 0; i < bots.size(); i++) f += bots[i]->metric(); printf("FOOD_TOTAL %d\\n", f); }\n')
+    "    { int f = 0; for (int i = 0; i < bots.size(); i++) f += bots[i]->metric();\n"
+    '      printf("FOOD_TOTAL %d\\n", f); }\n')
 
 
 class Untranslatable(ValueError):
@@ -252,7 +252,8 @@ def kbt_worlds(names: list[str]):
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkout", type=Path, help="a kilobox work tree, or a bare git directory (branch bh_tree)")
+    ap.add_argument("checkout", type=Path,
+                    help="a kilobox work tree, or a bare git directory (branch bh_tree)")
     ap.add_argument("trees", nargs="+", help="kbt tree files")
     ap.add_argument("--runs", type=int, default=200, help="runs per tree and simulator [200]")
     ap.add_argument("--first-seed", type=int, default=1, help="kilobox's first seed [1]")

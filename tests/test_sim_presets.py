@@ -93,7 +93,8 @@ def test_unknown_preset_names_it():
 
 
 def test_toml_starts_from_its_preset(tmp_path):
-    p = _toml(tmp_path, "over.toml", 'preset = "kilobox"\ntest_length = 60\n[messages]\nreception_prob = 1.0\n')
+    p = _toml(tmp_path, "over.toml",
+              'preset = "kilobox"\ntest_length = 60\n[messages]\nreception_prob = 1.0\n')
     w = World.load(p)
     k = World.preset("kilobox")
     assert w.test_length == 60 and w.reception_prob == 1.0
@@ -143,8 +144,8 @@ def test_bad_values_name_the_parameter(tmp_path, text, match):
 
 
 def test_missing_spec_hints_at_presets():
-    with pytest.raises(UsageError, match=r"kilobx: no such file, nor a world preset \(did you mean the preset "
-                                         r"'kilobox'\?\)"):
+    with pytest.raises(UsageError, match=r"kilobx: no such file, nor a world preset "
+                                         r"\(did you mean the preset 'kilobox'\?\)"):
         World.resolve(["kilobx"])
 
 
@@ -197,8 +198,9 @@ def _bench():
 def test_fig5_translates_to_kilobox_world_file_tree():
     kb = _bench()
     # worlds/evo_forage.world's tree (bh_tree), whitespace removed.
-    want = ("selm3(seqm2(ifgtvar(1,3),mf()),seqm3(seqm3(ml(),ifgtvar(7,2),mf()),ifgtvar(7,2),seqm2(seqm3(seqm3("
-            "ml(),ifgtvar(8,8),mf()),ifgtvar(7,1),mf()),mf())),seqm3(ml(),repeat(5,ifltcon(8,-0.05853)),ml()))")
+    want = ("selm3(seqm2(ifgtvar(1,3),mf()),seqm3(seqm3(ml(),ifgtvar(7,2),mf()),ifgtvar(7,2),"
+            "seqm2(seqm3(seqm3(ml(),ifgtvar(8,8),mf()),ifgtvar(7,1),mf()),mf())),"
+            "seqm3(ml(),repeat(5,ifltcon(8,-0.05853)),ml()))")
     assert kb.to_kilobox(read_tree(str(ROOT / "trees/paper_fig5.bt"))) == want
     # Every kbt entry maps to a distinct Btdisperse index.
     assert sorted(kb.KILOBOX_INDEX.values()) == list(range(10))
@@ -300,5 +302,5 @@ def test_kilobox_defaults_leave_the_paper_world_alone():
 
 def test_clock_mode_refuses_to_record():
     with pytest.raises(UsageError, match="not supported with kilotick > 0"):
-        simulate(read_tree(str(ROOT / "trees/forward.bt")), _world(kilotick=0.032768, test_length=2.0), 0, [0],
-                 record=True)
+        simulate(read_tree(str(ROOT / "trees/forward.bt")), _world(kilotick=0.032768, test_length=2.0), 0,
+                 [0], record=True)

@@ -119,7 +119,8 @@ def library() -> ctypes.CDLL:
     lib = ctypes.CDLL(str(_library_path()))
     P = ctypes.POINTER
     d, i32, u8 = P(ctypes.c_double), P(ctypes.c_int32), P(ctypes.c_uint8)
-    lib.ksim_run.argtypes = [d, ctypes.c_int, d, d, i32, d, d, P(ctypes.c_float), ctypes.c_uint64, u8, ctypes.c_int,
+    lib.ksim_run.argtypes = [d, ctypes.c_int, d, d, i32, d, d, P(ctypes.c_float), ctypes.c_uint64, u8,
+                             ctypes.c_int,
                              i32, ctypes.c_int, P(ctypes.c_int64), P(_Records)]
     lib.ksim_run.restype = ctypes.c_int
     lib.ksim_arena_new.argtypes = [d, ctypes.c_int, d, d]
@@ -241,8 +242,8 @@ def run(tree: Node, world: World, seed: int, run_index: int, record: bool = Fals
     lib = library()
     with _lock:
         status = lib.ksim_run(_ptr(P, ctypes.c_double), n, _ptr(xy, ctypes.c_double), _ptr(heading, ctypes.c_double),
-                              _ptr(phase, ctypes.c_int32), _ptr(bias, ctypes.c_double), _ptr(clock, ctypes.c_double),
-                              _ptr(noise, ctypes.c_float),
+                              _ptr(phase, ctypes.c_int32), _ptr(bias, ctypes.c_double),
+                              _ptr(clock, ctypes.c_double), _ptr(noise, ctypes.c_float),
                               key, _ptr(img, ctypes.c_uint8), len(image), _ptr(key_of, ctypes.c_int32), n_keys,
                               _ptr(counts, ctypes.c_int64), ctypes.byref(recs) if recs is not None else None)
     if status == 1:

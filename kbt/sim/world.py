@@ -357,7 +357,8 @@ def _check_kind(f: dataclasses.Field, kind: str, value: Any, where: str) -> Any:
         return value
     if kind == "poses":
         if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
-            raise UsageError(f"{where}world parameter '{name}' must be a list of [x, y, heading], got {value!r}")
+            raise UsageError(f"{where}world parameter '{name}' must be a list of [x, y, heading], "
+                             f"got {value!r}")
         out = []
         for i, pose in enumerate(value):
             ok = isinstance(pose, (list, tuple)) and len(pose) == 3 and all(
