@@ -175,8 +175,12 @@ def test_cli_world_preset_and_override(tmp_path):
     over = _toml(tmp_path, "over.toml", "test_length = 5\n")
     res = _kbt("sim", "trees/forward.bt", "--runs", "1", "--world", "kilobox", "--world", str(over), "--json")
     assert res.returncode == 0, res.stderr
-    assert "does not model restitution" in res.stderr and "start_poses" not in res.stderr  # what it ignores
+    assert "does not model" not in res.stderr  # kbt's engine simulates the whole preset
     assert json.loads(res.stdout)["runs"] == 1
+    ref = _toml(tmp_path, "ref.toml", 'physics = "pymunk"\ntest_length = 5\nbatch = 1\n')
+    res = _kbt("sim", "trees/forward.bt", "--runs", "1", "--world", "kilobox", "--world", str(ref))
+    assert res.returncode == 0, res.stderr
+    assert 'physics = "pymunk" does not model start_poses, kilotick' in res.stderr  # says what it ignores
     res = _kbt("sim", "trees/forward.bt", "--world", "kilobx")
     assert res.returncode == 2 and "did you mean the preset 'kilobox'" in res.stderr
     assert "Traceback" not in res.stderr
@@ -271,6 +275,7 @@ _KT = {"kilotick": 0.032768}
     ({}, {"gradient_ties": "first"}),
     ({}, {"hops_without_messages": "keep"}),
     ({}, {"wall_radius": 0.02}),
+    ({}, {"restitution": 0.5}),
 ])
 def test_each_kilobox_parameter_reaches_the_engine(base, over):
     # Each one alone changes some of twelve runs of the Fig 5 tree (which reads the gradients),
@@ -304,3 +309,24 @@ def test_clock_mode_refuses_to_record():
     with pytest.raises(UsageError, match="not supported with kilotick > 0"):
         simulate(read_tree(str(ROOT / "trees/forward.bt")), _world(kilotick=0.032768, test_length=2.0), 0,
                  [0], record=True)
+
+
+def test_restitution_bounces_only_above_the_threshold():
+    # A disc driven into the right wall: at 0.05 m/s it hits at 0.0375 and bounces back with
+    # restitution; at a kilobot's 0.008 m/s it never approaches faster than Box2D's 0.01 m/s.
+    import numpy as np
+
+    from kbt.sim.native import Arena
+
+    def after(e: float, goal: float) -> list[float]:
+        arena = Arena(_world(restitution=e), [(1.5 - 0.016 - 0.004, 0.0)], [0.0])
+        out = []
+        for _ in range(8):
+            arena.step(np.array([[goal, 0.0, 0.0]]))
+            out.append(float(arena.state()[0, 3]))
+        return out
+
+    hit0, hit = after(0.0, 0.05), after(0.1, 0.05)
+    assert hit0[:2] == hit[:2] == pytest.approx([0.025, 0.0375])  # the same until they touch
+    assert abs(hit0[2]) < 1e-12 and hit[2] < -0.003  # inelastic against bouncing back
+    assert after(0.1, 0.008) == after(0.0, 0.008)

@@ -52,11 +52,15 @@ FLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fno-strict-aliasing", "-fPIC"
  P_FWD, P_TURN, P_TURN_FWD, P_OFFSET, P_SIG_V, P_SIG_W,
  P_TICK_STEPS, P_MSG_STEPS, P_MEDIAN, P_SMOOTH, P_N_STEPS,
  P_KILOTICK, P_CTRL_KT, P_SENSE_KT, P_MSG_PERIOD, P_MAJORITY, P_INIT_DENS, P_DIST_RES, P_TIES_FIRST,
- P_KEEP_HOPS, P_COUNT) = range(40)
+ P_KEEP_HOPS, P_RESTITUTION, P_REST_THRESHOLD, P_COUNT) = range(42)
 
 # pymunk's default Space.collision_bias: Chipmunk's cpfpow(1.0f - 0.1f, 60.0f), the
 # fraction of overlap left after one second (the single-precision 0.1f is Chipmunk's).
 COLLISION_BIAS = (1.0 - float(np.float32(0.1))) ** 60
+
+# kilobox's Box2D applies restitution only above this approach speed (its b2Settings.h
+# b2_velocityThreshold, 0.01 m/s; stock Box2D's is 1 m/s).
+REST_THRESHOLD = 0.01
 
 _lock = threading.Lock()
 last_contacts = 0  # contacts solved, summed over the steps, in the last `run` (benchmarks)  # bt.c keeps the tick in progress in file-scope variables
@@ -179,6 +183,8 @@ def params(w: World) -> np.ndarray:
     P[P_DIST_RES] = w.distance_resolution
     P[P_TIES_FIRST] = 1.0 if w.gradient_ties == "first" else 0.0
     P[P_KEEP_HOPS] = 1.0 if w.hops_without_messages == "keep" else 0.0
+    P[P_RESTITUTION] = w.restitution
+    P[P_REST_THRESHOLD] = REST_THRESHOLD
     return P
 
 

@@ -75,13 +75,13 @@ PRESETS: dict[str, Preset] = {
 # World parameters an engine does not model (benchmarks/KILOBOX.md gives the
 # specification); a world that sets one of them away from its default runs on
 # that engine as if it had not.  kbt's engine (physics = "kbt") models all of
-# kilobox's but restitution; the pymunk reference none of them.
+# kilobox's; the pymunk reference none of them.
 KILOBOX_PARAMETERS: tuple[str, ...] = (
     "start_poses", "kilotick", "control_kiloticks", "sensing_kiloticks", "clock_rate_sd", "clock_offset",
     "region_filter", "initial_density", "distance_resolution", "gradient_ties", "hops_without_messages",
     "restitution", "wall_radius",
 )
-NOT_SIMULATED: dict[str, tuple[str, ...]] = {"kbt": ("restitution",), "pymunk": KILOBOX_PARAMETERS}
+NOT_SIMULATED: dict[str, tuple[str, ...]] = {"kbt": (), "pymunk": KILOBOX_PARAMETERS}
 
 
 def not_simulated(world) -> list[str]:

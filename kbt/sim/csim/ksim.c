@@ -44,6 +44,7 @@ typedef struct {
     int a, b;  /* b < 0: wall -1-b */
     int warm;  /* apply the cached impulse before iterating */
     double nx, ny, r1x, r1y, r2x, r2y, nmass, tmass, bias, jbias, jn, jt, mu;
+    double bounce; /* restitution: the separating normal velocity the solver aims at */
     cache_t *slot;
 } contact_t;
 
@@ -59,6 +60,7 @@ struct ksim_arena {
     int n, stamp, iters, n_contacts, cap_contacts;
     int64_t contact_steps; /* contacts solved, summed over steps */
     double hw, hh, r, dt, slop, bias_coef, mu_rr, mu_rw, i_inv, inertia, damp, prev_dt;
+    double restitution, rest_threshold;
     double *x, *y, *a, *vx, *vy, *w, *vbx, *vby, *wb, *fx, *fy, *t;
     /* rebuilt at every step: contacts (cells a diameter wide) and messages (P_CELL, a message range) */
     grid_t touch, msg;
@@ -128,6 +130,8 @@ static ksim_arena *arena_new(const double *P, int n)
     s->inertia = P[P_INERTIA];
     s->i_inv = 1.0 / P[P_INERTIA];
     s->damp = P[P_DAMP];
+    s->restitution = P[P_RESTITUTION];
+    s->rest_threshold = P[P_REST_THRESHOLD];
     /* contact cells at least a diameter wide, and no more than about 4M of them */
     touch_cell = 2.0 * s->r * 1.0001;
     if (touch_cell < sqrt(4.0 * s->hw * s->hh / 4e6)) {
@@ -268,6 +272,7 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     c->tmass = 1.0 / kt;
     c->bias = -s->bias_coef * MIN(0.0, dist + s->slop) / s->dt;
     c->jbias = 0.0;
+    c->bounce = 0.0;
 }
 
 /* Contacts at the current positions: robot i's walls, then its partners above it. */
@@ -385,7 +390,7 @@ HOT void solve(ksim_arena *s, contact_t *c)
     jbn = (c->bias - vbn) * c->nmass;
     jbn_old = c->jbias;
     c->jbias = MAX(jbn_old + jbn, 0.0);
-    jn = -vrn * c->nmass;
+    jn = (c->bounce - vrn) * c->nmass;
     jn_old = c->jn;
     c->jn = MAX(jn_old + jn, 0.0);
     jt_max = c->mu * c->jn;
@@ -422,6 +427,28 @@ static void phys_step(ksim_arena *s)
         s->fx[i] = 0.0;
         s->fy[i] = 0.0;
         s->t[i] = 0.0;
+    }
+    if (s->restitution > 0.0) {
+        /* Box2D (b2ContactSolver::InitializeVelocityConstraints): from the velocities after the
+         * forces, before the warm start, a contact approaching faster than the threshold aims at
+         * separating at restitution x its approach speed. */
+        for (k = 0; k < s->n_contacts; k++) {
+            double v1x, v1y, v2x = 0.0, v2y = 0.0, vn;
+            int a, b;
+            c = s->contacts + k;
+            a = c->a;
+            b = c->b;
+            v1x = s->vx[a] - c->r1y * s->w[a];
+            v1y = s->vy[a] + c->r1x * s->w[a];
+            if (b >= 0) {
+                v2x = s->vx[b] - c->r2y * s->w[b];
+                v2y = s->vy[b] + c->r2x * s->w[b];
+            }
+            vn = (v2x - v1x) * c->nx + (v2y - v1y) * c->ny;
+            if (vn < -s->rest_threshold) {
+                c->bounce = -s->restitution * vn;
+            }
+        }
     }
     dt_coef = s->prev_dt == 0.0 ? 0.0 : dt / s->prev_dt;
     s->prev_dt = dt;

@@ -46,6 +46,8 @@ enum {
      * hop counts kept through a tick without messages */
     P_KILOTICK, P_CTRL_KT, P_SENSE_KT, P_MSG_PERIOD, P_MAJORITY, P_INIT_DENS, P_DIST_RES, P_TIES_FIRST,
     P_KEEP_HOPS,
+    /* restitution of contacts, applied as Box2D does: only to approach speeds above the threshold */
+    P_RESTITUTION, P_REST_THRESHOLD,
     P_COUNT
 };
 
