@@ -30,6 +30,8 @@ GROUPS = {
     "hops_without_messages": ["hops_without_messages"],
     "noise and biases": ["linear_noise", "angular_noise", "linear_bias", "angular_bias"],
     "speeds": ["forward_speed", "turn_speed", "turn_forward_speed"],
+    "restitution": ["restitution"],
+    "wall_radius": ["wall_radius"],
 }
 
 
