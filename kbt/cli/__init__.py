@@ -32,6 +32,9 @@ COMMANDS = {
     "simplify": "kbt.cli.simplify:simplify",
     "size": "kbt.cli.size:size",
     "compile": "kbt.cli.compile:compile_",
+    "firmware": "kbt.cli.firmware:firmware",
+    "convert": "kbt.cli.convert:convert",
+    "trace": "kbt.cli.trace:trace",
 }
 
 

@@ -27,10 +27,7 @@ import hashlib
 import math
 import os
 import platform
-import shutil
-import subprocess
 import sys
-import tempfile
 import threading
 from pathlib import Path
 
@@ -79,6 +76,8 @@ def cache_dir() -> Path:
 
 
 def _compiler() -> str:
+    import shutil
+
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if not cc or not shutil.which(cc):
         raise UsageError("kbt's simulator needs a C compiler to build its core on first use: install gcc "
@@ -87,22 +86,32 @@ def _compiler() -> str:
 
 
 def _library_path() -> Path:
-    cc = _compiler()
+    # Keyed by the sources, the flags, $CC and the platform; the compiler is looked for only to build.
     h = hashlib.sha256()
     for p in SOURCES + HEADERS:
         h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
-    h.update(" ".join(FLAGS).encode() + cc.encode() + platform.machine().encode() + sys.platform.encode())
+    h.update(" ".join(FLAGS).encode() + os.environ.get("CC", "").encode() + platform.machine().encode()
+             + sys.platform.encode())
     name = f"ksim-{h.hexdigest()[:16]}.so"
-    for folder in (cache_dir(), Path(tempfile.gettempdir()) / f"kbt-{os.getuid() if hasattr(os, 'getuid') else 0}"):
+    if (cache_dir() / name).exists():
+        return cache_dir() / name
+    import tempfile
+
+    folders = (cache_dir(), Path(tempfile.gettempdir()) / f"kbt-{os.getuid() if hasattr(os, 'getuid') else 0}")
+    for folder in folders:
+        if (folder / name).exists():
+            return folder / name
+    cc = _compiler()
+    for folder in folders:
         target = folder / name
-        if target.exists():
-            return target
         try:
             folder.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=".ksim-", suffix=".so", dir=folder)
         except OSError:
             continue
         os.close(fd)
+        import subprocess
+
         cmd = [cc, *FLAGS, "-I", str(HERE.parent / "runtime"), *map(str, SOURCES), "-o", tmp, "-lm"]
         try:
             done = subprocess.run(cmd, capture_output=True, text=True, check=False)
@@ -189,8 +198,10 @@ def params(w: World) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def _tree_image(tree: Node) -> tuple[bytes, np.ndarray, int]:
+def _tree_image(tree: Node) -> tuple[bytes, np.ndarray, int, float]:
+    """The tree's memory image, the draw stream of each byte offset, the stream count, and k."""
     from ..encode import ImageError, encode, probm_offsets
+    from ..resources import resources
 
     try:
         image = encode(tree)
@@ -200,12 +211,11 @@ def _tree_image(tree: Node) -> tuple[bytes, np.ndarray, int]:
     offs = probm_offsets(tree)
     for off, k in offs.items():
         key_of[off] = k
-    return image, key_of, (max(offs.values()) + 1 if offs else 0)
+    return image, key_of, (max(offs.values()) + 1 if offs else 0), resources(tree).k
 
 
 def run(tree: Node, world: World, seed: int, run_index: int, record: bool = False):
     """Simulate run `run_index` of `tree` in `world` under `seed`: its `RunResult`."""
-    from ..resources import resources
     from .engine import RunResult, Trajectory, run_rng, start_positions
 
     w = world
@@ -232,7 +242,7 @@ def run(tree: Node, world: World, seed: int, run_index: int, record: bool = Fals
         poses = np.asarray(w.start_poses, dtype=np.float64)
         xy = np.ascontiguousarray(poses[:, :2])
         heading = np.ascontiguousarray(poses[:, 2])
-    image, key_of, n_keys = _tree_image(tree)
+    image, key_of, n_keys, k = _tree_image(tree)
     img = np.frombuffer(image, dtype=np.uint8)
     counts = np.zeros(3, dtype=np.int64)
     P = params(w)
@@ -263,7 +273,7 @@ def run(tree: Node, world: World, seed: int, run_index: int, record: bool = Fals
     food, pickups = int(counts[0]), int(counts[1])
     global last_contacts
     last_contacts = int(counts[2])
-    return RunResult(run_index, food, pickups, resources(tree).k * food / w.food_max, traj)
+    return RunResult(run_index, food, pickups, k * food / w.food_max, traj)
 
 
 class Arena:

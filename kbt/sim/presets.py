@@ -82,9 +82,12 @@ KILOBOX_PARAMETERS: tuple[str, ...] = (
     "restitution", "wall_radius",
 )
 NOT_SIMULATED: dict[str, tuple[str, ...]] = {"kbt": (), "pymunk": KILOBOX_PARAMETERS}
+# The firmware controller (kbt.firmware.sim) runs on kbt's physics (kbt.sim.native.Arena),
+# which has the walls and restitution, but keeps its own start, clocks, sensing and messages.
+FIRMWARE_SIMULATES: tuple[str, ...] = ("restitution", "wall_radius")
 
 
-def not_simulated(world) -> list[str]:
+def not_simulated(world, controller: str = "model") -> list[str]:
     """The parameters of `world` that differ from their defaults but that its engine ignores.
 
     control_kiloticks, sensing_kiloticks, clock_rate_sd and clock_offset only
@@ -92,6 +95,9 @@ def not_simulated(world) -> list[str]:
     """
     clock_only = {"control_kiloticks", "sensing_kiloticks", "clock_rate_sd", "clock_offset"}
     ignored = NOT_SIMULATED.get(world.physics, KILOBOX_PARAMETERS)
+    if controller == "firmware":
+        kept = FIRMWARE_SIMULATES if world.physics == "kbt" else ()
+        ignored = tuple(p for p in KILOBOX_PARAMETERS if p not in kept)
     out = []
     for f in fields(world):
         if f.name not in ignored or getattr(world, f.name) == f.default:

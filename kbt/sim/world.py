@@ -13,10 +13,9 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
-import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from collections.abc import Sequence
 from typing import Any
 
 from ..errors import UsageError
@@ -310,6 +309,8 @@ def _preset_overrides(name: Any, where: str) -> dict[str, Any]:
 
 def _file_overrides(path: str | Path) -> dict[str, Any]:
     """A TOML world file's overrides, flattened, with its `preset` (if any) applied underneath."""
+    import tomllib  # here: only worlds from files need it
+
     source = str(path)
     text = read_file(path)
     try:
