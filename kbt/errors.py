@@ -40,7 +40,9 @@ class TreeError(KbtError):
         super().__init__(self.render())
 
     def render(self) -> str:
-        lines = self.text.splitlines()
+        from .lines import split_lines
+
+        lines = split_lines(self.text)
         out = []
         for p in self.problems:
             out.append(f"{self.source}:{p.line}:{p.col}: {p.message}")
@@ -54,3 +56,13 @@ class TreeError(KbtError):
                 out.append(f"    {src}")
                 out.append("    " + " " * (col - 1) + "^")
         return "\n".join(out)
+
+
+class StreamError(KbtError):
+    """Standard input or output is closed or cannot be written (a full disk, `>&-`)."""
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived: unwinds like Ctrl-C (temporary files are removed, workers stopped), exit 143."""
+
+    exit_code = 143

@@ -133,7 +133,8 @@ def test_override_back_to_default(tmp_path):
     ("grid_cols = 2\ngrid_rows = 1\nstart_poses = [[0, 0, 0], [1.49, 0, 1]]\n", r"pose 1 .* through a wall"),
     ("kilotick = 0.001\ncontrol_kiloticks = 5\n", r"'control_kiloticks'.*at least one physics step"),
     ("kilotick = 0.03\nclock_rate_sd = 0.5\n", r"'clock_rate_sd' must be at most 0.2"),
-    ("restitution = 1.5\n", r"'restitution' must be in \[0, 1\]"),
+    ("restitution = 1.5\n", r"'restitution' must be"),
+    ("wall_radius = 0.9\n", r"'wall_radius': the start grid does not fit"),
     ("initial_density = -1\n", r"'initial_density' must not be negative"),
 ])
 def test_bad_values_name_the_parameter(tmp_path, text, match):

@@ -3,18 +3,25 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import click
 
 from kbt.errors import UsageError
 from kbt.format import format_tree
-from kbt.io import read_tree, write_atomic
+from kbt.io import check_writable, read_tree, write_atomic
 from kbt.sim.presets import describe_presets
 
-PRESET_HELP = describe_presets()
+from .common import (
+    FiniteFloat,
+    json_option,
+    print_json,
+    stderr_console,
+    stdout_console,
+    tree_file,
+    warn_not_simulated,
+)
 
-from .common import json_option, print_json, stderr_console, stdout_console, tree_file, warn_not_simulated
+PRESET_HELP = describe_presets()
 
 
 def _write(path: str, data: bytes, what: str) -> None:
@@ -41,9 +48,9 @@ def _write(path: str, data: bytes, what: str) -> None:
               help="Write every robot's pose, motor and carrying state per control step (columnar .npz).")
 @click.option("--animate", metavar="FILE.gif|.mp4",
               help="Animate run 0: robots as discs with heading, coloured by carrying, time and food delivered.")
-@click.option("--fps", type=click.FloatRange(min=1, max=60), default=10, show_default=True,
+@click.option("--fps", type=FiniteFloat(min=1, max=60), default=10, show_default=True,
               help="Animation frames per second.")
-@click.option("--speed", type=click.FloatRange(min=0, min_open=True),
+@click.option("--speed", type=FiniteFloat(min=0, min_open=True),
               help="Animation speed, simulated seconds per second of video [default: a frame every control "
                    "step, fps x 0.5 s]; higher speeds skip control steps.")
 @click.option("--coverage", is_flag=True,
@@ -73,9 +80,17 @@ def sim(file: str, runs: int, seed: int, workers: int, world_specs: tuple[str, .
 
         anim_fmt = animation_format(animate)
         timing(world.tick_steps * world.dt, fps, speed)  # refuse a bad --speed before simulating
-    for out in (trails, record_file, animate):
-        if out and not Path(out).resolve().parent.is_dir():
-            raise UsageError(f"{out}: no such folder to write into")
+    for out in (trails, record_file, animate):  # before simulating: a bad output path is known at once
+        if out:
+            check_writable(out)
+    from kbt.sim.world import check_memory
+    from kbt.workers import workers_note
+
+    # --record and --coverage keep every run's trajectory
+    check_memory(world, runs, workers, record=record_file is not None or bool(coverage))
+    note = workers_note(workers)
+    if note:
+        click.echo(f"kbt sim: {note}", err=True)
 
     def want_record(run: int) -> bool:
         # --trails and --animate draw run 0; --coverage replays every run
