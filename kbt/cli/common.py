@@ -55,3 +55,14 @@ def stdout_console():
     from rich.console import Console
 
     return Console()
+
+
+def warn_not_simulated(world, controller: str = "model") -> None:
+    """Say on stderr which of the world's parameters this engine does not model yet (they are ignored)."""
+    from kbt.sim.presets import not_simulated
+
+    missing = not_simulated(world, controller)
+    if missing:
+        what = "--controller firmware" if controller == "firmware" else f'physics = "{world.physics}"'
+        click.echo(f"kbt: note: {what} does not model {', '.join(missing)}; "
+                   "they are ignored (benchmarks/KILOBOX.md)", err=True)

@@ -9,8 +9,19 @@ import click
 from kbt.errors import UsageError
 from kbt.format import format_tree
 from kbt.io import check_writable, read_tree, write_atomic
+from kbt.sim.presets import describe_presets
 
-from .common import FiniteFloat, json_option, print_json, stderr_console, stdout_console, tree_file
+from .common import (
+    FiniteFloat,
+    json_option,
+    print_json,
+    stderr_console,
+    stdout_console,
+    tree_file,
+    warn_not_simulated,
+)
+
+PRESET_HELP = describe_presets()
 
 
 def _write(path: str, data: bytes, what: str) -> None:
@@ -27,7 +38,10 @@ def _write(path: str, data: bytes, what: str) -> None:
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed.")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
               help="Local worker processes (results are identical for any number).")
-@click.option("--world", "world_file", metavar="FILE.toml", help="Override world parameters from a TOML file.")
+@click.option("--world", "world_specs", multiple=True, metavar="FILE.toml|PRESET",
+              help="World parameters: a TOML file of overrides, or a built-in preset by name; repeat to "
+                   "layer them, later ones overriding earlier ones (--world kilobox --world over.toml). "
+                   f"Presets: {PRESET_HELP}.  [default: the paper's world]")
 @json_option
 @click.option("--trails", metavar="FILE.png|.svg", help="Draw run 0's robot paths (the paper's Fig 4).")
 @click.option("--record", "record_file", metavar="FILE.npz",
@@ -45,7 +59,7 @@ def _write(path: str, data: bytes, what: str) -> None:
 @click.option("--controller", type=click.Choice(["model", "firmware"]), default="model", show_default=True,
               help="model: kbt's controller model; firmware: every robot runs the C program of `kbt firmware` "
                    "(host build, needs a C compiler).")
-def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, as_json: bool,
+def sim(file: str, runs: int, seed: int, workers: int, world_specs: tuple[str, ...], as_json: bool,
         trails: str | None, record_file: str | None, animate: str | None, fps: float, speed: float | None,
         coverage: bool, controller: str) -> None:
     """Simulate a tree over many runs and print its fitness."""
@@ -55,7 +69,8 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
     from kbt.sim.world import World
 
     tree = read_tree(file)
-    world = World.load(world_file) if world_file else World()
+    world = World.resolve(world_specs)
+    warn_not_simulated(world, controller)
     if trails:
         from kbt.sim.trails import trails_format
 
