@@ -3,15 +3,25 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import click
 
 from kbt.errors import UsageError
 from kbt.format import format_tree
-from kbt.io import read_tree, write_atomic
+from kbt.io import check_writable, read_tree, write_atomic
+from kbt.sim.presets import describe_presets
 
-from .common import json_option, print_json, stderr_console, stdout_console, tree_file
+from .common import (
+    FiniteFloat,
+    json_option,
+    print_json,
+    stderr_console,
+    stdout_console,
+    tree_file,
+    warn_not_simulated,
+)
+
+PRESET_HELP = describe_presets()
 
 
 def _write(path: str, data: bytes, what: str) -> None:
@@ -28,24 +38,30 @@ def _write(path: str, data: bytes, what: str) -> None:
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Random seed.")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
               help="Local worker processes (results are identical for any number).")
-@click.option("--world", "world_file", metavar="FILE.toml", help="Override world parameters from a TOML file.")
+@click.option("--world", "world_specs", multiple=True, metavar="FILE.toml|PRESET",
+              help="World parameters: a TOML file of overrides, or a built-in preset by name; repeat to "
+                   "layer them, later ones overriding earlier ones (--world kilobox --world over.toml). "
+                   f"Presets: {PRESET_HELP}.  [default: the paper's world]")
 @json_option
 @click.option("--trails", metavar="FILE.png|.svg", help="Draw run 0's robot paths (the paper's Fig 4).")
 @click.option("--record", "record_file", metavar="FILE.npz",
               help="Write every robot's pose, motor and carrying state per control step (columnar .npz).")
 @click.option("--animate", metavar="FILE.gif|.mp4",
               help="Animate run 0: robots as discs with heading, coloured by carrying, time and food delivered.")
-@click.option("--fps", type=click.FloatRange(min=1, max=60), default=10, show_default=True,
+@click.option("--fps", type=FiniteFloat(min=1, max=60), default=10, show_default=True,
               help="Animation frames per second.")
-@click.option("--speed", type=click.FloatRange(min=0, min_open=True),
+@click.option("--speed", type=FiniteFloat(min=0, min_open=True),
               help="Animation speed, simulated seconds per second of video [default: a frame every control "
                    "step, fps x 0.5 s]; higher speeds skip control steps.")
 @click.option("--coverage", is_flag=True,
               help="Count, per node, ticks and SUCCESS/FAILURE/RUNNING over all runs and robots (replayed "
                    "through the reference interpreter); nodes never ticked are marked.")
-def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, as_json: bool,
+@click.option("--controller", type=click.Choice(["model", "firmware"]), default="model", show_default=True,
+              help="model: kbt's controller model; firmware: every robot runs the C program of `kbt firmware` "
+                   "(host build, needs a C compiler).")
+def sim(file: str, runs: int, seed: int, workers: int, world_specs: tuple[str, ...], as_json: bool,
         trails: str | None, record_file: str | None, animate: str | None, fps: float, speed: float | None,
-        coverage: bool) -> None:
+        coverage: bool, controller: str) -> None:
     """Simulate a tree over many runs and print its fitness."""
     from kbt.resources import resources
     from kbt.sim.parallel import simulate_many, total_runs
@@ -53,7 +69,8 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
     from kbt.sim.world import World
 
     tree = read_tree(file)
-    world = World.load(world_file) if world_file else World()
+    world = World.resolve(world_specs)
+    warn_not_simulated(world, controller)
     if trails:
         from kbt.sim.trails import trails_format
 
@@ -63,9 +80,17 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
 
         anim_fmt = animation_format(animate)
         timing(world.tick_steps * world.dt, fps, speed)  # refuse a bad --speed before simulating
-    for out in (trails, record_file, animate):
-        if out and not Path(out).resolve().parent.is_dir():
-            raise UsageError(f"{out}: no such folder to write into")
+    for out in (trails, record_file, animate):  # before simulating: a bad output path is known at once
+        if out:
+            check_writable(out)
+    from kbt.sim.world import check_memory
+    from kbt.workers import workers_note
+
+    # --record and --coverage keep every run's trajectory
+    check_memory(world, runs, workers, record=record_file is not None or bool(coverage))
+    note = workers_note(workers)
+    if note:
+        click.echo(f"kbt sim: {note}", err=True)
 
     def want_record(run: int) -> bool:
         # --trails and --animate draw run 0; --coverage replays every run
@@ -88,6 +113,15 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
             except ReplayError as err:
                 raise UsageError(f"--coverage: {err}") from None
 
+    if controller == "firmware":
+        for flag, given in (("--trails", trails), ("--record", record_file), ("--animate", animate),
+                            ("--coverage", coverage)):
+            if given:
+                raise UsageError(f"{flag}: not available with --controller firmware (it records no trajectories)")
+    if controller == "firmware":
+        from kbt.firmware.sim import simulate_firmware
+
+        simulate_many = simulate_firmware
     # rich only for a terminal: piped runs (--json in pipelines, evolution scripts) start faster without it
     console = stderr_console() if sys.stderr.isatty() else None
     if console is not None and console.is_terminal:
@@ -120,7 +154,8 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         _write(record_file, record_bytes(results, world, seed, format_tree(tree)), "record")
 
     res = resources(tree)
-    report = {"tree": "<stdin>" if file == "-" else file, "runs": runs, "seed": seed, "k": res.k,
+    report = {"tree": "<stdin>" if file == "-" else file, "controller": controller, "runs": runs, "seed": seed,
+              "k": res.k,
               "r_usage": res.r_usage, "food_max": world.food_max} | summary(results)
     if cov is not None:
         report["coverage"] = cov.to_json()

@@ -42,15 +42,14 @@ def simulate_many(tree: Node, world: World, seed: int, runs: Iterable[int], *, w
         for u, rec in zip(units, recs):
             take(run_unit(tree, world, seed, u, rec))
     else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+        from ..workers import worker_pool
 
         # Tasks of a few units each (one run is a few ms with kbt's engine); results do not depend on it.
         size = max(1, len(units) // (4 * workers))
         chunks = [(units[i:i + size], recs[i:i + size]) for i in range(0, len(units), size)]
-        # spawn, not fork: the parent may hold threads (progress bars, dask) that fork would copy mid-flight.
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=ctx) as pool:
+        # kbt.workers: spawned workers that ignore Ctrl-C, leave when orphaned, and are stopped at once
+        # when this block is left by Ctrl-C, SIGTERM or an error.
+        with worker_pool(min(workers, len(chunks))) as pool:
             futures = [pool.submit(_run_units, tree, world, seed, u, rec) for u, rec in chunks]
             for f in futures:
                 for results in f.result():
