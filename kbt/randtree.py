@@ -97,17 +97,61 @@ def _grow(rng: random.Random, depth: int, max_arity: int, p_leaf: float) -> Node
     return Decorator(rng.choice((Status.SUCCESS, Status.FAILURE)), child)
 
 
-def random_inputs(rng: np.random.Generator, ticks: int) -> np.ndarray:
+def random_inputs(rng: np.random.Generator, ticks: int, ranges: bool = False) -> np.ndarray:
     """Sensor inputs for entries 3..9, shape (ticks, 7), single precision.
 
-    Entries 3..5 are 0/1 as on the robot; the others mix pool values (ties)
-    with continuous ones.
+    Every entry mixes pool values (ties with the constants), continuous ones in
+    [-1.5, 1.5] and, now and then, magnitudes from 1e-8 to 1e8 of either sign:
+    kbt's guarantees hold for any finite inputs, so the tests must not draw
+    only what the robot produces.  The binary sensors (entries 3..5) are 0 or 1
+    half the time, as on the robot.  With `ranges`, the inputs keep to the
+    ranges `kbt simplify --assume-ranges` relies on: entries 3..5 are 0 or 1
+    and density (entry 6) is >= 0.
     """
     pool = np.array(VALUE_POOL, dtype=np.float32)
-    out = np.where(
-        rng.random((ticks, 7)) < 0.6,
-        pool[rng.integers(0, len(pool), (ticks, 7))],
-        rng.uniform(-1.5, 1.5, (ticks, 7)).astype(np.float32),
-    ).astype(np.float32)
-    out[:, :3] = rng.integers(0, 2, (ticks, 3))
+    shape = (ticks, 7)
+    r = rng.random(shape)
+    wide = rng.choice((-1.0, 1.0), shape) * 10.0 ** rng.uniform(-8, 8, shape)
+    out = np.where(r < 0.55, pool[rng.integers(0, len(pool), shape)],
+                   np.where(r < 0.95, rng.uniform(-1.5, 1.5, shape), wide)).astype(np.float32)
+    binary = rng.integers(0, 2, (ticks, 3)).astype(np.float32)
+    if ranges:
+        out[:, :3] = binary
+        out[:, 3] = np.abs(out[:, 3])
+    else:
+        out[:, :3] = np.where(rng.random((ticks, 3)) < 0.5, binary, out[:, :3])
     return out
+
+
+def random_clauses(rng: random.Random, max_clauses: int = 4, max_length: int = 6) -> Node:
+    """A tree shaped like an evolved controller: a selector (or sequence) of
+    sequence clauses built from a pool of two or three comparisons (and their
+    negations), moves, sets and short repeats.
+
+    Conditions recur within a clause and across clauses, and several moves in a
+    clause make sequences stop at a RUNNING child and resume on the next tick:
+    the states in which what is known about a condition must be forgotten.
+    """
+    pool = []
+    while len(pool) < rng.randint(2, 3):
+        leaf = random_leaf(rng)
+        if isinstance(leaf, Compare):
+            pool.append(leaf)
+
+    def item() -> Node:
+        r = rng.random()
+        if r < 0.45:
+            c = rng.choice(pool)
+            return Compare(rng.choice(("lt", "ge")), c.left, c.right)
+        if r < 0.8:
+            return Move(rng.choice((MOTOR_FORWARD, MOTOR_LEFT, MOTOR_RIGHT)))
+        if r < 0.9:
+            return Set(rng.choice(WRITABLE), random_value(rng))
+        mover = Move(rng.choice((MOTOR_FORWARD, MOTOR_LEFT, MOTOR_RIGHT)))
+        if rng.random() < 0.5:
+            return Repeat(rng.randint(2, 3), mover)
+        return Decorator(rng.choice((Status.SUCCESS, Status.FAILURE)), mover)
+
+    clauses = tuple(Seq(tuple(item() for _ in range(rng.randint(2, max_length))))
+                    for _ in range(rng.randint(2, max_clauses)))
+    return tag_probms(Sel(clauses) if rng.random() < 0.75 else Seq(clauses))

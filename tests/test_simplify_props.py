@@ -36,6 +36,7 @@ from kbt.parse import parse_tree, validate
 from kbt.simplify import RANGE_RULES, RULES, explain, simplify
 
 TICKS = 200
+RULE_CASES, RULE_SEEDS = 60, 6000  # rewrites checked per rule, and the seeds allowed to find them
 
 
 def check_case(seed: int, assume_ranges: bool = False):
@@ -87,10 +88,14 @@ def test_assumed_ranges_are_exact_for_inputs_in_range():
 
 @pytest.mark.parametrize("rule", RULES + RANGE_RULES, ids=lambda r: r.name)
 def test_each_rule_alone_is_exact_and_returns_its_input_when_it_does_not_apply(rule):
-    applied = 0
-    for seed in range(20_000, 20_150):
+    # Each rule is checked on as many trees it rewrites (RULE_CASES), however
+    # rarely it applies: a fixed number of seeds left the rare rules (known
+    # conditions: 9 rewrites in 150 trees) almost untested.
+    applied, seed = 0, 20_000
+    while applied < RULE_CASES and seed < 20_000 + RULE_SEEDS:
         tree = random_case(seed)
         out = rule(tree)
+        seed += 1
         if out == tree:
             assert out is tree  # unchanged means the very same object
             continue
@@ -98,8 +103,8 @@ def test_each_rule_alone_is_exact_and_returns_its_input_when_it_does_not_apply(r
         assert validate(out) == [], format_tree(out, True)
         inputs, draws = random_trace(tree, TICKS, np.random.default_rng(seed), ranges=rule.assume_ranges)
         diff = same_behaviour(tree, out, inputs, draws)
-        assert diff is None, f"{rule.name}, seed {seed}: {diff}"
-    assert applied > 5
+        assert diff is None, f"{rule.name}, seed {seed - 1}: {diff}"
+    assert applied == RULE_CASES, f"{rule.name} applied to only {applied} of {seed - 20_000} trees"
 
 
 def test_probm_tags_survive_so_draws_stay_per_node():

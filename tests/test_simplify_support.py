@@ -9,7 +9,7 @@ import numpy as np
 
 from kbt.interp import run_trace
 from kbt.nodes import Compare, Prob, count_nodes, walk, with_children
-from kbt.randtree import random_inputs, random_tree
+from kbt.randtree import random_clauses, random_inputs, random_tree
 from kbt.simplify.analysis import cumulative
 
 # (max_depth, max_arity, p_leaf): bushy shallow trees, and thin ones reaching
@@ -22,9 +22,14 @@ def random_case(seed: int):
     """A random tree of a size the interpreter runs quickly, from one seed.
 
     Every third tree draws its comparisons from a pool of three (and their
-    negations), so that conditions repeat as they do in evolved trees.
+    negations), so that conditions repeat as they do in evolved trees; every
+    fifth is shaped like an evolved controller (`randtree.random_clauses`):
+    clauses of a few recurring conditions and several moves, so sequences stop
+    at RUNNING children and resume on later ticks, with new sensor values.
     """
     rng = random.Random(seed)
+    if seed % 5 == 4:
+        return random_clauses(rng)
     shape = SHAPES[seed % len(SHAPES)]
     while True:
         tree = random_tree(rng, *shape)
@@ -67,9 +72,7 @@ def draw_table(tree, ticks: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def random_trace(tree, ticks: int, rng: np.random.Generator, ranges: bool = False):
-    inputs = random_inputs(rng, ticks)
-    if ranges:
-        inputs[:, 3] = np.abs(inputs[:, 3])  # density >= 0 (entry 6 is column 3)
+    inputs = random_inputs(rng, ticks, ranges)
     return inputs, draw_table(tree, ticks, rng)
 
 

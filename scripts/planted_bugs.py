@@ -1,0 +1,160 @@
+#!/usr/bin/env python
+"""Re-plant the bugs of issue 14 (and the hand-planted mutations of tests/MUTATIONS.md)
+one at a time in a scratch copy of the checkout and check that the default suite's
+tests catch each.
+
+    python scripts/planted_bugs.py            # every bug, against the tests listed for it
+    python scripts/planted_bugs.py 3 8        # only these
+    python scripts/planted_bugs.py --suite 4  # against the whole default suite (slow)
+    python scripts/planted_bugs.py --list
+
+The checkout itself is never modified: each bug is planted in a copy under a
+temporary directory (the files `git ls-files` knows plus untracked test files),
+so an interrupted run leaves nothing behind.  Exit 1 if any bug survives.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclass(frozen=True)
+class Bug:
+    key: str
+    what: str
+    path: str
+    old: str
+    new: str
+    tests: tuple[str, ...]  # pytest node ids (default suite) expected to fail
+
+
+BUGS = (
+    Bug("1", "simplify assumes received_signal/detected_food/carrying_food are 0/1 without --assume-ranges",
+        "kbt/simplify/analysis.py",
+        "if ranges and operand.index in ASSUMED_RANGES:",
+        "if (ranges or operand.index in BINARY_SENSORS) and operand.index in ASSUMED_RANGES:",
+        ("tests/test_simplify_props.py",)),
+    Bug("2", "known_conditions keeps what is known past a child that can return RUNNING",
+        "kbt/simplify/known_conditions.py",
+        "        if info.can & R:\n            known.clear()",
+        "        if info.can & R:\n            pass",
+        ("tests/test_simplify_props.py",)),
+    Bug("3", "bt_init accepts a left entry index equal to BT_ENTRIES (>= became >)",
+        "kbt/runtime/bt.c",
+        "(!(n[0] & BT_LEFT_CONST) && n[2] >= BT_ENTRIES)",
+        "(!(n[0] & BT_LEFT_CONST) && n[2] > BT_ENTRIES)",
+        ("tests/test_runtime.py::test_bt_init_boundary_fields",)),
+    Bug("3b", "bt_init accepts a right entry index equal to BT_ENTRIES",
+        "kbt/runtime/bt.c",
+        "n[len - 1] >= BT_ENTRIES",
+        "n[len - 1] > BT_ENTRIES",
+        ("tests/test_runtime.py::test_bt_init_boundary_fields",)),
+    Bug("4", "kbt size: a tree exactly at --max-usage is reported over (<= became <)",
+        "kbt/size.py",
+        "return self.resources.r_usage <= self.max_usage",
+        "return self.resources.r_usage < self.max_usage",
+        ("tests/test_size.py",)),
+    Bug("5", "the parser accepts composites of 64 children",
+        "kbt/parse.py",
+        "if not 2 <= n <= MAX_ARITY:",
+        "if not 2 <= n <= MAX_ARITY + 1:",
+        ("tests/test_language.py",)),
+    Bug("6", "kbt evolve writes the checkpoint first instead of last",
+        "kbt/evolve/run.py",
+        "        write_atomic(self.out / HISTORY, self.history_csv())\n",
+        "        write_atomic(self.out / CHECKPOINT, json.dumps(self.checkpoint(), indent=1) + \"\\n\")\n"
+        "        write_atomic(self.out / HISTORY, self.history_csv())\n",
+        ("tests/test_evolve_loop.py",)),
+    Bug("7", "evolve's evaluation tasks simulate runs start+1..stop",
+        "kbt/evolve/evaluate.py",
+        "simulate(_tree(text), _world(world_json), seed, range(start, stop))",
+        "simulate(_tree(text), _world(world_json), seed, range(start + 1, stop + 1))",
+        ("tests/test_evolve_cli.py::test_evolve_fitness_is_the_simulators",)),
+    Bug("8", "the food-distance sensor's sign is flipped",
+        "kbt/sim/_kernels.py",
+        "bb[r, 8] = np.float32(af - fst[F_AVG_F, r])",
+        "bb[r, 8] = np.float32(fst[F_AVG_F, r] - af)",
+        ("tests/test_sim_sensors.py",)),
+    Bug("8b", "the nest-distance sensor's sign is flipped",
+        "kbt/sim/_kernels.py",
+        "bb[r, 9] = np.float32(an - fst[F_AVG_N, r])",
+        "bb[r, 9] = np.float32(fst[F_AVG_N, r] - an)",
+        ("tests/test_sim_sensors.py",)),
+    Bug("9", "per-run randomness seeded with run % 10",
+        "kbt/sim/engine.py",
+        "np.random.SeedSequence([seed, run])",
+        "np.random.SeedSequence([seed, run % 10])",
+        ("tests/test_sim_sensors.py",)),
+)
+
+
+def files_to_copy() -> list[str]:
+    out = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                         capture_output=True, text=True, check=True).stdout.split()
+    return [f for f in out if (ROOT / f).is_file()]
+
+
+def plant(bug: Bug, dest: Path) -> None:
+    target = dest / bug.path
+    text = target.read_text()
+    if text.count(bug.old) != 1:
+        raise SystemExit(f"bug {bug.key}: {bug.path} holds {text.count(bug.old)} copies of the text to "
+                         "replace (the code moved: update scripts/planted_bugs.py)")
+    target.write_text(text.replace(bug.old, bug.new))
+
+
+def check(bug: Bug, suite: bool, verbose: bool) -> tuple[bool, float, str]:
+    with tempfile.TemporaryDirectory(prefix=f"kbt-bug{bug.key}-") as tmp:
+        dest = Path(tmp)
+        for f in files_to_copy():
+            (dest / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / f, dest / f)
+        plant(bug, dest)
+        env = {**os.environ, "PYTHONPATH": str(dest), "NUMBA_CACHE_DIR": str(dest / ".numba")}
+        args = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "--no-header"]
+        args += [] if suite else list(bug.tests)
+        t0 = time.perf_counter()
+        proc = subprocess.run(args, cwd=dest, env=env, capture_output=True, text=True)
+        took = time.perf_counter() - t0
+        failed = [line for line in proc.stdout.splitlines() if line.startswith(("FAILED", "ERROR"))]
+        if verbose:
+            print(proc.stdout[-3000:])
+        return proc.returncode == 1 and bool(failed), took, failed[0] if failed else proc.stdout[-300:]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("keys", nargs="*", help="bugs to plant (default: all)")
+    ap.add_argument("--suite", action="store_true", help="run the whole default suite, not the listed tests")
+    ap.add_argument("--tests", nargs="+", help="run these tests instead of the listed ones")
+    ap.add_argument("--list", action="store_true")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    a = ap.parse_args()
+    bugs = [b for b in BUGS if not a.keys or b.key in a.keys]
+    if a.tests:
+        bugs = [Bug(b.key, b.what, b.path, b.old, b.new, tuple(a.tests)) for b in bugs]
+    if a.list:
+        for b in bugs:
+            print(f"{b.key:>3}  {b.path:34} {b.what}")
+        return 0
+    survived = 0
+    for b in bugs:
+        caught, took, line = check(b, a.suite, a.verbose)
+        survived += not caught
+        print(f"bug {b.key:>3} {'caught  ' if caught else 'SURVIVED'} ({took:5.1f} s) {b.what}\n"
+              f"          {line}", flush=True)
+    return 1 if survived else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
