@@ -19,6 +19,7 @@ import re
 import shutil
 import struct
 import subprocess
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +28,17 @@ import pytest
 
 import kbt
 from kbt.compile import c_header
-from kbt.encode import NO_CHILD, STATUS_IDLE, ImageError, decode, encode, probm_offsets, state
+from kbt.encode import (
+    NO_CHILD,
+    STATUS_IDLE,
+    ImageError,
+    decode,
+    encode,
+    node_size,
+    offsets,
+    probm_offsets,
+    state,
+)
 from kbt.interp import Interpreter
 from kbt.io import read_tree
 from kbt.nodes import (
@@ -35,6 +46,7 @@ from kbt.nodes import (
     MAX_ARITY,
     N_ENTRIES,
     SPEC_BY_NAME,
+    WRITABLE,
     Compare,
     Const,
     Decorator,
@@ -51,6 +63,7 @@ from kbt.nodes import (
     tag_probms,
     walk,
 )
+from kbt.parse import parse_tree
 from kbt.randtree import random_inputs, random_leaf, random_tree
 from kbt.resources import RUNTIME_STACK_PER_LEVEL, STACK_PER_LEVEL
 
@@ -320,6 +333,66 @@ def test_bt_init_accepts_exactly_what_decode_accepts(sanitized_driver):
     assert 100 < sum(v is None for v in verdicts) < len(verdicts) - 100, "both verdicts well represented"
 
 
+def boundary_images(tree: Node) -> list[tuple[bytes, bool | None]]:
+    """The tree's image with each range-checked field set to the values on and
+    around its limits, with whether the format allows that value (None: the
+    field changes the tiling, so only decode can say).  Random corruption
+    almost never lands exactly on a limit (entry index 10, repeat count 0)."""
+    image = encode(tree)
+    out = []
+    for off, node in zip(offsets(tree), walk(tree)):
+        fields: list[tuple[int, tuple[int, ...], Callable[[int], bool] | None]] = []
+        code = image[off]
+        match node:
+            case Compare(left=a, right=b):
+                size = node_size(image, off)
+                entries = (0, 1, N_ENTRIES - 2, N_ENTRIES - 1, N_ENTRIES, N_ENTRIES + 1, 127, 128, 255)
+                if isinstance(a, Entry):
+                    fields.append((off + 2, entries, lambda v: v < N_ENTRIES))
+                if isinstance(b, Entry):
+                    fields.append((off + size - 1, entries, lambda v: v < N_ENTRIES))
+            case Set():
+                fields.append((off + 2, (0, 1, 2, 3, N_ENTRIES - 1, N_ENTRIES, 255), lambda v: v in WRITABLE))
+            case Repeat():
+                fields.append((off + 2, (0, 1, 2, 254, 255), lambda v: v >= 1))
+            case Seq() | Sel() | Prob():
+                kind = code & ~MAX_ARITY
+                fields.append((off, tuple(kind | k for k in (0, 1, 2, len(node.children) - 1,
+                                                              len(node.children) + 1, MAX_ARITY)), None))
+        fields.append((off, tuple((code + d) % 256 for d in (-1, 1)), None))
+        for at, values, allowed in fields:
+            for v in values:
+                bad = bytearray(image)
+                bad[at] = v
+                out.append((bytes(bad), None if allowed is None else allowed(v)))
+    return out
+
+
+def test_bt_init_boundary_fields(sanitized_driver):
+    """Every range-checked field of every node at and around its limits: bt_init
+    accepts exactly what the format allows (an explicit table, not only decode),
+    and under AddressSanitizer ticking what it accepts stays inside the image."""
+    rng, nrng = random.Random(14), np.random.default_rng(14)
+    trees = [random_tree(rng, max_depth=4, max_arity=3) for _ in range(40)]
+    trees.append(parse_tree("seqm2(ifltvar(delta_dist_nest, scratchpad), set(send_signal, 1.0))"))
+    trees.append(parse_tree("selm2(ifgecon(delta_dist_nest, 0.5), repeat(255, ifge(0.5, density)))"))
+    cases, expected = [], []
+    for tree in trees:
+        for image, allowed in boundary_images(tree):
+            try:
+                decoded = decode(image)
+            except ImageError:
+                decoded = None
+            if allowed is not None:
+                assert (decoded is not None) == allowed, f"decode of {image.hex()}"
+            expected.append(decoded)
+            cases.append(make_case(decoded or tree, 0 if decoded is None else 3, nrng, image=image))
+    seen = {e is None for e in expected}
+    assert seen == {True, False}
+    for c, decoded, got in zip(cases, expected, run_driver(sanitized_driver, cases)):
+        assert (got.init == 0) == (decoded is not None), f"image {c.image.hex()}: bt_init {got.init}"
+
+
 def _floats(n: Node) -> list[float]:
     match n:
         case Prob(probs=p):
@@ -409,12 +482,52 @@ def test_model_stack_per_level_covers_the_compiled_recursion(tmp_path):
         assert per_level == RUNTIME_STACK_PER_LEVEL
 
 
+def _footprint_program():
+    """benchmarks/runtime_footprint.py, whose programs the README's figures come from."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("runtime_footprint", ROOT / "benchmarks" / "runtime_footprint.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _readme_footprint() -> dict[str, tuple[int, int]]:
+    text = " ".join((ROOT / "README.md").read_text().split())
+    m = re.search(r"the runtime is (\d+) bytes of flash and (\d+) bytes of RAM", text)
+    f = re.search(r"\((\d+) bytes\) is (\d+) bytes of flash and (\d+) bytes of RAM, against (\d+) and (\d+) "
+                  r"for an empty loop", text)
+    assert m and f, "the README's footprint sentence changed: update this test"
+    return {"runtime": (int(m[1]), int(m[2])), "tree": (int(f[1]), 0),
+            "firmware": (int(f[2]), int(f[3])), "baseline": (int(f[4]), int(f[5]))}
+
+
 def test_runtime_footprint_on_the_kilobot(tmp_path):
+    """The README's figures, exactly, with the compiler they were measured with
+    (avr-gcc 5.4.0 -Os); with another compiler only the kilobot's hard limits."""
+    fp = _footprint_program()
     stack_usage(tmp_path)  # builds bt.o
-    size = subprocess.run([tool("avr-size"), str(tmp_path / "bt.o")], capture_output=True, text=True, check=True)
-    text, data, bss = (int(x) for x in size.stdout.splitlines()[1].split()[:3])
-    assert text + data <= 2048, f"runtime flash {text + data} bytes"
-    assert data + bss <= 8, f"runtime RAM {data + bss} bytes (the tree's own array not counted)"
+    text, data, bss = fp.avr_size(tmp_path / "bt.o")
+    runtime = (text + data, data + bss)
+    tree = read_tree(str(TREES / "paper_fig5.bt"))
+    (tmp_path / "bt_tree.h").write_text(c_header(tree, "trees/paper_fig5.bt", force=True))
+    (tmp_path / "fw.c").write_text(fp.FIRMWARE)
+    (tmp_path / "base.c").write_text(fp.BASELINE)
+    avr = tool("avr-gcc")
+    build(avr, fp.AVR[1:], tmp_path / "fw.elf", tmp_path / "fw.c", RUNTIME / "bt.c")  # bt_tree.h: next to fw.c
+    build(avr, fp.AVR[1:], tmp_path / "base.elf", tmp_path / "base.c")
+    ft, fd, fb = fp.avr_size(tmp_path / "fw.elf")
+    bt_, bd, bb = fp.avr_size(tmp_path / "base.elf")
+    got = {"runtime": runtime, "tree": (len(encode(tree)), 0), "firmware": (ft + fd, fd + fb),
+           "baseline": (bt_ + bd, bd + bb)}
+    assert runtime[0] <= 2048 and runtime[1] <= 8, f"runtime flash/RAM {runtime}"
+    assert got["firmware"][1] - got["baseline"][1] <= 40 + len(encode(tree)) + 16, got  # blackboard, tree, seed
+    version = subprocess.run([avr, "-dumpversion"], capture_output=True, text=True, check=True).stdout.strip()
+    if version == "5.4.0":
+        assert got == _readme_footprint(), "the footprint moved: update the README (python " \
+            "benchmarks/runtime_footprint.py) or find what grew"
+    else:
+        assert got["tree"] == _readme_footprint()["tree"]
 
 
 # --------------------------------------------------------------------------
