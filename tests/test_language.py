@@ -11,6 +11,7 @@ import pytest
 from kbt.errors import TreeError
 from kbt.format import format_number, format_tree
 from kbt.nodes import (
+    MAX_ARITY,
     Compare,
     Const,
     Entry,
@@ -18,6 +19,7 @@ from kbt.nodes import (
     Move,
     Prob,
     Repeat,
+    Sel,
     Seq,
     Set,
     Status,
@@ -243,3 +245,65 @@ def test_indented_style_is_the_papers_layout():
         "    repeat(5,\n"
         "        ifltcon(delta_dist_nest, -0.05853)))\n"
     )
+
+
+# --------------------------------------------------------------------------
+# Limits: each bounded field on, below and above its bounds
+
+
+def _composite(kind: str, n: int, suffix: bool) -> str:
+    kids = ", ".join(["mf()", "ml()", "mr()"][i % 3] for i in range(n))
+    probs = "".join(f"{1 / (n + 1):.4f}, " for _ in range(n - 1)) if kind == "probm" else ""
+    return f"{kind}{n if suffix else ''}({probs}{kids})"
+
+
+@pytest.mark.parametrize("kind", ["seqm", "selm", "probm"])
+@pytest.mark.parametrize("n", [1, 2, 3, MAX_ARITY - 1, MAX_ARITY, MAX_ARITY + 1, MAX_ARITY + 2, 127])
+@pytest.mark.parametrize("suffix", [True, False])
+def test_composite_arity_limits(kind, n, suffix):
+    text = _composite(kind, n, suffix)
+    if kind == "probm" and n == 1:
+        return  # probm1 has no probability list to speak of: covered by seqm/selm
+    if 2 <= n <= MAX_ARITY:
+        tree = parse_tree(text)
+        assert len(tree.children) == n and validate(tree) == []
+        assert parse_tree(format_tree(tree)) == tree == parse_tree(format_tree(tree, True))
+    else:
+        (_, _, msg), *_ = errors_of(text)
+        assert f"2 to {MAX_ARITY} children, got {n}" in msg
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, MAX_ARITY, MAX_ARITY + 1])
+def test_validate_arity_limits_of_trees_built_in_code(n):
+    for cls in (Seq, Sel):
+        problems = validate(cls((Move(3),) * n))
+        assert (problems == []) == (2 <= n <= MAX_ARITY), (cls, n, problems)
+    if n >= 1:
+        problems = validate(Prob((0.1,) * (n - 1), (Move(3),) * n))
+        assert (problems == []) == (2 <= n <= MAX_ARITY), ("probm", n, problems)
+
+
+@pytest.mark.parametrize("count,ok", [(0, False), (1, True), (2, True), (254, True), (255, True), (256, False)])
+def test_repeat_count_limits(count, ok):
+    text = f"repeat({count}, mf())"
+    if ok:
+        assert parse_tree(text) == Repeat(count, Move(3))
+        assert validate(Repeat(count, Move(3))) == []
+    else:
+        assert "1..255" in errors_of(text)[0][2]
+        assert validate(Repeat(count, Move(3))) != []
+
+
+@pytest.mark.parametrize("index", range(-1, 12))
+def test_entry_index_limits(index):
+    text = f"ifltvar({index}, density)"
+    if 1 <= index <= 9:
+        assert parse_tree(text) == Compare("lt", Entry(index), Entry(6))
+    else:
+        errors_of(text)
+    for w in range(-1, 12):
+        t = f"set({w}, 1)"
+        if w in (1, 2):
+            assert parse_tree(t) == Set(w, 1.0)
+        else:
+            errors_of(t)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import random
 import subprocess
@@ -14,6 +15,7 @@ from click.testing import CliRunner
 
 from kbt.cli import main
 from kbt.encode import encode
+from kbt.format import format_tree
 from kbt.io import read_tree
 from kbt.nodes import (
     MAX_ARITY,
@@ -223,3 +225,77 @@ def test_every_node_kind_is_sized():
              Compare("lt", Const(0.5), Entry(2))]
     for k in kinds:
         assert resources(k).tr_size == len(encode(k))
+
+
+# --------------------------------------------------------------------------
+# Limits: every verdict on, just below and just above its boundary
+
+
+def _below(x: float) -> float:
+    return math.nextafter(x, -math.inf)
+
+
+def _above(x: float) -> float:
+    return math.nextafter(x, math.inf)
+
+
+def test_a_tree_exactly_at_the_usage_limit_is_within_it():
+    rng = random.Random(63)
+    for _ in range(200):
+        tree = random_tree(rng, max_depth=rng.randint(1, 9), max_arity=6)
+        r = resources(tree).r_usage
+        assert size_report(tree, "t", max_usage=r).ok
+        assert size_report(tree, "t", max_usage=_above(r)).ok
+        assert not size_report(tree, "t", max_usage=_below(r)).ok
+    # Budgets a tree fills exactly: r_usage 1.0, within --max-usage 1 and not within 0.99.
+    tree = parse_tree("seqm2(mf(), ml())")  # 11 bytes, depth 2
+    exact = Budget(tree_bytes=11, stack_bytes=10_000)
+    assert resources(tree, exact).r_usage == 1.0 and size_report(tree, "t", exact, max_usage=1.0).ok
+    assert not size_report(tree, "t", exact, max_usage=0.99).ok
+    assert not size_report(tree, "t", Budget(tree_bytes=10), max_usage=1.0).ok
+
+
+def test_size_exit_code_at_the_limit():
+    big = "seqm40(" + ", ".join(["set(scratchpad, 0.5)"] * 40) + ")"
+    r = resources(parse_tree(big)).r_usage
+    assert run("--max-usage", repr(r), "-", stdin=big).exit_code == 0
+    assert run("--max-usage", repr(_below(r)), "-", stdin=big).exit_code == 1
+    # 768 bytes of 1024 is exactly the default --max-usage 0.75
+    padded = _tree_of_bytes(768)
+    assert tree_bytes(padded) == 768 and resources(padded).r_usage == 0.75
+    assert run("-", stdin=format_tree(padded, True)).exit_code == 0
+    assert run("-", stdin=format_tree(_tree_of_bytes(770), True)).exit_code == 1
+
+
+def _flat(n: int) -> Node | None:
+    """A seqm of k sets and moves of exactly n bytes (3 + 2k + 7 sets + 2 moves), or None."""
+    for k in range(2, MAX_ARITY + 1):
+        for sets in range(k + 1):
+            if 3 + 2 * k + 7 * sets + 2 * (k - sets) == n:
+                return Seq((Set(1, 0.5),) * sets + (LEAF,) * (k - sets))
+    return None
+
+
+def _tree_of_bytes(n: int) -> Node:
+    """A tree of exactly n bytes: one flat seqm, or a seqm2 of two."""
+    for a in range(11, n - 7 - 10):
+        left, right = _flat(a), _flat(n - 7 - a)
+        if left and right:
+            return Seq((left, right))
+    raise ValueError(n)
+
+
+@pytest.mark.parametrize("usage", [0.75, 1.0])
+def test_derating_around_its_corners(usage):
+    assert derating(_below(usage)) == pytest.approx(derating(usage), abs=1e-12)
+    assert derating(_above(usage)) == pytest.approx(derating(usage), abs=1e-12)
+    assert derating(0.75) == 1.0 and derating(1.0) == 0.0
+    assert 0.0 < derating(_below(1.0)) < 1e-12 and derating(_above(1.0)) == 0.0
+    assert derating(_above(0.75)) < 1.0
+
+
+def test_binding_budget_on_a_tie_is_the_tree():
+    tree = parse_tree("seqm2(mf(), ml())")  # 11 bytes, depth 2: 32 bytes of stack at 16 a level
+    assert size_report(tree, "t", Budget(tree_bytes=11, stack_bytes=32)).binding == "tree"
+    assert size_report(tree, "t", Budget(tree_bytes=11, stack_bytes=31)).binding == "stack"
+    assert size_report(tree, "t", Budget(tree_bytes=12, stack_bytes=32)).binding == "stack"
