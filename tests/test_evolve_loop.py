@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import random
+import re
 import zlib
+from pathlib import Path
 
 import pytest
 
@@ -227,3 +229,37 @@ def test_progress_hears_every_generation(tmp_path):
 
     Evolution(CFG, tmp_path / "p", Evaluator("{}", Counting()), progress=P()).run()
     assert [g for g, _, _ in seen] == list(range(CFG.generations)) and all(ok for _, ok, _ in seen)
+
+
+def test_the_checkpoint_is_written_last_so_it_never_runs_ahead_of_the_other_files(tmp_path, monkeypatch):
+    """After every single file write, what the checkpoint records (its generation,
+    its final re-evaluation) is already in history.csv, best.bt and final.json:
+    a run killed between two writes resumes from a checkpoint the other files
+    do not lag behind.  The writes are real; the test only looks after each."""
+    import kbt.evolve.run as run_module
+
+    out = tmp_path / "run"
+    seen: list[tuple[str, int, int, bool]] = []
+    real = run_module.write_atomic
+
+    def observed(path, data, *args, **kwargs):
+        real(path, data, *args, **kwargs)
+        if not (out / CHECKPOINT).exists():
+            return
+        ckpt = json.loads((out / CHECKPOINT).read_text())
+        rows = (out / HISTORY).read_text().splitlines()[1:] if (out / HISTORY).exists() else []
+        done = max((int(r.split(",")[1]) for r in rows), default=-1)
+        best = (out / "best.bt").read_text() if (out / "best.bt").exists() else ""
+        seen.append((Path(path).name, ckpt["generation"], done, ckpt["final"] is not None))
+        assert ckpt["generation"] <= done, f"checkpoint at generation {ckpt['generation']}, history at {done}"
+        if ckpt["generation"] >= 0:
+            m = re.search(rf"(\d+) of {CFG.generations} generations", best)
+            assert m and int(m[1]) >= ckpt["generation"] + 1, "best.bt behind the checkpoint"
+        if ckpt["final"] is not None:
+            assert json.loads((out / "final.json").read_text()) == ckpt["final"]
+
+    monkeypatch.setattr(run_module, "write_atomic", observed)
+    Evolution(CFG, out, Evaluator("{}", Counting())).run()
+    names = [name for name, *_ in seen]
+    assert names.count(CHECKPOINT) >= CFG.generations and seen[-1][0] == CHECKPOINT
+    assert seen[-1][1:] == (CFG.generations - 1, CFG.generations - 1, True)
