@@ -103,6 +103,31 @@ def test_run_writes_every_output(reference):
     assert hof[0]["fitness"] == best["fitness"] and all(parse_tree(h["tree"]) for h in hof)
 
 
+def test_evolve_fitness_is_the_simulators(reference, world):
+    """An independent oracle for evolve's fitness: every individual's fitness in
+    the checkpoint is `kbt.sim.evaluate` of its tree in the same world with the
+    evaluation seed of its lineage and birth generation (README: "Seeds and
+    determinism"), and final.json's runs are `kbt.sim.simulate`'s."""
+    from kbt.evolve.run import EVAL, seed_for
+    from kbt.sim import World, evaluate, simulate
+
+    out, st, _ = reference
+    w = World.load(world)
+    ckpt = st["checkpoint"]
+    sims = ckpt["config"]["world"].get("runs", w.runs)
+    assert sims == w.runs == 10
+    checked = 0
+    for lin in ckpt["lineages"]:
+        for ind in {p["tree"]: p for p in lin["population"]}.values():
+            seed = seed_for(3, EVAL, lin["index"], ind["born"])
+            assert ind["fitness"] == evaluate(parse_tree(ind["tree"]), w, seed, range(sims)), ind
+            checked += 1
+    assert checked >= 8 and any(p["fitness"] > 0 for lin in ckpt["lineages"] for p in lin["population"])
+    final = json.loads(st["final.json"])
+    runs = simulate(parse_tree(final["tree"]), w, final["seed"], range(final["runs"]))
+    assert final["fitness"] == [r.fitness for r in runs] and final["runs"] == 20
+
+
 def test_two_workers_give_the_same_run(reference, world, tmp_path):
     kbt(*_args(world, tmp_path / "w2"), "--workers", "2", "-q")
     assert state(tmp_path / "w2") == reference[1]
