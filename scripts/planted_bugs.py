@@ -84,17 +84,17 @@ BUGS = (
         "kbt/sim/_kernels.py",
         "bb[r, 8] = np.float32(af - fst[F_AVG_F, r])",
         "bb[r, 8] = np.float32(fst[F_AVG_F, r] - af)",
-        ("tests/test_sim_sensors.py",)),
+        ("tests/test_sim_properties.py",)),
     Bug("8b", "the nest-distance sensor's sign is flipped",
         "kbt/sim/_kernels.py",
         "bb[r, 9] = np.float32(an - fst[F_AVG_N, r])",
         "bb[r, 9] = np.float32(fst[F_AVG_N, r] - an)",
-        ("tests/test_sim_sensors.py",)),
+        ("tests/test_sim_properties.py",)),
     Bug("9", "per-run randomness seeded with run % 10",
         "kbt/sim/engine.py",
         "np.random.SeedSequence([seed, run])",
         "np.random.SeedSequence([seed, run % 10])",
-        ("tests/test_sim_sensors.py",)),
+        ("tests/test_sim_properties.py",)),
 )
 
 

@@ -61,8 +61,12 @@ def test_recording_does_not_change_results():
 
 
 def test_evaluate_is_mean_fitness():
-    res = simulate(FIG5, SHORT, 4, range(10))
-    assert evaluate(FIG5, SHORT, 4) == pytest.approx(np.mean([r.fitness for r in res]))
+    # Against runs simulated one at a time (not the same call evaluate makes),
+    # on a world and seed where the runs' fitness values differ.
+    singles = [simulate(FIG5, SHORT, 4, [i])[0].fitness for i in range(10)]
+    assert len(set(singles)) > 2
+    assert evaluate(FIG5, SHORT, 4) == float(np.mean(singles))
+    assert evaluate(FIG5, SHORT, 4, [3, 8]) == float(np.mean([singles[3], singles[8]]))
 
 
 # --------------------------------------------------------------------------
