@@ -61,12 +61,13 @@ def test_recording_does_not_change_results():
 
 
 def test_evaluate_is_mean_fitness():
-    # Against runs simulated one at a time (not the same call evaluate makes),
-    # on a world and seed where the runs' fitness values differ.
-    singles = [simulate(FIG5, SHORT, 4, [i])[0].fitness for i in range(10)]
-    assert len(set(singles)) > 2
-    assert evaluate(FIG5, SHORT, 4) == float(np.mean(singles))
-    assert evaluate(FIG5, SHORT, 4, [3, 8]) == float(np.mean([singles[3], singles[8]]))
+    # Against runs simulated apart from the call evaluate makes (grouped
+    # differently, or one at a time), where the runs' fitness values differ.
+    wider = [r.fitness for r in simulate(FIG5, SHORT, 4, range(20))]
+    assert len(set(wider[:10])) > 2
+    assert evaluate(FIG5, SHORT, 4) == float(np.mean(wider[:10]))
+    singles = [simulate(FIG5, SHORT, 4, [i])[0].fitness for i in (3, 13)]
+    assert evaluate(FIG5, SHORT, 4, [3, 13]) == float(np.mean(singles)) == float(np.mean([wider[3], wider[13]]))
 
 
 # --------------------------------------------------------------------------

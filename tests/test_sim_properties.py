@@ -124,8 +124,6 @@ def test_evaluate_is_the_mean_of_independently_simulated_runs():
     runs = [2, 11, 17]
     singles = [simulate(FIG5, SHORT, 3, [i])[0].fitness for i in runs]
     assert evaluate(FIG5, SHORT, 3, runs) == float(np.mean(singles))
-    assert evaluate(FIG5, SHORT, 3) == float(np.mean([simulate(FIG5, SHORT, 3, [i])[0].fitness
-                                                      for i in range(10)]))
     assert len(set(singles)) > 1  # not a degenerate mean
 
 
