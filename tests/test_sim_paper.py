@@ -19,11 +19,24 @@ motors, exactly as the authors' tree engine (bts.c) does.
 
 Fig 5's figure stays 0.006 (8%) above the paper's, about five standard
 errors; what remains is not explained by the stored code (see the README).
-The regression test pins what this simulator gives; the paper test checks
-both figures against the paper with the tolerances set before they were met.
+Three guards.  In the default suite: runs 0..GOLDEN_RUNS-1 of both trees
+(seed 0, the paper's world) must deliver exactly the food and pickups stored
+in tests/golden/paper_figures.json, run by run -- any change to the model moves
+some run -- and their mean must sit within the paper's loose tolerance.  A
+deliberate model change (a new engine, a corrected parameter) regenerates the
+golden file with
+
+    python tests/test_sim_paper.py --write-golden
+
+and says so in its commit.  Marked slow: the full 200-run figures of the README
+against the README's table and against the paper.
 """
 
 from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -32,21 +45,63 @@ from kbt.io import read_tree
 from kbt.sim import World
 from kbt.sim.parallel import simulate_many
 
-pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parent.parent
+GOLDEN = ROOT / "tests" / "golden" / "paper_figures.json"
+TREES = ("trees/forward.bt", "trees/paper_fig5.bt")
+GOLDEN_RUNS = 30
 RUNS = 200
 
 
-def fitness(path: str) -> tuple[float, float]:
-    res = simulate_many(read_tree(path), World(), 0, range(RUNS), workers=2)
-    f = np.array([r.fitness for r in res])
+def simulated(path: str, runs: int, workers: int = 1):
+    return simulate_many(read_tree(str(ROOT / path)), World(), 0, range(runs), workers=workers)
+
+
+def fitness(path: str, runs: int = RUNS) -> tuple[float, float]:
+    f = np.array([r.fitness for r in simulated(path, runs, workers=2)])
     return float(f.mean()), float(f.std() / np.sqrt(len(f)))
+
+
+def golden_now(workers: int = 1) -> dict:
+    trees = {}
+    for path in TREES:
+        res = simulated(path, GOLDEN_RUNS, workers)
+        trees[path] = {"food": [r.food for r in res], "pickups": [r.pickups for r in res],
+                       "mean_fitness": float(np.mean([r.fitness for r in res]))}
+    return {"seed": 0, "runs": GOLDEN_RUNS, "world": "kbt.sim.World() defaults",
+            "regenerate": "python tests/test_sim_paper.py --write-golden", "trees": trees}
+
+
+@pytest.fixture(scope="module")
+def short_figures() -> dict:
+    return golden_now()
+
+
+def test_paper_figures_regression_guard(short_figures):
+    golden = json.loads(GOLDEN.read_text())
+    assert golden["runs"] == GOLDEN_RUNS and golden["seed"] == 0
+    for path in TREES:
+        want, got = golden["trees"][path], short_figures["trees"][path]
+        moved = [i for i, (a, b) in enumerate(zip(want["food"], got["food"])) if a != b]
+        assert got == want, (
+            f"{path}: runs {moved} deliver other food than tests/golden/paper_figures.json "
+            f"(mean fitness {got['mean_fitness']:.4f}, golden {want['mean_fitness']:.4f}); if the model "
+            "change is deliberate: python tests/test_sim_paper.py --write-golden")
+
+
+def test_paper_figures_near_the_papers_on_the_short_runs(short_figures):
+    forward = short_figures["trees"]["trees/forward.bt"]["mean_fitness"]
+    fig5 = short_figures["trees"]["trees/paper_fig5.bt"]["mean_fitness"]
+    assert abs(forward - 0.03) < 0.01
+    assert abs(fig5 - 0.075) < 0.02
+    assert fig5 > 2 * forward
 
 
 @pytest.fixture(scope="module")
 def figures() -> dict[str, tuple[float, float]]:
-    return {p: fitness(p) for p in ("trees/forward.bt", "trees/paper_fig5.bt")}
+    return {p: fitness(p) for p in TREES}
 
 
+@pytest.mark.slow
 def test_reproduced_figures_are_stable(figures):
     # The runs are deterministic, so any change in the model moves these; the
     # slack is for rounding differences between platforms and pymunk builds.
@@ -58,6 +113,21 @@ def test_reproduced_figures_are_stable(figures):
     assert figures["trees/paper_fig5.bt"][0] > 2 * figures["trees/forward.bt"][0]
 
 
+@pytest.mark.slow
 def test_figures_match_the_paper(figures):
     assert abs(figures["trees/forward.bt"][0] - 0.03) < 0.01
     assert abs(figures["trees/paper_fig5.bt"][0] - 0.075) < 0.015
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] != ["--write-golden"]:
+        sys.exit("usage: python tests/test_sim_paper.py --write-golden")
+    import kbt
+
+    if Path(kbt.__file__).resolve().parent != ROOT / "kbt":
+        sys.exit(f"this would record {kbt.__file__}'s figures: run with PYTHONPATH={ROOT}")
+    data = golden_now()
+    GOLDEN.parent.mkdir(exist_ok=True)
+    GOLDEN.write_text(json.dumps(data, indent=1) + "\n")
+    for path, d in data["trees"].items():
+        print(f"{path}: mean fitness {d['mean_fitness']:.4f} over runs 0..{GOLDEN_RUNS - 1}")
