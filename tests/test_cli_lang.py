@@ -125,15 +125,32 @@ def test_help_documents_exit_codes_and_every_command():
         assert name in text, f"command {name} is missing from kbt --help"
 
 
-def test_output_to_a_closed_pipe_is_not_an_error():
-    # `kbt fmt big.bt | head -1` must not print a traceback.
-    big = format_tree(parse_tree("seqm2(mf(), ml())")) * 1
-    proc = subprocess.run(
-        f"{sys.executable} -m kbt fmt - | head -c 1",
-        shell=True, input=big.encode(), capture_output=True, env=dict(os.environ, PYTHONPATH=str(ROOT)),
-        cwd=ROOT, timeout=60,
-    )
-    assert b"Traceback" not in proc.stderr
+@pytest.mark.parametrize("args", [["fmt", "-"], ["fmt", "--compact", "-"], ["simplify", "-"],
+                                  ["size", "--json", "-"],
+                                  pytest.param(["compile", "-"], marks=pytest.mark.xfail(
+                                      reason="kbt compile to stdout reports the broken pipe as "
+                                             "'-: cannot write' and exits 2", strict=False)),
+                                  pytest.param(["show", "-"], marks=pytest.mark.xfail(
+                                      reason="rich's Console exits 1 on a broken pipe (kbt show)",
+                                      strict=False))])
+def test_output_to_a_closed_pipe_is_not_an_error(args):
+    # `kbt fmt big.bt | head -1` must not print a traceback.  The reader is gone
+    # before kbt writes a byte (its end of the pipe is closed), so every write
+    # breaks the pipe -- `| head -c 1` on a short output never did.
+    text = format_tree(parse_tree("seqm2(mf(), ml())"))
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "kbt", *args], input=text.encode(), stdout=write,
+                              stderr=subprocess.PIPE, env=dict(os.environ, PYTHONPATH=str(ROOT)), cwd=ROOT,
+                              timeout=60)
+    finally:
+        os.close(write)
+    assert proc.stderr == b"" and proc.returncode == 0, (proc.returncode, proc.stderr.decode())
+    # the same command into a live pipe does write (so the test above did write into the closed one)
+    live = subprocess.run([sys.executable, "-m", "kbt", *args], input=text.encode(), capture_output=True,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)), cwd=ROOT, timeout=60)
+    assert live.returncode == 0 and live.stdout
 
 
 def test_unwritable_outputs_are_one_line_errors(tmp_path):

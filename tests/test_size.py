@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import os
 import random
 import subprocess
@@ -32,12 +33,14 @@ from kbt.nodes import (
     Seq,
     Set,
     Status,
+    count_nodes,
+    node_name,
     tree_bytes,
 )
 from kbt.parse import parse_tree
 from kbt.randtree import random_tree
 from kbt.resources import Budget, derating, resources
-from kbt.size import largest_subtrees, size_report
+from kbt.size import Subtree, largest_subtrees, size_report
 
 ROOT = Path(__file__).resolve().parent.parent
 TREES = sorted((ROOT / "trees").glob("*.bt"))
@@ -299,3 +302,27 @@ def test_binding_budget_on_a_tie_is_the_tree():
     assert size_report(tree, "t", Budget(tree_bytes=11, stack_bytes=32)).binding == "tree"
     assert size_report(tree, "t", Budget(tree_bytes=11, stack_bytes=31)).binding == "stack"
     assert size_report(tree, "t", Budget(tree_bytes=12, stack_bytes=32)).binding == "stack"
+
+
+def test_json_report_has_the_documented_keys_and_values():
+    tree = read_tree(str(ROOT / "trees" / "paper_fig5.bt"))
+    rep = size_report(tree)
+    assert rep.source == "<tree>" and rep.max_usage == 0.75 and len(rep.largest) == 3
+    assert largest_subtrees(tree) == rep.largest  # top 3 by default
+    d = rep.as_dict()
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    documented = re.search(r"`--json` \(a list of reports: `([^`]+)`\)", readme)[1].split(", ")
+    assert set(d) == set(documented) | {"max_usage"}
+    r = rep.resources
+    assert (d["file"], d["nodes"], d["tr_size"], d["depth"], d["tr_stack"], d["r_usage"], d["k"]) == (
+        "<tree>", r.nodes, r.tr_size, r.depth, r.tr_stack, r.r_usage, r.k)
+    assert (d["binding"], d["ok"], d["max_usage"]) == ("stack", True, 0.75)  # 96/500 > 119/1024
+    assert d["budget"] == {"tree_bytes": 1024, "stack_bytes": 500, "stack_per_level": 16}
+    for s, js in zip(rep.largest, d["largest"]):
+        sub = _subtree(tree, s.path)
+        assert js == {"path": ".".join(str(i + 1) for i in s.path), "node": node_name(sub),
+                      "nodes": count_nodes(sub), "bytes": tree_bytes(sub), "share": tree_bytes(sub) / 119,
+                      "text": format_tree(sub, True).rstrip("\n")}
+        assert "\n" not in js["text"] and " " not in js["text"].replace(", ", "")
+    assert [s.where for s in size_report(tree, top=5).largest][:3] == [s.where for s in rep.largest]
+    assert Subtree((), "x", 1, 2, 1.0, "mf()").where == "root"
