@@ -94,15 +94,11 @@ def results(dest: Path) -> dict[str, str]:
     return out
 
 
-def run_module(module: str, base: Path, budget: float, children: int) -> dict:
-    dest = prepare(module, base)
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["PYTHONPATH"] = str(dest / "mutants")  # the mutated copy, never /work/main's install
-    t0 = time.monotonic()
+def _mutmut_run(dest: Path, env: dict, budget: float, children: int) -> tuple[int | None, str]:
     proc = subprocess.Popen([sys.executable, "-m", "mutmut", "run", "--max-children", str(children)],
                             cwd=dest, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        _, err = proc.communicate(timeout=budget)
+        _, err = proc.communicate(timeout=max(budget, 1))
     except subprocess.TimeoutExpired:
         # Out of time: what was tested so far is in mutmut's results.  (Not a new
         # session: mutmut then stops before testing anything.)
@@ -112,8 +108,22 @@ def run_module(module: str, base: Path, budget: float, children: int) -> dict:
         except subprocess.TimeoutExpired:
             proc.kill()
             _, err = proc.communicate()
+    return proc.returncode, err or ""
+
+
+def run_module(module: str, base: Path, budget: float, children: int) -> dict:
+    dest = prepare(module, base)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = str(dest / "mutants")  # the mutated copy, never /work/main's install
+    t0 = time.monotonic()
+    # A first run in a fresh copy (mutmut 3.10) sometimes generates the mutants and
+    # collects the stats but tests nothing: run again while time is left.
+    for _ in range(3):
+        code, err = _mutmut_run(dest, env, budget - (time.monotonic() - t0), children)
+        status = results(dest)
+        if "not checked" not in status.values() or time.monotonic() - t0 > budget - 5:
+            break
     took = time.monotonic() - t0
-    status = results(dest)
     counts: dict[str, int] = {}
     for s in status.values():
         counts[s] = counts.get(s, 0) + 1
@@ -122,8 +132,8 @@ def run_module(module: str, base: Path, budget: float, children: int) -> dict:
     return {"module": module, "seconds": round(took), "killed": killed, "tested": tested,
             "rate": round(100 * killed / tested, 1) if tested else None, "counts": counts,
             "survived": sorted(k for k, s in status.items() if s in ("survived", "suspicious")),
-            "copy": str(dest), "returncode": proc.returncode,
-            "stderr": (err or "")[-2000:] if proc.returncode not in (0, None) or not tested else ""}
+            "copy": str(dest), "returncode": code,
+            "stderr": err[-2000:] if code not in (0, None) or not tested else ""}
 
 
 def main() -> int:

@@ -148,3 +148,75 @@ def test_choose_matches_a_float32_cumulative_sum(r):
     cum = np.cumsum(np.array(probs, dtype=np.float32), dtype=np.float32)
     expected = next((i for i, c in enumerate(cum) if c > np.float32(r)), len(probs))
     assert choose(probs, r) == expected
+
+
+# --------------------------------------------------------------------------
+# Draw keys, nested draws, and run_trace (found by mutation testing)
+
+
+def _untagged(tree):
+    """The same tree with every probm's tag removed, as trees built in code have."""
+    from kbt.nodes import Prob, with_children
+
+    kids = tuple(_untagged(c) for c in tree.children)
+    if isinstance(tree, Prob):
+        return Prob(tree.probs, kids)
+    return with_children(tree, kids) if kids else tree
+
+
+NESTED = ("seqm4(probm2(0.5, probm2(0.5, successl(), failurel()), successl()), "
+          "repeat(1, probm2(0.5, successl(), failurel())), successd(probm2(0.5, failurel(), successl())), "
+          "failured(probm2(0.5, successl(), successl())))")
+
+
+def test_untagged_probms_draw_from_their_preorder_positions():
+    tree = parse_tree(NESTED)
+    bare = _untagged(tree)
+    from kbt.nodes import Prob, walk
+
+    assert [n.tag for n in walk(tree) if isinstance(n, Prob)] == [0, 1, 2, 3, 4]
+    assert [n.tag for n in walk(bare) if isinstance(n, Prob)] == [None] * 5
+    for t in (tree, bare):
+        interp, used = Interpreter(t), []
+        interp.tick([0.0] * N_ENTRIES, lambda key: used.append(key) or 0.25)
+        assert used == [0, 1, 2, 3, 4], used  # probms under probm, repeat and both decorators draw too
+
+
+def test_tags_decide_the_draw_keys_not_positions():
+    from kbt.nodes import Prob, Seq
+
+    tree = Seq((Prob((0.5,), (parse_tree("mf()"), parse_tree("ml()")), tag=7),
+                Prob((0.5,), (parse_tree("mr()"), parse_tree("mf()")), tag=3)))
+    used = []
+    Interpreter(tree).tick([0.0] * N_ENTRIES, lambda key: used.append(key) or 0.75)
+    assert used == [7, 3]
+
+
+def test_an_unknown_node_is_a_type_error_naming_it():
+    from dataclasses import dataclass
+
+    from kbt.nodes import Node
+
+    @dataclass(frozen=True)
+    class Bogus(Node):
+        pass
+
+    with pytest.raises(TypeError, match="unknown node.*Bogus"):
+        Interpreter(Bogus()).tick([0.0] * N_ENTRIES, lambda key: 0.0)
+
+
+def test_run_trace_rounds_inputs_feeds_draws_per_tick_and_types_its_output():
+    import numpy as np
+
+    from kbt.interp import run_trace
+
+    # 0.1 in double precision is below f32(0.1): only a rounded input ties.
+    tree = parse_tree("selm2(seqm2(ifgecon(density, 0.1), mf()), probm2(0.5, ml(), mr()))")
+    inputs = np.zeros((4, 7))
+    inputs[:, 3] = [0.1, 0.1, 0.0, 0.0]
+    seen = []
+    statuses, boards = run_trace(tree, inputs, lambda t, key: seen.append((t, key)) or (0.2, 0.7)[t % 2])
+    assert statuses.dtype == np.int8 and boards.dtype == np.float32 and boards.shape == (4, N_ENTRIES)
+    assert list(boards[:, 0]) == [FWD, FWD, LEFT, RIGHT]  # 0.1 rounded ties; then the draws 0.2, 0.7
+    assert seen == [(2, 0), (3, 0)]
+    assert boards[0, 6] == np.float32(0.1)
