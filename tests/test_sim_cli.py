@@ -60,11 +60,52 @@ def test_workers_give_identical_numbers(short_world):
 
 
 @pytest.mark.parametrize("suffix, magic", [(".png", b"\x89PNG"), (".svg", b"<?xml")])
-def test_trails(tmp_path, short_world, suffix, magic):
+def test_trails(tmp_path, suffix, magic):
+    """The figure draws run 0's paths: one segment per robot per control step,
+    coloured by carrying exactly as the recorded trajectory says, and its title
+    names run 0's result (checked against kbt.sim.simulate)."""
+    from kbt.io import read_tree
+    from kbt.sim import World, simulate
+    from kbt.sim.trails import CARRYING, SEARCHING
+
+    world = tmp_path / "minute.toml"
+    world.write_text("test_length = 60\n")
     out = tmp_path / f"trails{suffix}"
-    r = run("trees/forward.bt", "--runs", "1", "--world", short_world, "--trails", str(out))
+    r = run("trees/paper_fig5.bt", "--runs", "1", "--world", str(world), "--trails", str(out))
     assert r.exit_code == 0, r.output
-    assert out.read_bytes().startswith(magic) and out.stat().st_size > 10_000
+    data = out.read_bytes()
+    assert data.startswith(magic) and out.stat().st_size > 10_000
+    (res,) = simulate(read_tree("trees/paper_fig5.bt"), World(test_length=60.0), 0, [0], record=True)
+    carrying = int((res.trajectory.carrying[1:] != 0).sum())
+    searching = res.trajectory.carrying[1:].size - carrying
+    assert carrying > 100 and searching > 100  # both colours have something to show
+    if suffix == ".svg":
+        svg = data.decode()
+        # every segment, plus the legend's sample line
+        assert svg.count(f"stroke: {CARRYING}") == carrying + 1
+        assert svg.count(f"stroke: {SEARCHING}") == searching + 1
+        assert f"run 0: {res.food} items collected, fitness {res.fitness:.4f}" in svg
+    else:
+        import dataclasses
+        import io
+
+        import matplotlib.image
+
+        from kbt.sim.trails import draw_trails
+
+        assert data == draw_trails(res, World(test_length=60.0), "png")  # run 0 of that simulation
+
+        def pixels(result, colour: str) -> int:
+            px = (matplotlib.image.imread(io.BytesIO(draw_trails(result, World(test_length=60.0), "png")))
+                  [:, :, :3] * 255).round().astype(int)
+            rgb = np.array([int(colour[i:i + 2], 16) for i in (1, 3, 5)])
+            return int((np.abs(px - rgb).sum(axis=2) < 30).sum())
+
+        never = dataclasses.replace(res, trajectory=dataclasses.replace(
+            res.trajectory, carrying=np.zeros_like(res.trajectory.carrying)))
+        # Carrying paths are drawn in their colour: without them only the legend's sample is left.
+        assert pixels(res, CARRYING) > pixels(never, CARRYING) + 30
+        assert pixels(never, SEARCHING) > pixels(res, SEARCHING) + 30
 
 
 def test_record(tmp_path, short_world):

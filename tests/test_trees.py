@@ -34,7 +34,8 @@ def test_example_simplifies_sizes_compiles_and_simulates(path):
     """Every example goes through every command's library call."""
     from kbt.compile import c_header
     from kbt.nodes import tree_bytes
-    from kbt.resources import resources
+    from kbt.encode import encode
+    from kbt.nodes import walk
     from kbt.sim import World, simulate
     from kbt.simplify import simplify
     from kbt.size import size_report
@@ -43,8 +44,17 @@ def test_example_simplifies_sizes_compiles_and_simulates(path):
     simple = simplify(tree)
     assert validate(simple) == [] and tree_bytes(simple) <= tree_bytes(tree)
     report = size_report(tree, str(path))
-    assert report.ok and report.resources == resources(tree)
+    # Against oracles other than the resource model itself: the encoder's image,
+    # the tree's own shape, and the paper's equation 4.
+    r = report.resources
+    assert report.ok and r.tr_size == len(encode(tree)) and r.nodes == len(list(walk(tree)))
+    assert r.depth == _depth(tree) and r.tr_stack == 16 * r.depth
+    assert r.r_usage == max(r.tr_size / 1024, r.tr_stack / 500) and r.k == 1.0
     header = c_header(tree, str(path))
     assert f"{tree_bytes(tree)}u" in header
     (run,) = simulate(tree, World(test_length=20, batch=1), seed=1, runs=[0])
     assert 0 <= run.food <= run.pickups and run.fitness >= 0
+
+
+def _depth(node) -> int:
+    return 1 + max((_depth(c) for c in node.children), default=0)
