@@ -47,9 +47,9 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
                                       "tests/test_simplify_props.py::test_each_rule_alone_is_exact_and_"
                                       "returns_its_input_when_it_does_not_apply"]),
     "evolve_run": (["kbt/evolve/run.py"], ["tests/test_evolve_loop.py"]),
-    "evolve_evaluate": (["kbt/evolve/evaluate.py"], ["tests/test_evolve_loop.py",
-                                                     "tests/test_evolve_cli.py::test_evolve_fitness_is_the_"
-                                                     "simulators"]),
+    # (the subprocess tests of test_evolve_cli.py run mutants too, but mutmut
+    # cannot see which functions a subprocess reached: in-process tests only)
+    "evolve_evaluate": (["kbt/evolve/evaluate.py"], ["tests/test_evolve_loop.py"]),
 }
 
 

@@ -263,3 +263,22 @@ def test_the_checkpoint_is_written_last_so_it_never_runs_ahead_of_the_other_file
     names = [name for name, *_ in seen]
     assert names.count(CHECKPOINT) >= CFG.generations and seen[-1][0] == CHECKPOINT
     assert seen[-1][1:] == (CFG.generations - 1, CFG.generations - 1, True)
+
+
+def test_an_evaluation_task_is_the_simulators_fitness_of_exactly_its_runs():
+    """The worker-side function evolve sends its tasks to, against kbt.sim
+    directly (in this process): runs start..stop-1, no other, each run's
+    derated fitness; the individual's fitness is kbt.sim.evaluate's."""
+    from kbt.evolve.evaluate import mean_fitness, simulate_task
+    from kbt.sim import World, evaluate, simulate
+
+    world = {"test_length": 60.0, "batch": 4}
+    from kbt.format import format_tree
+    from kbt.io import read_tree
+
+    text = format_tree(read_tree("trees/paper_fig5.bt"), True).strip()
+    w, tree = World.from_dict(world), parse_tree(text)
+    got = simulate_task(text, json.dumps(world, sort_keys=True), 11, 2, 7)
+    want = [r.fitness for r in simulate(tree, w, 11, range(2, 7))]
+    assert got == want and len(set(want)) > 1, want
+    assert mean_fitness(got) == evaluate(tree, w, 11, range(2, 7))
