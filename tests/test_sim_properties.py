@@ -63,6 +63,15 @@ def test_entering_food_makes_the_food_distance_fall():
         assert res.pickups == 1  # the same sensor event picked food up
 
 
+def test_entering_food_drops_the_distance_by_far_distance_over_the_window():
+    # 500 mm leaves the 5-tick average a fifth at a time: each delta is -0.1 m.
+    step = LONE.far_distance / WINDOW
+    for threshold, fires in ((-step * 0.999, WINDOW), (-step * 1.001, 0)):
+        cond = f"ifltcon(delta_dist_food, {threshold!r})"
+        for _, motor, res in lone_runs(TURN_WHEN.format(cond=cond), runs=[0]):
+            assert int(np.sum(motor == 1)) == fires, (threshold, res.run)
+
+
 def test_the_mirrored_food_condition_never_fires_on_the_way_in():
     for radius, motor, res in lone_runs(TURN_WHEN.format(cond=FOOD_FAR)):
         assert radius[-1] > LONE.food_radius + 0.1 and res.pickups == 1  # it did get there
