@@ -128,10 +128,11 @@ def run_module(module: str, base: Path, budget: float, children: int) -> dict:
     for s in status.values():
         counts[s] = counts.get(s, 0) + 1
     killed = counts.get("killed", 0) + counts.get("timeout", 0)
-    tested = killed + counts.get("survived", 0) + counts.get("suspicious", 0)
+    # A mutant no selected test reaches ("no tests") survives too: it counts against the rate.
+    tested = killed + counts.get("survived", 0) + counts.get("suspicious", 0) + counts.get("no tests", 0)
     return {"module": module, "seconds": round(took), "killed": killed, "tested": tested,
             "rate": round(100 * killed / tested, 1) if tested else None, "counts": counts,
-            "survived": sorted(k for k, s in status.items() if s in ("survived", "suspicious")),
+            "survived": sorted(k for k, s in status.items() if s in ("survived", "suspicious", "no tests")),
             "copy": str(dest), "returncode": code,
             "stderr": err[-2000:] if code not in (0, None) or not tested else ""}
 
