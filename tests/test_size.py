@@ -112,8 +112,12 @@ def test_derating(usage, k):
 def test_budget_defaults_are_the_papers_and_must_be_positive():
     assert Budget() == Budget(1024, 500, 16)
     assert Budget().max_depth() == 31
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="budget stack_per_level must be positive, got 0"):
         Budget(stack_per_level=0)
+    with pytest.raises(ValueError, match="budget tree_bytes must be positive, got -1"):
+        Budget(tree_bytes=-1)
+    with pytest.raises(ValueError, match="budget stack_bytes must be positive, got 0"):
+        Budget(stack_bytes=0)
 
 
 def _subtree(tree: Node, path: tuple[int, ...]) -> Node:
