@@ -307,3 +307,43 @@ def test_entry_index_limits(index):
             assert parse_tree(t) == Set(w, 1.0)
         else:
             errors_of(t)
+
+
+# Every node's usage line, word for word (REFERENCE section 1 and the README's
+# language section); found by mutation testing, which changed them unnoticed.
+FORMS = [
+    ("repeat(mf())", "repeat takes the form repeat(count, child), got 0 arguments"),
+    ("successd(1)", "successd takes the form successd(child), got 1 argument and 0 children"),
+    ("failured()", "failured takes the form failured(child), got 0 children"),
+    ("successl(mf())", "successl takes the form successl(), got 1 child"),
+    ("failurel(mf(), ml())", "failurel takes the form failurel(), got 2 children"),
+    ("mf(1)", "mf takes the form mf(), got 1 argument"),
+    ("ml(1, 2)", "ml takes the form ml(), got 2 arguments"),
+    ("mr(mf())", "mr takes the form mr(), got 1 child"),
+    ("set(1)", "set takes the form set(entry, constant), got 1 argument"),
+    ("ifltvar(1)", "ifltvar takes the form ifltvar(entry, entry), got 1 argument"),
+    ("ifgevar()", "ifgevar takes the form ifgevar(entry, entry), got 0 arguments"),
+    ("ifltcon(density)", "ifltcon takes the form ifltcon(entry, constant), got 1 argument"),
+    ("ifgecon()", "ifgecon takes the form ifgecon(entry, constant), got 0 arguments"),
+    ("iflt(1)", "iflt takes the form iflt(a, b), got 1 argument"),
+    ("ifge(1, 2, 3)", "ifge takes the form ifge(a, b), got 3 arguments"),
+    ("seqm2(1, mf())", "seqm2 takes only child nodes, not constant 1"),
+    ("probm2(mf(), ml())", "probm2 with 2 children takes 1 probability before them, got 0"),
+    ("probm2(0.5, 0.5)", "probm2 takes 2 children, got 0"),
+]
+
+
+@pytest.mark.parametrize("text, message", FORMS, ids=[f[0] for f in FORMS])
+def test_usage_messages_name_the_exact_form(text, message):
+    assert message in [m for _, _, m in errors_of(text)], errors_of(text)
+
+
+def test_usage_forms_of_the_composites():
+    from kbt.nodes import SPEC_BY_NAME
+    from kbt.parse import signature
+
+    assert signature(SPEC_BY_NAME["seqm"]) == "seqmN(child0, ..., childN-1)"
+    assert signature(SPEC_BY_NAME["selm"]) == "selmN(child0, ..., childN-1)"
+    assert signature(SPEC_BY_NAME["probm"]) == "probmN(p0, ..., pN-2, child0, ..., childN-1)"
+    assert "did you mean 'density'" in errors_of("ifltvar(densty, density)")[0][2]
+    assert "did you mean" not in errors_of("ifltvar(zzzzzzzz, density)")[0][2]
