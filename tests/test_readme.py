@@ -26,7 +26,7 @@ from kbt.sim import World
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text()
 ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-SHELL_START = ("kbt ", "python ", "pip ", "apt-get ", "dask ")
+SHELL_START = ("kbt ", "python ", "pip ", "apt-get ", "dask ", "scripts/")
 
 # Small options: a short world simulated in batches of 2 runs (small.toml, written
 # into the scratch directory), two generations of five.  One process each: the
@@ -70,6 +70,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
         SKIP, "needs a cluster at HOST; tests/test_evolve_cli.py runs the same against a real one"),
     "kbt size --max-usage 0.75 trees/*.bt": (AS_IS, "the CI step"),
     "kbt simplify --explain trees/paper_fig5.bt > /dev/null": (AS_IS, "its shown output is checked"),
+    "python scripts/planted_bugs.py": (SKIP, "minutes: a test run per planted bug (see tests/MUTATIONS.md)"),
+    "python tests/test_sim_paper.py --write-golden": (SKIP, "rewrites a golden file of the checkout"),
+    "scripts/mutation.sh size parse": (SKIP, "a background job of many minutes"),
     "kbt simplify FILE|- [-o OUT] [--explain] [--assume-ranges] [--compact] [--json]": (
         SKIP, "a synopsis, not a command"),
 }
