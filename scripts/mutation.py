@@ -44,8 +44,8 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
     "encode": (["kbt/encode.py"], ["tests/test_compile.py"]),
     "simplify": (["kbt/simplify/*"], ["tests/test_simplify_rules.py", "tests/test_simplify_paper.py",
                                       "tests/test_simplify_cli.py", "tests/test_simplify_support.py",
-                                      "tests/test_simplify_props.py::test_each_rule_alone_is_exact_and_"
-                                      "returns_its_input_when_it_does_not_apply"]),
+                                      ("tests/test_simplify_props.py::test_each_rule_alone_is_exact_and_"
+                                       "returns_its_input_when_it_does_not_apply")]),
     "evolve_run": (["kbt/evolve/run.py"], ["tests/test_evolve_loop.py"]),
     # (the subprocess tests of test_evolve_cli.py run mutants too, but mutmut
     # cannot see which functions a subprocess reached: in-process tests only)
@@ -85,7 +85,7 @@ def prepare(module: str, base: Path) -> Path:
 
 def results(dest: Path) -> dict[str, str]:
     proc = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=dest,
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, check=False)
     out = {}
     for line in proc.stdout.splitlines():
         m = re.match(r"\s*(\S+):\s*(\w[\w ]*)$", line)

@@ -157,7 +157,7 @@ def check(bug: Bug, suite: bool, verbose: bool) -> tuple[bool, float, str]:
         args = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "--no-header"]
         args += [] if suite else list(bug.tests)
         t0 = time.perf_counter()
-        proc = subprocess.run(args, cwd=dest, env=env, capture_output=True, text=True)
+        proc = subprocess.run(args, cwd=dest, env=env, capture_output=True, text=True, check=False)
         took = time.perf_counter() - t0
         failed = [line for line in proc.stdout.splitlines() if line.startswith(("FAILED", "ERROR"))]
         if verbose:

@@ -143,13 +143,13 @@ def test_output_to_a_closed_pipe_is_not_an_error(args):
     try:
         proc = subprocess.run([sys.executable, "-m", "kbt", *args], input=text.encode(), stdout=write,
                               stderr=subprocess.PIPE, env=dict(os.environ, PYTHONPATH=str(ROOT)), cwd=ROOT,
-                              timeout=60)
+                              timeout=60, check=False)
     finally:
         os.close(write)
     assert proc.stderr == b"" and proc.returncode == 0, (proc.returncode, proc.stderr.decode())
     # the same command into a live pipe does write (so the test above did write into the closed one)
     live = subprocess.run([sys.executable, "-m", "kbt", *args], input=text.encode(), capture_output=True,
-                          env=dict(os.environ, PYTHONPATH=str(ROOT)), cwd=ROOT, timeout=60)
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)), cwd=ROOT, timeout=60, check=False)
     assert live.returncode == 0 and live.stdout
 
 

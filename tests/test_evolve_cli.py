@@ -111,7 +111,7 @@ def test_evolve_fitness_is_the_simulators(reference, world):
     from kbt.evolve.run import EVAL, seed_for
     from kbt.sim import World, evaluate, simulate
 
-    out, st, _ = reference
+    _, st, _ = reference
     w = World.load(world)
     ckpt = st["checkpoint"]
     sims = ckpt["config"]["world"].get("runs", w.runs)

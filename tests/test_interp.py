@@ -177,8 +177,8 @@ def test_untagged_probms_draw_from_their_preorder_positions():
     assert [n.tag for n in walk(tree) if isinstance(n, Prob)] == [0, 1, 2, 3, 4]
     assert [n.tag for n in walk(bare) if isinstance(n, Prob)] == [None] * 5
     for t in (tree, bare):
-        interp, used = Interpreter(t), []
-        interp.tick([0.0] * N_ENTRIES, lambda key: used.append(key) or 0.25)
+        used: list[int] = []
+        Interpreter(t).tick([0.0] * N_ENTRIES, lambda key, used=used: used.append(key) or 0.25)
         assert used == [0, 1, 2, 3, 4], used  # probms under probm, repeat and both decorators draw too
 
 

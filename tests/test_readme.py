@@ -121,7 +121,7 @@ def readme_commands() -> list[str]:
             continue
         for line in _join_continuations(body):
             cmd = line.strip()
-            cmd = cmd[2:] if cmd.startswith("$ ") else cmd
+            cmd = cmd.removeprefix("$ ")
             if not cmd.startswith(SHELL_START):
                 continue
             cmd = re.sub(r"\s+#.*$", "", cmd)  # a trailing comment
@@ -158,7 +158,7 @@ def scratch(tmp_path_factory) -> Path:
 
 def _run(cmd: str, cwd: Path) -> subprocess.CompletedProcess:
     proc = subprocess.run(_shell(cmd), shell=True, cwd=cwd, env=ENV, capture_output=True, text=True,
-                          timeout=300)
+                          timeout=300, check=False)
     assert proc.returncode == 0, f"README command `{cmd}` exited {proc.returncode}:\n{proc.stderr[-2000:]}"
     assert "Traceback" not in proc.stderr, proc.stderr
     return proc

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import os
 import random
+import re
 import subprocess
 import sys
 from pathlib import Path

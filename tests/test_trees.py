@@ -33,9 +33,8 @@ def test_example_parses_validates_and_is_canonical(path):
 def test_example_simplifies_sizes_compiles_and_simulates(path):
     """Every example goes through every command's library call."""
     from kbt.compile import c_header
-    from kbt.nodes import tree_bytes
     from kbt.encode import encode
-    from kbt.nodes import walk
+    from kbt.nodes import tree_bytes, walk
     from kbt.sim import World, simulate
     from kbt.simplify import simplify
     from kbt.size import size_report
