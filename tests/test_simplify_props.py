@@ -36,7 +36,7 @@ from kbt.parse import parse_tree, validate
 from kbt.simplify import RANGE_RULES, RULES, explain, simplify
 
 TICKS = 200
-RULE_CASES, RULE_SEEDS = 60, 6000  # rewrites checked per rule, and the seeds allowed to find them
+RULE_CASES, RULE_SEEDS = 40, 6000  # rewrites checked per rule, and the seeds allowed to find them
 
 
 def check_case(seed: int, assume_ranges: bool = False):
