@@ -330,3 +330,6 @@ def test_json_report_has_the_documented_keys_and_values():
         assert "\n" not in js["text"] and " " not in js["text"].replace(", ", "")
     assert [s.where for s in size_report(tree, top=5).largest][:3] == [s.where for s in rep.largest]
     assert Subtree((), "x", 1, 2, 1.0, "mf()").where == "root"
+    wide = parse_tree("seqm5(mf(), ml(), mr(), mf(), ifltcon(density, 0.5))")
+    assert len(size_report(wide).largest) == 3 == len(largest_subtrees(wide))
+    assert len(size_report(wide, top=5).largest) == 5
