@@ -81,12 +81,22 @@ BUGS = (
         "simulate(_tree(text), _world(world_json), seed, range(start + 1, stop + 1))",
         ("tests/test_evolve_loop.py::test_an_evaluation_task_is_the_simulators_fitness_of_exactly_its_runs",
          "tests/test_evolve_cli.py::test_evolve_fitness_is_the_simulators")),
-    Bug("8", "the food-distance sensor's sign is flipped",
+    Bug("8", "the food-distance sensor's sign is flipped (the default engine, C)",
+        "kbt/sim/csim/ksim.c",
+        "bb[8] = (float)(af - rb->avg_f);",
+        "bb[8] = (float)(rb->avg_f - af);",
+        ("tests/test_sim_properties.py",)),
+    Bug("8b", "the nest-distance sensor's sign is flipped (the default engine, C)",
+        "kbt/sim/csim/ksim.c",
+        "bb[9] = (float)(an - rb->avg_n);",
+        "bb[9] = (float)(rb->avg_n - an);",
+        ("tests/test_sim_properties.py",)),
+    Bug("8p", "the food-distance sensor's sign is flipped (the pymunk reference engine)",
         "kbt/sim/_kernels.py",
         "bb[r, 8] = np.float32(af - fst[F_AVG_F, r])",
         "bb[r, 8] = np.float32(fst[F_AVG_F, r] - af)",
         ("tests/test_sim_properties.py",)),
-    Bug("8b", "the nest-distance sensor's sign is flipped",
+    Bug("8bp", "the nest-distance sensor's sign is flipped (the pymunk reference engine)",
         "kbt/sim/_kernels.py",
         "bb[r, 9] = np.float32(an - fst[F_AVG_N, r])",
         "bb[r, 9] = np.float32(fst[F_AVG_N, r] - an)",
@@ -114,7 +124,10 @@ BUGS = (
         "kbt/runtime/bt.c", "if (n[2] != BT_SCRATCHPAD && n[2] != BT_SEND_SIGNAL) {",
         "if (n[2] != BT_SCRATCHPAD && n[2] != BT_SEND_SIGNAL && n[2] != 3) {",
         ("tests/test_runtime.py::test_bt_init_boundary_fields",)),
-    Bug("S1", "sim: the food-distance delta is halved (its sign, all Fig 5 reads, is kept)",
+    Bug("S1", "sim: the food-distance delta is halved (its sign, all Fig 5 reads, is kept; C engine)",
+        "kbt/sim/csim/ksim.c", "bb[8] = (float)(af - rb->avg_f);", "bb[8] = (float)(0.5 * (af - rb->avg_f));",
+        ("tests/test_sim_properties.py",)),
+    Bug("S1p", "sim: the food-distance delta is halved (pymunk reference engine)",
         "kbt/sim/_kernels.py", "bb[r, 8] = np.float32(af - fst[F_AVG_F, r])",
         "bb[r, 8] = np.float32(0.5 * (af - fst[F_AVG_F, r]))",
         ("tests/test_sim_properties.py",)),
@@ -153,7 +166,8 @@ def check(bug: Bug, suite: bool, verbose: bool) -> tuple[bool, float, str]:
             (dest / f).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(ROOT / f, dest / f)
         plant(bug, dest)
-        env = {**os.environ, "PYTHONPATH": str(dest), "NUMBA_CACHE_DIR": str(dest / ".numba")}
+        env = {**os.environ, "PYTHONPATH": str(dest), "NUMBA_CACHE_DIR": str(dest / ".numba"),
+               "KBT_CACHE_DIR": str(dest / ".kbt-cache")}  # compiled engines: built from the planted source
         args = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "--no-header"]
         args += [] if suite else list(bug.tests)
         t0 = time.perf_counter()

@@ -40,11 +40,26 @@ COMMANDS: dict[str, tuple[str, str]] = {
     # command as in the README: (what the test runs or SKIP/AS_IS, why)
     "pip install . && kbt evolve -o runs/quick --generations 10 --workers 2": (
         SKIP, "pip install is the suite's precondition; the same kbt evolve runs from 'Evolving'"),
-    "apt-get update -qq && apt-get install -y -qq gcc gcc-avr avr-libc binutils-avr >/dev/null && "
+    "apt-get update -qq && apt-get install -y -qq gcc make gcc-avr avr-libc binutils-avr >/dev/null && "
     "python -m pip install -q '.[test]' && python -m pytest": (
         SKIP, "installs system packages and runs this very suite"),
     "kbt sim TREE|- [--runs 200] [--seed 0] [--workers 1] [--world FILE.toml] [--json] "
-    "[--trails FILE.png|.svg] [--record FILE.npz]": (SKIP, "a synopsis, not a command"),
+    "[--trails FILE.png|.svg] [--record FILE.npz] [--controller model|firmware]": (SKIP, "a synopsis"),
+    "kbt sim trees/paper_fig5.bt --controller firmware": (
+        "kbt sim trees/paper_fig5.bt --controller firmware --runs 2 --world small.toml",
+        "200 runs of the compiled firmware: 2 short ones"),
+    "kbt firmware TREE|- -o DIR [--classifier dlp|ambient] [--force] [--allow-over-budget] [--json] "
+    "[--no-size]": (SKIP, "a synopsis"),
+    "kbt convert FILE|- --to btcpp|json|bt [--from btcpp|json|bt] [-o FILE]": (SKIP, "a synopsis"),
+    "kbt convert trees/paper_fig5.bt --to btcpp -o fig5.xml": (AS_IS, ""),
+    "kbt convert fig5.xml --to bt": (AS_IS, "reads the file the command above wrote"),
+    "kbt convert trees/random_walk.bt --to json | kbt convert - --to bt": (AS_IS, ""),
+    "kbt trace TREE|- (--inputs FILE.csv|- | --run R [--robot K] [--world FILE.toml]) [--seed 0] "
+    "[--ticks START:END] [--json] [--btlog FILE.btlog]": (SKIP, "a synopsis"),
+    "kbt trace trees/paper_fig5.bt --inputs docs/trace_inputs.csv --ticks 1": (AS_IS, ""),
+    "kbt sim TREE --coverage [--json] [--runs N] ...": (SKIP, "a synopsis"),
+    "kbt sim TREE --runs 1 --animate run0.gif|run0.mp4 [--fps 10] [--speed SECONDS_PER_SECOND]": (
+        SKIP, "a synopsis"),
     "kbt sim trees/paper_fig5.bt --runs 200 --workers 2": (
         "kbt sim trees/paper_fig5.bt --runs 4 --workers 2 --world small.toml",
         "200 runs take a minute: 4 short ones in 2 batches, one per worker"),
@@ -150,7 +165,7 @@ def _shell(cmd: str) -> str:
 @pytest.fixture(scope="module")
 def scratch(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("readme")
-    for name in ("trees", "benchmarks"):
+    for name in ("trees", "benchmarks", "docs"):
         (d / name).symlink_to(ROOT / name)
     (d / "small.toml").write_text(SMALL_WORLD)
     return d

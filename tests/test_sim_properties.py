@@ -15,6 +15,8 @@ they hold for any engine behind it.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -24,13 +26,16 @@ from kbt.sim import World, evaluate, simulate
 
 QUIET = {"linear_noise": 0.0, "angular_noise": 0.0, "linear_bias": 0.0, "angular_bias": 0.0}
 LONE = World(grid_cols=1, grid_rows=1, test_length=60.0, **QUIET)
+ENGINES = ("kbt", "pymunk")  # the default engine and the pymunk reference: both must pass
+engines = pytest.mark.parametrize("physics", ENGINES)
 FIG5 = read_tree("trees/paper_fig5.bt")
 SHORT = World(test_length=60.0)
 
 
-def lone_runs(text: str, runs=range(4), world: World = LONE):
+def lone_runs(text: str, physics: str, runs=range(4)):
     """(radius from the arena centre, motor) per tick for the lone robot of each run."""
     out = []
+    world = dataclasses.replace(LONE, physics=physics)
     for res in simulate(parse_tree(text), world, 0, runs, record=True):
         t = res.trajectory
         assert t.x.shape[1] == 1
@@ -53,8 +58,9 @@ WINDOW = LONE.smoothing_window  # ticks a step change stays in the moving-averag
 LAG = 0.02  # m: the region sensor's median filter lags (7 samples at 8 Hz, at 8 mm/s)
 
 
-def test_entering_food_makes_the_food_distance_fall():
-    for radius, motor, res in lone_runs(TURN_WHEN.format(cond=FOOD_NEAR)):
+@engines
+def test_entering_food_makes_the_food_distance_fall(physics):
+    for radius, motor, res in lone_runs(TURN_WHEN.format(cond=FOOD_NEAR), physics):
         entered = first(radius > LONE.food_radius)
         turns = np.flatnonzero(motor == 1)
         assert len(turns) == WINDOW, (res.run, turns)
@@ -63,33 +69,37 @@ def test_entering_food_makes_the_food_distance_fall():
         assert res.pickups == 1  # the same sensor event picked food up
 
 
-def test_entering_food_drops_the_distance_by_far_distance_over_the_window():
+@engines
+def test_entering_food_drops_the_distance_by_far_distance_over_the_window(physics):
     # 500 mm leaves the 5-tick average a fifth at a time: each delta is -0.1 m.
     step = LONE.far_distance / WINDOW
     for threshold, fires in ((-step * 0.999, WINDOW), (-step * 1.001, 0)):
         cond = f"ifltcon(delta_dist_food, {threshold!r})"
-        for _, motor, res in lone_runs(TURN_WHEN.format(cond=cond), runs=[0]):
+        for _, motor, res in lone_runs(TURN_WHEN.format(cond=cond), physics, runs=[0]):
             assert int(np.sum(motor == 1)) == fires, (threshold, res.run)
 
 
-def test_the_mirrored_food_condition_never_fires_on_the_way_in():
-    for radius, motor, res in lone_runs(TURN_WHEN.format(cond=FOOD_FAR)):
+@engines
+def test_the_mirrored_food_condition_never_fires_on_the_way_in(physics):
+    for radius, motor, res in lone_runs(TURN_WHEN.format(cond=FOOD_FAR), physics):
         assert radius[-1] > LONE.food_radius + 0.1 and res.pickups == 1  # it did get there
         assert not np.any(motor == 1), res.run  # ...and the distance never rose
 
 
-def test_leaving_the_nest_makes_the_nest_distance_rise():
-    for radius, motor, res in lone_runs(TURN_WHEN.format(cond=NEST_FAR)):
+@engines
+def test_leaving_the_nest_makes_the_nest_distance_rise(physics):
+    for radius, motor, res in lone_runs(TURN_WHEN.format(cond=NEST_FAR), physics):
         left = first(radius > LONE.nest_radius)
         turns = np.flatnonzero(motor == 1)
         assert len(turns) == WINDOW and np.all(np.diff(turns) == 1), (res.run, turns)
         assert turns[0] >= left and LONE.nest_radius < radius[turns[0]] < LONE.nest_radius + LAG
 
 
-def test_the_nest_distance_falls_only_while_the_start_fills_its_average():
+@engines
+def test_the_nest_distance_falls_only_while_the_start_fills_its_average(physics):
     # In the nest from the start: 0 mm enters an average that starts at 500 mm,
     # so the first 5 ticks see the distance fall, and never again on the way out.
-    for radius, motor, res in lone_runs(TURN_WHEN.format(cond=NEST_NEAR)):
+    for radius, motor, res in lone_runs(TURN_WHEN.format(cond=NEST_NEAR), physics):
         assert list(np.flatnonzero(motor == 1)) == list(range(WINDOW)), res.run
         assert radius[WINDOW - 1] < LONE.nest_radius
 
@@ -136,8 +146,6 @@ def test_evaluate_is_the_mean_of_independently_simulated_runs():
     assert len(set(singles)) > 1  # not a degenerate mean
 
 
-@pytest.mark.xfail(reason="evaluate uses runs 0..9 whatever world.runs says: branch `engine` fixes it",
-                   strict=False)
 def test_evaluate_honours_world_runs():
     w = World(test_length=60.0, runs=3)
     assert evaluate(FIG5, w, 3) == float(np.mean([r.fitness for r in simulate(FIG5, w, 3, range(3))]))

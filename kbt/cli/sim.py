@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import click
@@ -32,11 +33,25 @@ def _write(path: str, data: bytes, what: str) -> None:
 @click.option("--trails", metavar="FILE.png|.svg", help="Draw run 0's robot paths (the paper's Fig 4).")
 @click.option("--record", "record_file", metavar="FILE.npz",
               help="Write every robot's pose, motor and carrying state per control step (columnar .npz).")
+@click.option("--animate", metavar="FILE.gif|.mp4",
+              help="Animate run 0: robots as discs with heading, coloured by carrying, time and food delivered.")
+@click.option("--fps", type=click.FloatRange(min=1, max=60), default=10, show_default=True,
+              help="Animation frames per second.")
+@click.option("--speed", type=click.FloatRange(min=0, min_open=True),
+              help="Animation speed, simulated seconds per second of video [default: a frame every control "
+                   "step, fps x 0.5 s]; higher speeds skip control steps.")
+@click.option("--coverage", is_flag=True,
+              help="Count, per node, ticks and SUCCESS/FAILURE/RUNNING over all runs and robots (replayed "
+                   "through the reference interpreter); nodes never ticked are marked.")
+@click.option("--controller", type=click.Choice(["model", "firmware"]), default="model", show_default=True,
+              help="model: kbt's controller model; firmware: every robot runs the C program of `kbt firmware` "
+                   "(host build, needs a C compiler).")
 def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, as_json: bool,
-        trails: str | None, record_file: str | None) -> None:
+        trails: str | None, record_file: str | None, animate: str | None, fps: float, speed: float | None,
+        coverage: bool, controller: str) -> None:
     """Simulate a tree over many runs and print its fitness."""
     from kbt.resources import resources
-    from kbt.sim.parallel import simulate_many
+    from kbt.sim.parallel import simulate_many, total_runs
     from kbt.sim.report import summary
     from kbt.sim.world import World
 
@@ -46,17 +61,48 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         from kbt.sim.trails import trails_format
 
         fmt = trails_format(trails)
-    for out in (trails, record_file):
+    if animate:
+        from kbt.animate import animation_format, timing
+
+        anim_fmt = animation_format(animate)
+        timing(world.tick_steps * world.dt, fps, speed)  # refuse a bad --speed before simulating
+    for out in (trails, record_file, animate):
         if out and not Path(out).resolve().parent.is_dir():
             raise UsageError(f"{out}: no such folder to write into")
-    first_batch = 0  # run 0's batch: the one --trails draws from
 
-    def want_record(batch: int) -> bool:
-        return record_file is not None or (trails is not None and batch == first_batch)
+    def want_record(run: int) -> bool:
+        # --trails and --animate draw run 0; --coverage replays every run
+        return record_file is not None or coverage or ((trails or animate) is not None and run == 0)
 
-    console = stderr_console()
-    n_batches = -(-runs // world.batch)
-    if console.is_terminal:
+    cov = None
+    if coverage:
+        from kbt.coverage import Coverage
+
+        cov = Coverage.empty(tree)
+
+    def count(batch_results) -> None:
+        if cov is not None:
+            from kbt.trace import ReplayError
+
+            try:
+                for r in batch_results:
+                    if r.run < runs:
+                        cov.add_run(r)
+            except ReplayError as err:
+                raise UsageError(f"--coverage: {err}") from None
+
+    if controller == "firmware":
+        for flag, given in (("--trails", trails), ("--record", record_file), ("--animate", animate),
+                            ("--coverage", coverage)):
+            if given:
+                raise UsageError(f"{flag}: not available with --controller firmware (it records no trajectories)")
+    if controller == "firmware":
+        from kbt.firmware.sim import simulate_firmware
+
+        simulate_many = simulate_firmware
+    # rich only for a terminal: piped runs (--json in pipelines, evolution scripts) start faster without it
+    console = stderr_console() if sys.stderr.isatty() else None
+    if console is not None and console.is_terminal:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
         progress = Progress(TextColumn("simulating"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
@@ -65,28 +111,43 @@ def sim(file: str, runs: int, seed: int, workers: int, world_file: str | None, a
         progress = None
     if progress is not None:
         with progress:
-            task = progress.add_task("sim", total=n_batches * world.batch)
+            task = progress.add_task("sim", total=total_runs(world, range(runs)))
             results = simulate_many(tree, world, seed, range(runs), workers=workers, record=want_record,
-                                    on_batch=lambda rs: progress.advance(task, len(rs)))
+                                    on_batch=lambda rs: (count(rs), progress.advance(task, len(rs))))
     else:
-        results = simulate_many(tree, world, seed, range(runs), workers=workers, record=want_record)
+        results = simulate_many(tree, world, seed, range(runs), workers=workers, record=want_record,
+                                on_batch=count if cov is not None else None)
 
     if trails:
         from kbt.sim.trails import draw_trails
 
         _write(trails, draw_trails(results[0], world, fmt), "trails figure")
+    if animate:
+        from kbt.animate import animation_bytes
+
+        _write(animate, animation_bytes(results[0], world, anim_fmt, fps=fps, speed=speed), "animation")
     if record_file:
         from kbt.sim.record import record_bytes
 
         _write(record_file, record_bytes(results, world, seed, format_tree(tree)), "record")
 
     res = resources(tree)
-    report = {"tree": "<stdin>" if file == "-" else file, "runs": runs, "seed": seed, "k": res.k,
+    report = {"tree": "<stdin>" if file == "-" else file, "controller": controller, "runs": runs, "seed": seed,
+              "k": res.k,
               "r_usage": res.r_usage, "food_max": world.food_max} | summary(results)
+    if cov is not None:
+        report["coverage"] = cov.to_json()
     if as_json:
         print_json(report)
         return
     _print_table(report)
+    if cov is not None:
+        from kbt.show import rich_tree
+
+        c = report["coverage"]
+        stdout_console().print(f"coverage: {c['robot_ticks']:,} robot ticks ({c['runs']} runs x {c['robots']} robots); "
+                               f"{c['never_ticked']} of {len(c['nodes'])} nodes never ticked")
+        stdout_console().print(rich_tree(tree, cov.notes(), missing="[bold red]never ticked[/]"))
 
 
 def _print_table(report: dict) -> None:
