@@ -140,6 +140,9 @@ def test_interrupted_and_resumed_equals_uninterrupted(tmp_path, stop_after):
     with pytest.raises(Interrupted) as info:
         ev.run()
     assert info.value.exit_code == 143 and "--resume" in str(info.value)
+    where = "before the first generation was complete" if stop_after == 0 else f"after generation {stop_after - 1}"
+    assert f"kbt evolve: interrupted {where}; the checkpoint in {tmp_path / 'cut'} is intact; " \
+           f"continue with: kbt evolve --resume {tmp_path / 'cut'}" == str(info.value)
     saved = json.loads((tmp_path / "cut" / CHECKPOINT).read_text()) if stop_after else None
     if saved is not None:
         assert saved["generation"] == stop_after - 1  # the last complete generation
