@@ -240,3 +240,30 @@ def test_compile_runtime_writes_the_packaged_runtime(tmp_path):
     assert res.exit_code == 0 and sorted(p.name for p in (tmp_path / "fw2").iterdir()) == ["bt.c", "bt.h", "bt_tree.h"]
     (tmp_path / "file").write_text("")
     assert run("--runtime", str(tmp_path / "file")).exit_code == 2
+
+
+def test_state_reads_each_nodes_memory_from_a_ticked_image():
+    """kbt.encode.state against the interpreter's memory after real ticks, and
+    on hand-set memory bytes (found by mutation testing: state() was only
+    reached through the C runtime's tests)."""
+    from kbt.encode import ImageError, encode, offsets, state
+    from kbt.interp import Interpreter
+    from kbt.nodes import N_ENTRIES
+    from kbt.parse import parse_tree
+
+    tree = parse_tree("seqm3(probm2(0.5, mf(), ml()), repeat(3, mr()), selm2(failurel(), mf()))")
+    image = bytearray(encode(tree))
+    assert state(bytes(image)) == Interpreter(tree).memory == [0, -1, 0, 0, 0, 0, 0, 0, 0]
+    offs = offsets(tree)
+    image[offs[0] + 2] = 1  # seqm resumes at child 1
+    image[offs[1] + 2] = 1  # probm running child 1
+    image[offs[4] + 3] = 2  # repeat: 2 successes to go
+    image[offs[6] + 2] = 1  # selm resumes at child 1
+    assert state(bytes(image)) == [1, 1, 0, 0, 2, 0, 1, 0, 0]
+    interp = Interpreter(tree)
+    interp.tick([0.0] * N_ENTRIES, lambda key: 0.75)  # probm -> ml, then the repeat's mr() is a second move
+    assert interp.memory[:2] == [1, -1] and interp.memory[4] == 3
+    for bad, where in ((bytes(image[:-1]), offs[-1]), (bytes(image[: offs[3]]) + b"\xee" + bytes(image[offs[3] + 1:]),
+                                                          offs[3])):
+        with pytest.raises(ImageError, match=rf"^offset {where}: no node of type 0x[0-9a-f]{{2}} fits here"):
+            state(bad)
