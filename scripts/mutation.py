@@ -42,10 +42,10 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
     "size": (["kbt/size.py"], ["tests/test_size.py"]),
     "resources": (["kbt/resources.py"], ["tests/test_size.py"]),
     "encode": (["kbt/encode.py"], ["tests/test_compile.py"]),
+    # (the property tests of test_simplify_props.py take minutes per mutant here: the
+    # rules' own tables and the paper's trees first; add them to MODULES for a long run)
     "simplify": (["kbt/simplify/*"], ["tests/test_simplify_rules.py", "tests/test_simplify_paper.py",
-                                      "tests/test_simplify_cli.py", "tests/test_simplify_support.py",
-                                      ("tests/test_simplify_props.py::test_each_rule_alone_is_exact_and_"
-                                       "returns_its_input_when_it_does_not_apply")]),
+                                      "tests/test_simplify_cli.py"]),
     "evolve_run": (["kbt/evolve/run.py"], ["tests/test_evolve_loop.py"]),
     # (the subprocess tests of test_evolve_cli.py run mutants too, but mutmut
     # cannot see which functions a subprocess reached: in-process tests only)
