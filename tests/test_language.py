@@ -347,3 +347,19 @@ def test_usage_forms_of_the_composites():
     assert signature(SPEC_BY_NAME["probm"]) == "probmN(p0, ..., pN-2, child0, ..., childN-1)"
     assert "did you mean 'density'" in errors_of("ifltvar(densty, density)")[0][2]
     assert "did you mean" not in errors_of("ifltvar(zzzzzzzz, density)")[0][2]
+
+
+# The canonical spelling of numbers, pinned at the switch between fixed and
+# scientific notation (1e7; no single-precision value is exactly 1e-4) and in
+# the exponent's form: `kbt fmt --check` depends on it never drifting.
+NUMBER_TEXT = [
+    (10000000.0, "1.0e+7"), (9999999.0, "9999999.0"), (15000000.0, "1.5e+7"), (1e-5, "1.0e-5"),
+    (2.5e-5, "2.5e-5"), (0.0001220703125, "0.00012207031"), (3e38, "3.0e+38"), (-1e-8, "-1.0e-8"),
+    (1e20, "1.0e+20"), (0.5, "0.5"), (1.0, "1.0"), (100.0, "100.0"), (0.0, "0.0"), (-0.05853, "-0.05853"),
+]
+
+
+@pytest.mark.parametrize("value, text", NUMBER_TEXT)
+def test_number_spelling_at_the_notation_switch(value, text):
+    assert format_number(f32(value)) == text
+    assert f32(float(text)) == f32(value)
