@@ -363,3 +363,40 @@ NUMBER_TEXT = [
 def test_number_spelling_at_the_notation_switch(value, text):
     assert format_number(f32(value)) == text
     assert f32(float(text)) == f32(value)
+
+
+# Syntax errors and validate(), word for word (found by mutation testing: the
+# located tests above check only a few words of each).
+SYNTAX = [
+    ("seqm2(mf(), ml()", "x.bt:1:17: unexpected end of file: the tree is incomplete (expected ')' or ',')"),
+    ("seqm2(mf() ml())", "x.bt:1:12: unexpected 'ml', expected ')' or ','"),
+    ("mf())", "x.bt:1:5: unexpected ')', expected end of file"),
+    ("seqm2(mf(), @)", "x.bt:1:13: unexpected character '@'"),
+    ("seqm2(,)", "x.bt:1:7: unexpected ',', expected ')', a name or a number"),
+    ("ifltcon(density 0.5)", "x.bt:1:17: unexpected '0.5', expected '(', ')' or ','"),
+    ("(", "x.bt:1:1: unexpected '(', expected a name"),
+    ("mf() mf()", "x.bt:1:6: unexpected 'mf', expected end of file"),
+    ("seqm2(mf, ml())", "x.bt:1:7: seqm2 takes only child nodes, not name mf (did you mean mf()?)"),
+]
+
+
+@pytest.mark.parametrize("text, message", SYNTAX, ids=[s[0] for s in SYNTAX])
+def test_syntax_errors_word_for_word(text, message):
+    with pytest.raises(TreeError) as info:
+        parse_tree(text, "x.bt")
+    assert str(info.value).splitlines()[0] == message
+
+
+def test_validate_messages_word_for_word():
+    assert validate(Seq((Move(3),))) == ["seq takes 2 to 63 children, got 1"]
+    assert validate(Sel((Move(3),) * 64)) == ["sel takes 2 to 63 children, got 64"]
+    assert validate(Compare("lt", Entry(0), Const(1.0))) == [
+        "entry 0 cannot be read by a comparison: trees read entries 1..9"]
+    assert validate(Set(3, 1.0)) == [
+        "set cannot write received_signal: only scratchpad (1) and send_signal (2) are writable"]
+    assert validate(Prob((-0.5,), (Move(3), Move(1)))) == ["probability must not be negative, got -0.5"]
+    assert validate(Repeat(0, Move(3))) == ["repeat count must be 1..255, got 0"]
+    assert validate(Compare("lt", Const(1.0), Const(2.0))) == ["comparison of two constants"]
+    assert validate(Seq((Set(3, 1.0), Repeat(0, Move(3))))) == [
+        "set cannot write received_signal: only scratchpad (1) and send_signal (2) are writable",
+        "repeat count must be 1..255, got 0"]
