@@ -145,7 +145,9 @@ def test_interrupted_and_resumed_equals_uninterrupted(tmp_path, stop_after):
     with pytest.raises(Interrupted) as info:
         ev.run()
     assert info.value.exit_code == 143 and "--resume" in str(info.value)
-    where = "before the first generation was complete" if stop_after == 0 else f"after generation {stop_after - 1}"
+    where = ("before the first generation was complete" if stop_after == 0 else
+             "during the final re-evaluation" if stop_after == CFG.generations else
+             f"after generation {stop_after - 1}")
     assert f"kbt evolve: interrupted {where}; the checkpoint in {tmp_path / 'cut'} is intact; " \
            f"continue with: kbt evolve --resume {tmp_path / 'cut'}" == str(info.value)
     saved = json.loads((tmp_path / "cut" / CHECKPOINT).read_text()) if stop_after else None
@@ -272,7 +274,7 @@ def test_the_checkpoint_is_written_last_so_it_never_runs_ahead_of_the_other_file
         if ckpt["generation"] >= 0:
             m = re.search(rf"(\d+) of {CFG.generations} generations", best)
             assert m and int(m[1]) >= ckpt["generation"] + 1, "best.bt behind the checkpoint"
-        if ckpt["final"] is not None:
+        if ckpt["final"] is not None and "tree" in ckpt["final"]:  # complete (a partial one is resumable)
             assert json.loads((out / "final.json").read_text()) == ckpt["final"]
 
     monkeypatch.setattr(run_module, "write_atomic", observed)

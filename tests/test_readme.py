@@ -43,8 +43,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "apt-get update -qq && apt-get install -y -qq gcc make gcc-avr avr-libc binutils-avr >/dev/null && "
     "python -m pip install -q '.[test]' && python -m pytest": (
         SKIP, "installs system packages and runs this very suite"),
-    "kbt sim TREE|- [--runs 200] [--seed 0] [--workers 1] [--world FILE.toml] [--json] "
+    "kbt sim TREE|- [--runs 200] [--seed 0] [--workers 1] [--world FILE.toml|PRESET ...] [--json] "
     "[--trails FILE.png|.svg] [--record FILE.npz] [--controller model|firmware]": (SKIP, "a synopsis"),
+    "kbt report runs/25": (AS_IS, "the small runs/25 above"),
+    "kbt report runs/25 --markdown --top 5": (AS_IS, ""),
+    "kbt report --reevaluate runs/old --workers 2": (SKIP, "needs a run directory of an older kbt (runs/old)"),
+    "python benchmarks/strategies.py --out runs/pilot2 --world benchmarks/worlds/small.toml \\": (
+        SKIP, "a benchmark of evolution strategies: hours"),
+    "python benchmarks/strategies.py --out runs/pilot4 --test-length 120 --lineages 8 \\": (
+        SKIP, "a benchmark of evolution strategies: hours"),
     "kbt sim trees/paper_fig5.bt --controller firmware": (
         "kbt sim trees/paper_fig5.bt --controller firmware --runs 2 --world small.toml",
         "200 runs of the compiled firmware: 2 short ones"),
@@ -70,7 +77,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "[--scheduler ADDRESS] [--lineages K] [--final-runs 200] [--resume RUN_DIR] "
     "[--world FILE.toml] [--sims 10] [--test-length 300] [--elite 3] [--tournament 3] "
     "[--crossover 0.8] [--mut-subtree 0.05] [--mut-shrink 0.1] [--mut-node 0.5] "
-    "[--mut-ephemeral 0.5] [--max-depth 31] [--quiet] [--json]": (SKIP, "a synopsis, not a command"),
+    "[--mut-ephemeral 0.5] [--max-depth 31] [--strategy paper|noise|islands] [--migration-interval 5] "
+    "[--migrants 1] [--no-savings] [--max-simulations N] [--quiet] [--json]": (SKIP, "a synopsis, not a command"),
     "kbt evolve -o runs/quick --generations 10 --workers 2": (
         f"kbt evolve -o runs/quick2 {SMALL_EVOLVE}", "30 s: small options"),
     "kbt evolve -o runs/paper --workers 2": (
