@@ -127,12 +127,7 @@ def test_help_documents_exit_codes_and_every_command():
 
 @pytest.mark.parametrize("args", [["fmt", "-"], ["fmt", "--compact", "-"], ["simplify", "-"],
                                   ["size", "--json", "-"],
-                                  pytest.param(["compile", "-"], marks=pytest.mark.xfail(
-                                      reason="kbt compile to stdout reports the broken pipe as "
-                                             "'-: cannot write' and exits 2", strict=False)),
-                                  pytest.param(["show", "-"], marks=pytest.mark.xfail(
-                                      reason="rich's Console exits 1 on a broken pipe (kbt show)",
-                                      strict=False))])
+                                  ["compile", "-"], ["show", "-"], ["show", "--dot", "-"]])
 def test_output_to_a_closed_pipe_is_not_an_error(args):
     # `kbt fmt big.bt | head -1` must not print a traceback.  The reader is gone
     # before kbt writes a byte (its end of the pipe is closed), so every write

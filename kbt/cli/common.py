@@ -52,9 +52,16 @@ def stderr_console():
 
 
 def stdout_console():
+    """A rich console on stdout; a reader that went away (`kbt show x | head`) ends the command quietly."""
     from rich.console import Console
 
-    return Console()
+    class _PipeConsole(Console):
+        def on_broken_pipe(self) -> None:
+            # rich exits 1 here; a closed pipeline is not an error, so let kbt's one handler take it (exit 0).
+            self.quiet = True
+            raise BrokenPipeError
+
+    return _PipeConsole()
 
 
 def warn_not_simulated(world, controller: str = "model") -> None:

@@ -52,5 +52,7 @@ def _writing(path: str) -> Iterator[None]:
     """An OS error while writing `path` as one line and exit 2, not a traceback."""
     try:
         yield
+    except BrokenPipeError:
+        raise  # the reader of a pipeline went away: kbt's handler ends quietly (exit 0)
     except OSError as err:
         raise UsageError(f"{path}: cannot write: {err.strerror or err}") from None
