@@ -278,16 +278,12 @@ def _all_commands():
     return {name: main.get_command(ctx, name) for name in COMMANDS}
 
 
-# kbt/cli/evolve.py belongs to branch evolve: it must switch its float options to common.FiniteFloat.
-NOT_YET = {"evolve"}
-
-
 def test_every_float_option_refuses_nan_and_inf():
     from kbt.cli.common import FiniteFloat
 
     found = 0
     for name, cmd in _all_commands().items():
-        if cmd is None or name in NOT_YET:
+        if cmd is None:
             continue
         for p in cmd.params:
             if isinstance(p.type, click.types.FloatParamType):

@@ -12,7 +12,7 @@ import click
 
 from kbt.errors import UsageError
 
-from .common import json_option, print_json, stderr_console, warn_not_simulated
+from .common import FiniteFloat, json_option, print_json, stderr_console, warn_not_simulated
 
 EXIT_SIGINT, EXIT_SIGTERM = 130, 143
 
@@ -143,7 +143,7 @@ def _opt(name: str, type_, default, help_: str):
     return click.option(name, type=type_, default=default, show_default=True, help=help_)
 
 
-_prob = click.FloatRange(0.0, 1.0)
+_prob = FiniteFloat(0.0, 1.0)
 
 
 @click.command(help=_HELP)
@@ -155,7 +155,7 @@ _prob = click.FloatRange(0.0, 1.0)
 @_opt("--workers", click.IntRange(min=1), 1, "Local worker processes for the simulations.")
 @click.option("--scheduler", metavar="ADDRESS", default=None,
               help="Evaluate on a Dask cluster: the scheduler's address, e.g. tcp://10.0.0.5:8786.")
-@click.option("--scheduler-timeout", type=click.FloatRange(min=0, min_open=True), default=20.0,
+@click.option("--scheduler-timeout", type=FiniteFloat(min=0, min_open=True), default=20.0,
               show_default=True, metavar="SECONDS",
               help="How long to wait for the Dask scheduler and its first worker.")
 @_opt("--lineages", click.IntRange(min=1), 1, "Independent lineages (the paper ran 25).")
@@ -168,7 +168,7 @@ _prob = click.FloatRange(0.0, 1.0)
                    "ones overriding earlier ones (default: the paper's world).")
 @click.option("--sims", type=click.IntRange(min=1), default=None,
               help="Simulations per fitness evaluation.  [default: the world's `runs`, 10]")
-@click.option("--test-length", type=click.FloatRange(min=0, min_open=True), default=None, metavar="SECONDS",
+@click.option("--test-length", type=FiniteFloat(min=0, min_open=True), default=None, metavar="SECONDS",
               help="Simulated seconds per simulation.  [default: the world's `test_length`, 300]")
 @_opt("--elite", click.IntRange(min=0), 3, "Elite copied unchanged (and not re-evaluated).")
 @_opt("--tournament", click.IntRange(min=1), 3, "Tournament size.")
