@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import random
+import re
 import zlib
+from pathlib import Path
 
 import pytest
 
@@ -143,6 +145,11 @@ def test_interrupted_and_resumed_equals_uninterrupted(tmp_path, stop_after):
     with pytest.raises(Interrupted) as info:
         ev.run()
     assert info.value.exit_code == 143 and "--resume" in str(info.value)
+    where = ("before the first generation was complete" if stop_after == 0 else
+             "during the final re-evaluation" if stop_after == CFG.generations else
+             f"after generation {stop_after - 1}")
+    assert f"kbt evolve: interrupted {where}; the checkpoint in {tmp_path / 'cut'} is intact; " \
+           f"continue with: kbt evolve --resume {tmp_path / 'cut'}" == str(info.value)
     saved = json.loads((tmp_path / "cut" / CHECKPOINT).read_text()) if stop_after else None
     if saved is not None:
         assert saved["generation"] == stop_after - 1  # the last complete generation
@@ -241,3 +248,56 @@ def test_progress_hears_every_generation(tmp_path):
 
     Evolution(CFG, tmp_path / "p", Evaluator("{}", Counting()), progress=P()).run()
     assert [g for g, _, _ in seen] == list(range(CFG.generations)) and all(ok for _, ok, _ in seen)
+
+
+def test_the_checkpoint_is_written_last_so_it_never_runs_ahead_of_the_other_files(tmp_path, monkeypatch):
+    """After every single file write, what the checkpoint records (its generation,
+    its final re-evaluation) is already in history.csv, best.bt and final.json:
+    a run killed between two writes resumes from a checkpoint the other files
+    do not lag behind.  The writes are real; the test only looks after each."""
+    import kbt.evolve.run as run_module
+
+    out = tmp_path / "run"
+    seen: list[tuple[str, int, int, bool]] = []
+    real = run_module.write_atomic
+
+    def observed(path, data, *args, **kwargs):
+        real(path, data, *args, **kwargs)
+        if not (out / CHECKPOINT).exists():
+            return
+        ckpt = json.loads((out / CHECKPOINT).read_text())
+        rows = (out / HISTORY).read_text().splitlines()[1:] if (out / HISTORY).exists() else []
+        done = max((int(r.split(",")[1]) for r in rows), default=-1)
+        best = (out / "best.bt").read_text() if (out / "best.bt").exists() else ""
+        seen.append((Path(path).name, ckpt["generation"], done, ckpt["final"] is not None))
+        assert ckpt["generation"] <= done, f"checkpoint at generation {ckpt['generation']}, history at {done}"
+        if ckpt["generation"] >= 0:
+            m = re.search(rf"(\d+) of {CFG.generations} generations", best)
+            assert m and int(m[1]) >= ckpt["generation"] + 1, "best.bt behind the checkpoint"
+        if ckpt["final"] is not None and "tree" in ckpt["final"]:  # complete (a partial one is resumable)
+            assert json.loads((out / "final.json").read_text()) == ckpt["final"]
+
+    monkeypatch.setattr(run_module, "write_atomic", observed)
+    Evolution(CFG, out, Evaluator("{}", Counting())).run()
+    names = [name for name, *_ in seen]
+    assert names.count(CHECKPOINT) >= CFG.generations and seen[-1][0] == CHECKPOINT
+    assert seen[-1][1:] == (CFG.generations - 1, CFG.generations - 1, True)
+
+
+def test_an_evaluation_task_is_the_simulators_fitness_of_exactly_its_runs():
+    """The worker-side function evolve sends its tasks to, against kbt.sim
+    directly (in this process): runs start..stop-1, no other, each run's
+    derated fitness; the individual's fitness is kbt.sim.evaluate's."""
+    from kbt.evolve.evaluate import mean_fitness, simulate_task
+    from kbt.sim import World, evaluate, simulate
+
+    world = {"test_length": 60.0, "batch": 4}
+    from kbt.format import format_tree
+    from kbt.io import read_tree
+
+    text = format_tree(read_tree("trees/paper_fig5.bt"), True).strip()
+    w, tree = World.from_dict(world), parse_tree(text)
+    got = simulate_task(text, json.dumps(world, sort_keys=True), 11, 2, 7)
+    want = [r.fitness for r in simulate(tree, w, 11, range(2, 7))]
+    assert got == want and len(set(want)) > 1, want
+    assert mean_fitness(got) == evaluate(tree, w, 11, range(2, 7))

@@ -11,6 +11,7 @@ import pytest
 from kbt.errors import TreeError
 from kbt.format import format_number, format_tree
 from kbt.nodes import (
+    MAX_ARITY,
     Compare,
     Const,
     Entry,
@@ -18,6 +19,7 @@ from kbt.nodes import (
     Move,
     Prob,
     Repeat,
+    Sel,
     Seq,
     Set,
     Status,
@@ -243,3 +245,158 @@ def test_indented_style_is_the_papers_layout():
         "    repeat(5,\n"
         "        ifltcon(delta_dist_nest, -0.05853)))\n"
     )
+
+
+# --------------------------------------------------------------------------
+# Limits: each bounded field on, below and above its bounds
+
+
+def _composite(kind: str, n: int, suffix: bool) -> str:
+    kids = ", ".join(["mf()", "ml()", "mr()"][i % 3] for i in range(n))
+    probs = "".join(f"{1 / (n + 1):.4f}, " for _ in range(n - 1)) if kind == "probm" else ""
+    return f"{kind}{n if suffix else ''}({probs}{kids})"
+
+
+@pytest.mark.parametrize("kind", ["seqm", "selm", "probm"])
+@pytest.mark.parametrize("n", [1, 2, 3, MAX_ARITY - 1, MAX_ARITY, MAX_ARITY + 1, MAX_ARITY + 2, 127])
+@pytest.mark.parametrize("suffix", [True, False])
+def test_composite_arity_limits(kind, n, suffix):
+    text = _composite(kind, n, suffix)
+    if kind == "probm" and n == 1:
+        return  # probm1 has no probability list to speak of: covered by seqm/selm
+    if 2 <= n <= MAX_ARITY:
+        tree = parse_tree(text)
+        assert len(tree.children) == n and validate(tree) == []
+        assert parse_tree(format_tree(tree)) == tree == parse_tree(format_tree(tree, True))
+    else:
+        (_, _, msg), *_ = errors_of(text)
+        assert f"2 to {MAX_ARITY} children, got {n}" in msg
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, MAX_ARITY, MAX_ARITY + 1])
+def test_validate_arity_limits_of_trees_built_in_code(n):
+    for cls in (Seq, Sel):
+        problems = validate(cls((Move(3),) * n))
+        assert (problems == []) == (2 <= n <= MAX_ARITY), (cls, n, problems)
+    if n >= 1:
+        problems = validate(Prob((0.1,) * (n - 1), (Move(3),) * n))
+        assert (problems == []) == (2 <= n <= MAX_ARITY), ("probm", n, problems)
+
+
+@pytest.mark.parametrize("count,ok", [(0, False), (1, True), (2, True), (254, True), (255, True), (256, False)])
+def test_repeat_count_limits(count, ok):
+    text = f"repeat({count}, mf())"
+    if ok:
+        assert parse_tree(text) == Repeat(count, Move(3))
+        assert validate(Repeat(count, Move(3))) == []
+    else:
+        assert "1..255" in errors_of(text)[0][2]
+        assert validate(Repeat(count, Move(3))) != []
+
+
+@pytest.mark.parametrize("index", range(-1, 12))
+def test_entry_index_limits(index):
+    text = f"ifltvar({index}, density)"
+    if 1 <= index <= 9:
+        assert parse_tree(text) == Compare("lt", Entry(index), Entry(6))
+    else:
+        errors_of(text)
+    for w in range(-1, 12):
+        t = f"set({w}, 1)"
+        if w in (1, 2):
+            assert parse_tree(t) == Set(w, 1.0)
+        else:
+            errors_of(t)
+
+
+# Every node's usage line, word for word (REFERENCE section 1 and the README's
+# language section); found by mutation testing, which changed them unnoticed.
+FORMS = [
+    ("repeat(mf())", "repeat takes the form repeat(count, child), got 0 arguments"),
+    ("successd(1)", "successd takes the form successd(child), got 1 argument and 0 children"),
+    ("failured()", "failured takes the form failured(child), got 0 children"),
+    ("successl(mf())", "successl takes the form successl(), got 1 child"),
+    ("failurel(mf(), ml())", "failurel takes the form failurel(), got 2 children"),
+    ("mf(1)", "mf takes the form mf(), got 1 argument"),
+    ("ml(1, 2)", "ml takes the form ml(), got 2 arguments"),
+    ("mr(mf())", "mr takes the form mr(), got 1 child"),
+    ("set(1)", "set takes the form set(entry, constant), got 1 argument"),
+    ("ifltvar(1)", "ifltvar takes the form ifltvar(entry, entry), got 1 argument"),
+    ("ifgevar()", "ifgevar takes the form ifgevar(entry, entry), got 0 arguments"),
+    ("ifltcon(density)", "ifltcon takes the form ifltcon(entry, constant), got 1 argument"),
+    ("ifgecon()", "ifgecon takes the form ifgecon(entry, constant), got 0 arguments"),
+    ("iflt(1)", "iflt takes the form iflt(a, b), got 1 argument"),
+    ("ifge(1, 2, 3)", "ifge takes the form ifge(a, b), got 3 arguments"),
+    ("seqm2(1, mf())", "seqm2 takes only child nodes, not constant 1"),
+    ("probm2(mf(), ml())", "probm2 with 2 children takes 1 probability before them, got 0"),
+    ("probm2(0.5, 0.5)", "probm2 takes 2 children, got 0"),
+]
+
+
+@pytest.mark.parametrize("text, message", FORMS, ids=[f[0] for f in FORMS])
+def test_usage_messages_name_the_exact_form(text, message):
+    assert message in [m for _, _, m in errors_of(text)], errors_of(text)
+
+
+def test_usage_forms_of_the_composites():
+    from kbt.nodes import SPEC_BY_NAME
+    from kbt.parse import signature
+
+    assert signature(SPEC_BY_NAME["seqm"]) == "seqmN(child0, ..., childN-1)"
+    assert signature(SPEC_BY_NAME["selm"]) == "selmN(child0, ..., childN-1)"
+    assert signature(SPEC_BY_NAME["probm"]) == "probmN(p0, ..., pN-2, child0, ..., childN-1)"
+    assert "did you mean 'density'" in errors_of("ifltvar(densty, density)")[0][2]
+    assert "did you mean" not in errors_of("ifltvar(zzzzzzzz, density)")[0][2]
+
+
+# The canonical spelling of numbers, pinned at the switch between fixed and
+# scientific notation (1e7; no single-precision value is exactly 1e-4) and in
+# the exponent's form: `kbt fmt --check` depends on it never drifting.
+NUMBER_TEXT = [
+    (10000000.0, "1e7"), (9999999.0, "9999999.0"), (15000000.0, "1.5e7"), (1e-5, "1e-5"),
+    (2.5e-5, "2.5e-5"), (0.0001220703125, "0.00012207031"), (3e38, "3e38"), (-1e-8, "-1e-8"),
+    (1e20, "1e20"), (0.5, "0.5"), (1.0, "1.0"), (100.0, "100.0"), (0.0, "0.0"), (-0.05853, "-0.05853"),
+]
+
+
+@pytest.mark.parametrize("value, text", NUMBER_TEXT)
+def test_number_spelling_at_the_notation_switch(value, text):
+    assert format_number(f32(value)) == text
+    assert f32(float(text)) == f32(value)
+
+
+# Syntax errors and validate(), word for word (found by mutation testing: the
+# located tests above check only a few words of each).
+SYNTAX = [
+    ("seqm2(mf(), ml()", "x.bt:1:17: unexpected end of file: the tree is incomplete (expected ')' or ',')"),
+    ("seqm2(mf() ml())", "x.bt:1:12: unexpected 'ml', expected ')' or ','"),
+    ("mf())", "x.bt:1:5: unexpected ')', expected end of file"),
+    ("seqm2(mf(), @)", "x.bt:1:13: unexpected character '@'"),
+    ("seqm2(,)", "x.bt:1:7: unexpected ',', expected ')', a name or a number"),
+    ("ifltcon(density 0.5)", "x.bt:1:17: unexpected '0.5', expected '(', ')' or ','"),
+    ("(", "x.bt:1:1: unexpected '(', expected a name"),
+    ("mf() mf()", "x.bt:1:6: unexpected 'mf', expected end of file"),
+    ("seqm2(mf, ml())", "x.bt:1:7: seqm2 takes only child nodes, not name mf (did you mean mf()?)"),
+]
+
+
+@pytest.mark.parametrize("text, message", SYNTAX, ids=[s[0] for s in SYNTAX])
+def test_syntax_errors_word_for_word(text, message):
+    with pytest.raises(TreeError) as info:
+        parse_tree(text, "x.bt")
+    assert str(info.value).splitlines()[0] == message
+
+
+def test_validate_messages_word_for_word():
+    assert validate(Seq((Move(3),))) == ["seq takes 2 to 63 children, got 1"]
+    assert validate(Sel((Move(3),) * 64)) == ["sel takes 2 to 63 children, got 64"]
+    assert validate(Compare("lt", Entry(0), Const(1.0))) == [
+        "entry 0 cannot be read by a comparison: trees read entries 1..9"]
+    assert validate(Set(3, 1.0)) == [
+        "set cannot write received_signal: only scratchpad (1) and send_signal (2) are writable"]
+    assert validate(Prob((-0.5,), (Move(3), Move(1)))) == ["probability must not be negative, got -0.5"]
+    assert validate(Repeat(0, Move(3))) == ["repeat count must be 1..255, got 0"]
+    assert validate(Compare("lt", Const(1.0), Const(2.0))) == ["comparison of two constants"]
+    assert validate(Seq((Set(3, 1.0), Repeat(0, Move(3))))) == [
+        "set cannot write received_signal: only scratchpad (1) and send_signal (2) are writable",
+        "repeat count must be 1..255, got 0"]

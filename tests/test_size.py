@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import random
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +16,7 @@ from click.testing import CliRunner
 
 from kbt.cli import main
 from kbt.encode import encode
+from kbt.format import format_tree
 from kbt.io import read_tree
 from kbt.nodes import (
     MAX_ARITY,
@@ -30,12 +33,14 @@ from kbt.nodes import (
     Seq,
     Set,
     Status,
+    count_nodes,
+    node_name,
     tree_bytes,
 )
 from kbt.parse import parse_tree
 from kbt.randtree import random_tree
 from kbt.resources import Budget, derating, resources
-from kbt.size import largest_subtrees, size_report
+from kbt.size import Subtree, largest_subtrees, size_report
 
 ROOT = Path(__file__).resolve().parent.parent
 TREES = sorted((ROOT / "trees").glob("*.bt"))
@@ -107,8 +112,12 @@ def test_derating(usage, k):
 def test_budget_defaults_are_the_papers_and_must_be_positive():
     assert Budget() == Budget(1024, 500, 16)
     assert Budget().max_depth() == 31
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="budget stack_per_level must be positive, got 0"):
         Budget(stack_per_level=0)
+    with pytest.raises(ValueError, match="budget tree_bytes must be positive, got -1"):
+        Budget(tree_bytes=-1)
+    with pytest.raises(ValueError, match="budget stack_bytes must be positive, got 0"):
+        Budget(stack_bytes=0)
 
 
 def _subtree(tree: Node, path: tuple[int, ...]) -> Node:
@@ -223,3 +232,104 @@ def test_every_node_kind_is_sized():
              Compare("lt", Const(0.5), Entry(2))]
     for k in kinds:
         assert resources(k).tr_size == len(encode(k))
+
+
+# --------------------------------------------------------------------------
+# Limits: every verdict on, just below and just above its boundary
+
+
+def _below(x: float) -> float:
+    return math.nextafter(x, -math.inf)
+
+
+def _above(x: float) -> float:
+    return math.nextafter(x, math.inf)
+
+
+def test_a_tree_exactly_at_the_usage_limit_is_within_it():
+    rng = random.Random(63)
+    for _ in range(200):
+        tree = random_tree(rng, max_depth=rng.randint(1, 9), max_arity=6)
+        r = resources(tree).r_usage
+        assert size_report(tree, "t", max_usage=r).ok
+        assert size_report(tree, "t", max_usage=_above(r)).ok
+        assert not size_report(tree, "t", max_usage=_below(r)).ok
+    # Budgets a tree fills exactly: r_usage 1.0, within --max-usage 1 and not within 0.99.
+    tree = parse_tree("seqm2(mf(), ml())")  # 11 bytes, depth 2
+    exact = Budget(tree_bytes=11, stack_bytes=10_000)
+    assert resources(tree, exact).r_usage == 1.0 and size_report(tree, "t", exact, max_usage=1.0).ok
+    assert not size_report(tree, "t", exact, max_usage=0.99).ok
+    assert not size_report(tree, "t", Budget(tree_bytes=10), max_usage=1.0).ok
+
+
+def test_size_exit_code_at_the_limit():
+    big = "seqm40(" + ", ".join(["set(scratchpad, 0.5)"] * 40) + ")"
+    r = resources(parse_tree(big)).r_usage
+    assert run("--max-usage", repr(r), "-", stdin=big).exit_code == 0
+    assert run("--max-usage", repr(_below(r)), "-", stdin=big).exit_code == 1
+    # 768 bytes of 1024 is exactly the default --max-usage 0.75
+    padded = _tree_of_bytes(768)
+    assert tree_bytes(padded) == 768 and resources(padded).r_usage == 0.75
+    assert run("-", stdin=format_tree(padded, True)).exit_code == 0
+    assert run("-", stdin=format_tree(_tree_of_bytes(770), True)).exit_code == 1
+
+
+def _flat(n: int) -> Node | None:
+    """A seqm of k sets and moves of exactly n bytes (3 + 2k + 7 sets + 2 moves), or None."""
+    for k in range(2, MAX_ARITY + 1):
+        for sets in range(k + 1):
+            if 3 + 2 * k + 7 * sets + 2 * (k - sets) == n:
+                return Seq((Set(1, 0.5),) * sets + (LEAF,) * (k - sets))
+    return None
+
+
+def _tree_of_bytes(n: int) -> Node:
+    """A tree of exactly n bytes: one flat seqm, or a seqm2 of two."""
+    for a in range(11, n - 7 - 10):
+        left, right = _flat(a), _flat(n - 7 - a)
+        if left and right:
+            return Seq((left, right))
+    raise ValueError(n)
+
+
+@pytest.mark.parametrize("usage", [0.75, 1.0])
+def test_derating_around_its_corners(usage):
+    assert derating(_below(usage)) == pytest.approx(derating(usage), abs=1e-12)
+    assert derating(_above(usage)) == pytest.approx(derating(usage), abs=1e-12)
+    assert derating(0.75) == 1.0 and derating(1.0) == 0.0
+    assert 0.0 < derating(_below(1.0)) < 1e-12 and derating(_above(1.0)) == 0.0
+    assert derating(_above(0.75)) < 1.0
+
+
+def test_binding_budget_on_a_tie_is_the_tree():
+    tree = parse_tree("seqm2(mf(), ml())")  # 11 bytes, depth 2: 32 bytes of stack at 16 a level
+    assert size_report(tree, "t", Budget(tree_bytes=11, stack_bytes=32)).binding == "tree"
+    assert size_report(tree, "t", Budget(tree_bytes=11, stack_bytes=31)).binding == "stack"
+    assert size_report(tree, "t", Budget(tree_bytes=12, stack_bytes=32)).binding == "stack"
+
+
+def test_json_report_has_the_documented_keys_and_values():
+    tree = read_tree(str(ROOT / "trees" / "paper_fig5.bt"))
+    rep = size_report(tree)
+    assert rep.source == "<tree>" and rep.max_usage == 0.75 and len(rep.largest) == 3
+    assert largest_subtrees(tree) == rep.largest  # top 3 by default
+    d = rep.as_dict()
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    documented = re.search(r"`--json` \(a list of reports: `([^`]+)`\)", readme)[1].split(", ")
+    assert set(d) == set(documented) | {"max_usage"}
+    r = rep.resources
+    assert (d["file"], d["nodes"], d["tr_size"], d["depth"], d["tr_stack"], d["r_usage"], d["k"]) == (
+        "<tree>", r.nodes, r.tr_size, r.depth, r.tr_stack, r.r_usage, r.k)
+    assert (d["binding"], d["ok"], d["max_usage"]) == ("stack", True, 0.75)  # 96/500 > 119/1024
+    assert d["budget"] == {"tree_bytes": 1024, "stack_bytes": 500, "stack_per_level": 16}
+    for s, js in zip(rep.largest, d["largest"]):
+        sub = _subtree(tree, s.path)
+        assert js == {"path": ".".join(str(i + 1) for i in s.path), "node": node_name(sub),
+                      "nodes": count_nodes(sub), "bytes": tree_bytes(sub), "share": tree_bytes(sub) / 119,
+                      "text": format_tree(sub, True).rstrip("\n")}
+        assert "\n" not in js["text"] and " " not in js["text"].replace(", ", "")
+    assert [s.where for s in size_report(tree, top=5).largest][:3] == [s.where for s in rep.largest]
+    assert Subtree((), "x", 1, 2, 1.0, "mf()").where == "root"
+    wide = parse_tree("seqm5(mf(), ml(), mr(), mf(), ifltcon(density, 0.5))")
+    assert len(size_report(wide).largest) == 3 == len(largest_subtrees(wide))
+    assert len(size_report(wide, top=5).largest) == 5
