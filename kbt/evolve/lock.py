@@ -45,7 +45,12 @@ class RunLock:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = _holder(fd)
+            # The holder writes its name just after taking the lock: give it a moment to appear.
+            holder, deadline = _holder(fd), time.monotonic() + 1.0
+            while holder is None and time.monotonic() < deadline:
+                time.sleep(0.02)
+                holder = _holder(fd)
+            holder = holder or "another kbt process (it has not written its name yet)"
             os.close(fd)
             raise UsageError(f"{self.dir}: in use by {holder}; wait for it to end, or choose another "
                              "run directory") from None
@@ -68,7 +73,8 @@ class RunLock:
             self.fd = None
 
 
-def _holder(fd: int) -> str:
+def _holder(fd: int) -> str | None:
+    """Who holds the lock, as written in the lock file; None while it has written nothing readable."""
     try:
         info = json.loads(os.pread(fd, 4096, 0).decode() or "null")
         from .run import header_safe
@@ -76,4 +82,4 @@ def _holder(fd: int) -> str:
         return header_safe(f"{info['command']} (pid {info['pid']} on {info['host']}, since {info['since']}: "
                            f"{info['argv']})")
     except (OSError, ValueError, TypeError, KeyError):
-        return "another kbt process (it has not written its name yet)"
+        return None
