@@ -57,7 +57,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from kbt.nodes import (  # noqa: E402
+from kbt.nodes import (
     Compare,
     Const,
     Decorator,
@@ -78,7 +78,7 @@ WORLD = "worlds/evo_forage.world"
 # kbt's blackboard index -> Btdisperse's (evokilo1.cpp, Btdisperse::loop).
 KILOBOX_INDEX = {0: 0, 2: 1, 1: 2, 4: 3, 3: 4, 6: 5, 7: 6, 8: 7, 9: 8, 5: 9}
 MOVES = {1: "ml", 2: "mr", 3: "mf"}
-FOOD_LINE = re.compile(rb"^FOOD_TOTAL (\d+)$", re.M)
+FOOD_LINE = re.compile(rb"^FOOD_TOTAL (\d+)$", re.MULTILINE)
 
 CMAKE_OLD = "set (ADDITIONAL_LIBRARIES freeglut_static)"
 CMAKE_NEW = "set (ADDITIONAL_LIBRARIES freeglut_static X11)"

@@ -16,8 +16,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from kbt.io import read_tree  # noqa: E402
-from kbt.sim import World, simulate  # noqa: E402
+from kbt.io import read_tree
+from kbt.sim import World, simulate
 
 GROUPS = {
     "none (the full preset)": [],

@@ -82,7 +82,7 @@ def bench_interp(tree, steps: int, repeats: int) -> float:
             for i in groups[t % PHASES]:
                 b = boards[i]
                 b[3:] = inputs[t, i].tolist()
-                interps[i].tick(b, lambda key, i=i: float(draws[t, i, key]))
+                interps[i].tick(b, lambda key, i=i, t=t: float(draws[t, i, key]))
 
     return per_call(ticks, steps, repeats)
 

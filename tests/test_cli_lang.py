@@ -20,7 +20,7 @@ def kbt(*args: str, stdin: str | bytes | None = None, cwd: Path | None = None) -
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     data = stdin.encode() if isinstance(stdin, str) else stdin
     return subprocess.run([sys.executable, "-m", "kbt", *args], input=data, capture_output=True,
-                          env=env, cwd=cwd or ROOT, timeout=120)
+                          env=env, cwd=cwd or ROOT, timeout=120, check=False)
 
 
 def test_fmt_prints_canonical_form_from_stdin():

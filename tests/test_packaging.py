@@ -14,7 +14,7 @@ def test_wheel_carries_the_grammar_and_the_installed_package_uses_it(tmp_path):
     build = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w",
          str(tmp_path / "dist"), str(ROOT)],
-        capture_output=True, text=True, timeout=300,
+        capture_output=True, text=True, timeout=300, check=False,
     )
     assert build.returncode == 0, build.stderr
     (wheel,) = (tmp_path / "dist").glob("kbt-*.whl")
@@ -31,7 +31,7 @@ def test_wheel_carries_the_grammar_and_the_installed_package_uses_it(tmp_path):
         "print(p.parse_tree('seqm2(mf(), ml())'))"
     )
     run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=tmp_path,
-                         env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin"}, timeout=120)
+                         env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin"}, timeout=120, check=False)
     assert run.returncode == 0, run.stderr
     grammar, tree = run.stdout.splitlines()
     assert Path(grammar).resolve() == (tmp_path / "site/kbt/grammars/kbt.lark").resolve()

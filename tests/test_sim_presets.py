@@ -169,7 +169,7 @@ def test_kilobox_world_simulates_deterministically():
 
 
 def _kbt(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "kbt", *args], cwd=cwd, capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "kbt", *args], cwd=cwd, capture_output=True, text=True, check=False)
 
 
 def test_cli_world_preset_and_override(tmp_path):

@@ -95,7 +95,7 @@ def differential(tree: Node, rng: np.random.Generator, n_robots: int, ticks: int
         statuses = vt.tick(bb, draws, robots)
         assert statuses.dtype == np.int8 and statuses.shape == robots.shape
         for q, i in enumerate(robots):
-            want = interps[i].tick(ref[i], lambda key, i=i: float(draws[i, key]))
+            want = interps[i].tick(ref[i], lambda key, i=i, draws=draws: float(draws[i, key]))
             assert statuses[q] == want, (format_tree(tree), t, i)
         expect = np.array(ref, dtype=np.float32)
         # Bitwise: -0.0 and 0.0 would differ in the C runtime's eyes too.
@@ -224,7 +224,7 @@ def test_probm_tie_goes_to_the_next_child():
     # (p = 0 adds nothing), so the last child takes it.
     vt = VectorTree(parse_tree("probm3(0.5, 0.0, mf(), ml(), mr())"), 3)
     below = np.nextafter(np.float32(0.5), np.float32(0))
-    st, motors = run(vt, [0, 1, 2], draws=[[0.5], [below], [0.75]])
+    _, motors = run(vt, [0, 1, 2], draws=[[0.5], [below], [0.75]])
     assert motors == [RIGHT, FWD, RIGHT]
     assert [choose((0.5, 0.0), r) for r in (0.5, float(below), 0.75)] == [2, 0, 2]
 
@@ -318,7 +318,7 @@ def test_kernel_works_without_a_writable_cache(tmp_path):
         "print(vt.tick(bb, np.zeros((2, 1), np.float32), np.arange(2)).tolist(), bb[:, 0].tolist())\n"
     )
     out = subprocess.run([sys.executable, "-W", "error", "-c", code], env=env, cwd=ROOT,
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=120, check=False)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[2, 2] [3.0, 3.0]"
     assert out.stderr == ""
