@@ -22,6 +22,9 @@ if TYPE_CHECKING:  # imported when a pool is made: commands that never make one 
     import concurrent.futures as cf
 
 ORPHAN_POLL = 0.25  # s between a worker's checks that its parent is alive
+# Set once a pool has been stopped mid-task: its result pipe may hold half a message from a
+# terminated worker, and concurrent.futures' exit hook would wait forever for the rest.
+stopped_mid_task = False
 
 
 def worker_init() -> None:
@@ -98,8 +101,10 @@ def worker_pool(workers: int) -> Iterator[cf.ProcessPoolExecutor]:
     try:
         yield pool
     except BaseException:
+        global stopped_mid_task
         with _signals_held():
             stop_pool(pool)
+        stopped_mid_task = True
         raise
     else:
         pool.shutdown(wait=True)

@@ -15,6 +15,7 @@ A closed or unwritable stdin/stdout is bad input too (one line, exit 2): see kbt
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.util
 import os
@@ -93,6 +94,7 @@ class _Group(click.Group):
             ctx.exit(err.exit_code)
         except Terminated as err:
             click.echo("kbt: terminated", err=True)
+            _exit_after_stopped_pool(err.exit_code)
             ctx.exit(err.exit_code)
         except MemoryError:
             click.echo("kbt: out of memory (a smaller input or fewer --runs/--workers may fit)", err=True)
@@ -103,7 +105,20 @@ class _Group(click.Group):
             ctx.exit(0)
         except KeyboardInterrupt:
             click.echo("kbt: interrupted", err=True)
+            _exit_after_stopped_pool(130)
             ctx.exit(130)
+
+
+def _exit_after_stopped_pool(code: int) -> None:
+    """Exit now, skipping exit hooks, if a worker pool was stopped mid-task (everything of ours is cleaned up
+    by then): a worker terminated while sending a large result (`kbt sim --record`) leaves half a message in
+    the pool's pipe, and concurrent.futures' exit hook would wait for the rest forever."""
+    workers = sys.modules.get("kbt.workers")
+    if workers is not None and workers.stopped_mid_task:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os._exit(code)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
