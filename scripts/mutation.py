@@ -42,10 +42,18 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
     "size": (["kbt/size.py"], ["tests/test_size.py"]),
     "resources": (["kbt/resources.py"], ["tests/test_size.py"]),
     "encode": (["kbt/encode.py"], ["tests/test_compile.py"]),
-    # (the property tests of test_simplify_props.py take minutes per mutant here: the
-    # rules' own tables and the paper's trees first; add them to MODULES for a long run)
-    "simplify": (["kbt/simplify/*"], ["tests/test_simplify_rules.py", "tests/test_simplify_paper.py",
-                                      "tests/test_simplify_cli.py"]),
+    # (the property tests of test_simplify_props.py take minutes per mutant here, and
+    # the golden pairs' and example trees' 20-30 traces seconds: test_simplify_analysis.py
+    # has a quick fixed sample of the same guarantee, and oracles for the analysis)
+    "simplify": (["kbt/simplify/*"], [
+        "tests/test_simplify_analysis.py", "tests/test_simplify_explain.py",
+        "tests/test_simplify_rules.py::test_golden",
+        "tests/test_simplify_rules.py::test_every_rule_has_golden_cases_including_one_it_leaves_alone",
+        "tests/test_simplify_paper.py::test_fig5_has_the_papers_three_clauses",
+        "tests/test_simplify_paper.py::test_fig5_keeps_the_second_check_the_hand_version_dropped_and_needs_it",
+        "tests/test_simplify_paper.py::test_fig5_explain_names_lines_and_reasons",
+        "tests/test_simplify_props.py::test_probm_tags_survive_so_draws_stay_per_node",
+        "tests/test_simplify_props.py::test_untagged_probms_get_the_interpreters_preorder_keys"]),
     "evolve_run": (["kbt/evolve/run.py"], ["tests/test_evolve_loop.py"]),
     # (the subprocess tests of test_evolve_cli.py run mutants too, but mutmut
     # cannot see which functions a subprocess reached: in-process tests only)

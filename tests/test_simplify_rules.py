@@ -40,18 +40,32 @@ def test_every_rule_has_golden_cases_including_one_it_leaves_alone():
         assert True in outcomes, f"{name}: no case it must leave alone"
 
 
-@pytest.mark.parametrize("before", CASES, ids=lambda p: f"{p.parent.name}/{p.name.split('.')[0]}")
-def test_golden(before: Path):
-    after = before.with_name(before.name.replace(".before", ".after"))
+def _run(before: Path):
     rule = before.parent.name
     tree = parse_tree(before.read_text(encoding="utf-8"), str(before))
     ranges = rule != "all" and BY_NAME[rule].assume_ranges
-    out = simplify(tree) if rule == "all" else BY_NAME[rule](tree)
+    return tree, (simplify(tree) if rule == "all" else BY_NAME[rule](tree)), ranges
+
+
+_IDS = {"ids": lambda p: f"{p.parent.name}/{p.name.split('.')[0]}"}
+
+
+@pytest.mark.parametrize("before", CASES, **_IDS)
+def test_golden(before: Path):
+    after = before.with_name(before.name.replace(".before", ".after"))
+    tree, out, _ = _run(before)
     expected = _tree_text(after)
     assert format_tree(parse_tree(expected)) == expected, f"{after.name} is not in canonical form"
     assert format_tree(out) == expected
-    if out == tree and rule != "all":
+    if out == tree and before.parent.name != "all":
         assert out is tree  # a rule that does not apply returns its input
+
+
+@pytest.mark.parametrize("before", CASES, **_IDS)
+def test_golden_pairs_behave_alike(before: Path):
+    # The pair itself, so a wrong golden file cannot slip in.
+    tree, _, ranges = _run(before)
+    out = parse_tree(_tree_text(before.with_name(before.name.replace(".before", ".after"))))
     for seed in range(20):
         inputs, draws = random_trace(tree, 100, np.random.default_rng(seed), ranges=ranges)
         assert same_behaviour(tree, out, inputs, draws) is None

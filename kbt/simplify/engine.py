@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from ..nodes import Fixed, Node, Sel, Seq, Status, with_children
+from ..nodes import Fixed, Node, Seq, Status, with_children
 from .analysis import Analysis
 
 
@@ -148,7 +148,3 @@ def collapse_note(node: Node, kids: tuple[Node, ...]) -> str:
         fixed = "successl()" if isinstance(node, Seq) else "failurel()"
         return f"; {node_name(node)} is left with no children: {fixed}"
     return ""
-
-
-def is_composite(node: Node) -> bool:
-    return isinstance(node, (Seq, Sel))
