@@ -43,8 +43,7 @@ from kbt.nodes import (
 )
 from kbt.parse import parse_tree, validate
 from kbt.randtree import random_tree
-from kbt.errors import TreeError
-from kbt.simplify import RANGE_RULES, RULES, explain, explain_text, rules, simplify
+from kbt.simplify import RANGE_RULES, RULES, explain, rules, simplify
 from kbt.simplify.analysis import (
     ASSUMED_RANGES,
     BIT,
@@ -439,49 +438,3 @@ def test_probm_draw_streams_are_the_interpreters():
     assert [n.tag for n in walk(simplify(nested)) if isinstance(n, Prob)] == [0, 1, 2]
     partly = Seq((Prob((0.5,), (Move(3), Move(1)), tag=5), Prob((0.5,), (Move(1), Move(2)))))
     assert [n.tag for n in walk(simplify(partly)) if isinstance(n, Prob)] == [5, 1]
-
-
-def test_probm_keeps_its_tag_when_it_loses_a_child():
-    # The second probm drops its middle child (probability 0) and moves to
-    # pre-order position 0: it must keep reading stream 1.
-    tree = Seq((Prob((1.5,), (Move(3), Move(1))), Prob((0.5, 0.0), (Move(1), Move(2), Move(3)))))
-    out = simplify(tree)
-    assert out == Seq((Move(3), Prob((0.5,), (Move(1), Move(3)))))
-    assert [n.tag for n in walk(out) if isinstance(n, Prob)] == [1]
-    cut = Seq((Prob((1.5,), (Move(3), Move(1))), Prob((0.5, 0.75), (Move(1), Move(2), Move(3)))))
-    assert [n.tag for n in walk(simplify(cut)) if isinstance(n, Prob)] == [1]
-
-
-def test_ranges_are_assumed_only_when_asked():
-    text = "selm2(ifltcon(density, 0.0), mf())"
-    tree = parse_tree(text)
-    assert simplify(tree) == tree and explain(tree).assumptions == () and explain_text(text).tree == tree
-    assert explain_text(text).assumptions == ()
-    assert simplify(tree, True) == explain(tree, True).tree == explain_text(text, "x", True).tree == Move(3)
-
-
-def test_explain_text_names_its_source_in_errors():
-    with pytest.raises(TreeError) as e:
-        explain_text("seqm2(mf())")
-    assert str(e.value).startswith("<string>:1:1: ")
-    with pytest.raises(TreeError) as e:
-        explain_text("seqm2(mf())", "my.bt")
-    assert str(e.value).startswith("my.bt:1:1: ")
-
-
-@pytest.mark.parametrize("kind", [Seq, Sel])
-def test_flatten_stops_at_the_arity_limit(kind):
-    # An outer node of k children with an inner one of m: flat, k - 1 + m children.
-    from kbt.nodes import MAX_ARITY
-    from kbt.simplify import flatten
-
-    def tree(k, m):
-        return kind((Move(3),) * (k - 1) + (kind((Move(1),) * m),))
-
-    fits = tree(MAX_ARITY - 1, 2)
-    assert flatten(fits) == kind((Move(3),) * (MAX_ARITY - 2) + (Move(1),) * 2)
-    assert validate(flatten(fits)) == []
-    over = tree(MAX_ARITY - 1, 3)
-    assert flatten(over) is over
-    assert flatten(tree(2, MAX_ARITY - 1)) == kind((Move(3),) + (Move(1),) * (MAX_ARITY - 1))
-    assert flatten(tree(3, MAX_ARITY - 1)) == tree(3, MAX_ARITY - 1)

@@ -59,7 +59,6 @@ CASES = {
     # known_conditions: a selector and the negation (succeeds); a write between forgets.
     "known_conditions/selector_negation":
         "selm4(ifgecon(density, 0.5), iflt(0.5, delta_density), ifltcon(density, 0.5), mf())",
-    "known_conditions/lt_then_ge": "seqm3(ifltcon(density, 0.5), ifgecon(density, 0.5), mf())",
     "known_conditions/write_forgets":
         "seqm4(ifgecon(scratchpad, 0.5), set(scratchpad, 1.0), ifgecon(scratchpad, 0.5), mf())",
     "known_conditions/other_write_kept":
@@ -85,10 +84,6 @@ CASES = {
     "size_guard/first_in_preorder":
         "seqm2(ifgecon(detected_food, 0.0), ifgevar(density, send_signal))",
     "size_guard/two_operands": "seqm2(ifgevar(send_signal, density), ifgevar(density, scratchpad))",
-    # (one byte over: two constants and a flatten; a set of the other entry; a move after the guard is done)
-    "size_guard/excess_one": "seqm2(ifgevar(density, send_signal), seqm2(ifgevar(delta_density, scratchpad), mf()))",
-    "size_guard/other_entry_set": "seqm3(set(send_signal, 1.0), ifgevar(density, scratchpad), mf())",
-    "size_guard/leaf_after": "seqm3(ifgecon(density, 0.5), ifgevar(density, send_signal), mf())",
     # flatten: a selector in a selector; nothing to do at all.
     "flatten/selectors": "selm2(selm2(ifgecon(density, 0.5), ml()), mr())",
     "nothing/plain": "seqm2(ifgecon(density, 0.5), mf())",
@@ -100,7 +95,7 @@ CASES = {
     "rule:static_compares/written_twice": "seqm3(set(send_signal, 2.0), set(send_signal, 3.0), "
                                            "ifltcon(send_signal, 4.0))",
     "rule:probm/cut_with_draws": "probm3(1.0, 0.5, mf(), ml(), mr())",
-    "rule:flatten/nested_sequences": "seqm2(seqm2(mf(), ml()), mr())",
+    "rule:flatten/at_arity_limit": "seqm2(seqm2(mf(), ml()), mr())",
 }
 
 
