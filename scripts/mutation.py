@@ -46,7 +46,7 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
     # the golden pairs' and example trees' 20-30 traces seconds: test_simplify_analysis.py
     # has a quick fixed sample of the same guarantee, and oracles for the analysis)
     "simplify": (["kbt/simplify/*"], [
-        "tests/test_simplify_analysis.py", "tests/test_simplify_explain.py",
+        "tests/test_simplify_analysis.py", "tests/test_simplify_explain.py", "tests/test_simplify_edges.py",
         "tests/test_simplify_rules.py::test_golden",
         "tests/test_simplify_rules.py::test_every_rule_has_golden_cases_including_one_it_leaves_alone",
         "tests/test_simplify_paper.py::test_fig5_has_the_papers_three_clauses",

@@ -95,7 +95,7 @@ CASES = {
     "rule:static_compares/written_twice": "seqm3(set(send_signal, 2.0), set(send_signal, 3.0), "
                                            "ifltcon(send_signal, 4.0))",
     "rule:probm/cut_with_draws": "probm3(1.0, 0.5, mf(), ml(), mr())",
-    "rule:flatten/at_arity_limit": "seqm2(seqm2(mf(), ml()), mr())",
+    "rule:flatten/nested_sequences": "seqm2(seqm2(mf(), ml()), mr())",
 }
 
 
