@@ -111,3 +111,22 @@ def test_an_lt_then_a_ge_of_the_same_operands_is_known():
     assert result.rewrites[0].reason == (
         "ifltcon(density, 0.5) succeeded earlier in this seqm3 in the same tick and nothing in between "
         "writes what it reads, so ifgecon(density, 0.5) here always fails: failurel()")
+
+
+def test_probm_drops_a_zero_first_child_before_cutting_the_tail():
+    # Child 0 adds nothing to the running sum, which passes 1 before child 2:
+    # the zero term goes first (it is judged on the sum before it, 0), then the tail.
+    result = explain_text("probm3(0.0, 1.5, mf(), ml(), mr())")
+    assert result.tree == parse_tree("ml()")
+    assert [r.reason for r in result.rewrites] == [
+        "mf() in probm3 has probability 0.0: never chosen",
+        "the probabilities of probm2 sum to 1.5 > 1 before child 2, so its last child can never be chosen; "
+        "probm2 is left with one child, which replaces it (its draws are no longer used)"]
+
+
+def test_probm_drops_a_child_after_a_sum_of_exactly_one():
+    # After a sum of exactly 1, a zero term changes nothing: that child is never
+    # chosen, but the next one is (draws that round to 1.0).
+    result = explain_text("probm3(1.0, 0.0, mf(), ml(), mr())")
+    assert result.tree == parse_tree("probm2(1.0, mf(), mr())")
+    assert [r.reason for r in result.rewrites] == ["ml() in probm3 has probability 0.0: never chosen"]
