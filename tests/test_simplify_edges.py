@@ -130,3 +130,16 @@ def test_probm_drops_a_child_after_a_sum_of_exactly_one():
     result = explain_text("probm3(1.0, 0.0, mf(), ml(), mr())")
     assert result.tree == parse_tree("probm2(1.0, mf(), mr())")
     assert [r.reason for r in result.rewrites] == ["ml() in probm3 has probability 0.0: never chosen"]
+
+
+def test_a_probm_whose_children_never_succeed_never_succeeds():
+    from kbt.simplify.analysis import F, R, Analysis
+
+    text = "seqm2(probm2(0.5, failurel(), failured(mf())), ml())"
+    tree = parse_tree(text)
+    assert Analysis(tree).info(tree.children[0]).can == F | R
+    result = explain_text(text)
+    assert result.tree == tree.children[0]
+    assert [r.reason for r in result.rewrites] == [
+        "probm2(0.5, failurel(), failured(mf())) never succeeds, so the child after it in seqm2 is never "
+        "ticked; seqm2 is left with one child, which replaces it"]
