@@ -143,3 +143,27 @@ def test_a_probm_whose_children_never_succeed_never_succeeds():
     assert [r.reason for r in result.rewrites] == [
         "probm2(0.5, failurel(), failured(mf())) never succeeds, so the child after it in seqm2 is never "
         "ticked; seqm2 is left with one child, which replaces it"]
+
+
+def test_describe_shortens_past_sixty_characters():
+    from kbt.simplify.analysis import describe
+
+    sixty = parse_tree("seqm2(ifgecon(density, 0.5), ifltcon(delta_dist_food, 0.25))")
+    sixty_one = parse_tree("seqm2(ifgecon(density, 0.5), ifltcon(delta_dist_food, 0.125))")
+    assert len(format_tree(sixty, compact=True).rstrip("\n")) == 60
+    assert describe(sixty) == "seqm2(ifgecon(density, 0.5), ifltcon(delta_dist_food, 0.25))"
+    assert describe(sixty_one) == "seqm2(...)"
+
+
+def test_probm_sums_past_single_precision_do_not_warn():
+    # 3e38 + 3e38 overflows float32 to inf (as on the robot); the analysis must
+    # not raise numpy's overflow warning (an error under pytest's filterwarnings).
+    import warnings
+
+    from kbt.simplify.analysis import cumulative, reachable_children
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert cumulative((3e38, 3e38))[-1] == float("inf")
+        assert reachable_children((3e38, 3e38, 1.0)) == [True, False, False, False]
+        assert simplify(parse_tree("probm3(3e38, 3e38, mf(), ml(), mr())")) == Move(3)
