@@ -167,3 +167,24 @@ def test_probm_sums_past_single_precision_do_not_warn():
         assert cumulative((3e38, 3e38))[-1] == float("inf")
         assert reachable_children((3e38, 3e38, 1.0)) == [True, False, False, False]
         assert simplify(parse_tree("probm3(3e38, 3e38, mf(), ml(), mr())")) == Move(3)
+
+
+def test_repeat_once_never_runs_more_than_its_child():
+    from kbt.simplify.analysis import F, R, S, Analysis
+
+    tree = parse_tree("successd(repeat(1, ifgecon(density, 0.5)))")
+    an = Analysis(tree)
+    assert an.info(tree.child).can == S | F  # repeat(1, c) is c
+    assert an.info(parse_tree("repeat(2, ifgecon(density, 0.5))")).can == S | F | R
+    result = explain(tree)
+    assert result.tree == parse_tree("successl()")
+    assert [(r.rule, r.reason) for r in result.rewrites] == [
+        ("decorators", "successd ignores the status of repeat(1, ifgecon(density, 0.5)), which never returns "
+                       "RUNNING and does nothing, so it is successl()")]
+
+
+def test_an_unknown_node_is_a_type_error_naming_it():
+    from kbt.simplify.analysis import Analysis
+
+    with pytest.raises(TypeError, match="unknown node 'not a node'"):
+        Analysis(Move(3)).info("not a node")
