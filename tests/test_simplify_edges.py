@@ -8,6 +8,8 @@ operands, ranges assumed only when asked, the source named in errors.
 
 from __future__ import annotations
 
+import warnings
+
 import pytest
 
 from kbt.errors import TreeError
@@ -15,6 +17,7 @@ from kbt.format import format_tree
 from kbt.nodes import MAX_ARITY, Move, Prob, Sel, Seq, tree_bytes, walk
 from kbt.parse import parse_tree, validate
 from kbt.simplify import explain, explain_text, flatten, simplify
+from kbt.simplify.analysis import Analysis, F, R, S, cumulative, describe, reachable_children
 
 
 @pytest.mark.parametrize("kind", [Seq, Sel])
@@ -120,8 +123,8 @@ def test_probm_drops_a_zero_first_child_before_cutting_the_tail():
     assert result.tree == parse_tree("ml()")
     assert [r.reason for r in result.rewrites] == [
         "mf() in probm3 has probability 0.0: never chosen",
-        "the probabilities of probm2 sum to 1.5 > 1 before child 2, so its last child can never be chosen; "
-        "probm2 is left with one child, which replaces it (its draws are no longer used)"]
+        ("the probabilities of probm2 sum to 1.5 > 1 before child 2, so its last child can never be chosen; "
+         "probm2 is left with one child, which replaces it (its draws are no longer used)")]
 
 
 def test_probm_drops_a_child_after_a_sum_of_exactly_one():
@@ -133,21 +136,17 @@ def test_probm_drops_a_child_after_a_sum_of_exactly_one():
 
 
 def test_a_probm_whose_children_never_succeed_never_succeeds():
-    from kbt.simplify.analysis import F, R, Analysis
-
     text = "seqm2(probm2(0.5, failurel(), failured(mf())), ml())"
     tree = parse_tree(text)
     assert Analysis(tree).info(tree.children[0]).can == F | R
     result = explain_text(text)
     assert result.tree == tree.children[0]
     assert [r.reason for r in result.rewrites] == [
-        "probm2(0.5, failurel(), failured(mf())) never succeeds, so the child after it in seqm2 is never "
-        "ticked; seqm2 is left with one child, which replaces it"]
+        ("probm2(0.5, failurel(), failured(mf())) never succeeds, so the child after it in seqm2 is never "
+         "ticked; seqm2 is left with one child, which replaces it")]
 
 
 def test_describe_shortens_past_sixty_characters():
-    from kbt.simplify.analysis import describe
-
     sixty = parse_tree("seqm2(ifgecon(density, 0.5), ifltcon(delta_dist_food, 0.25))")
     sixty_one = parse_tree("seqm2(ifgecon(density, 0.5), ifltcon(delta_dist_food, 0.125))")
     assert len(format_tree(sixty, compact=True).rstrip("\n")) == 60
@@ -158,10 +157,6 @@ def test_describe_shortens_past_sixty_characters():
 def test_probm_sums_past_single_precision_do_not_warn():
     # 3e38 + 3e38 overflows float32 to inf (as on the robot); the analysis must
     # not raise numpy's overflow warning (an error under pytest's filterwarnings).
-    import warnings
-
-    from kbt.simplify.analysis import cumulative, reachable_children
-
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert cumulative((3e38, 3e38))[-1] == float("inf")
@@ -170,8 +165,6 @@ def test_probm_sums_past_single_precision_do_not_warn():
 
 
 def test_repeat_once_never_runs_more_than_its_child():
-    from kbt.simplify.analysis import F, R, S, Analysis
-
     tree = parse_tree("successd(repeat(1, ifgecon(density, 0.5)))")
     an = Analysis(tree)
     assert an.info(tree.child).can == S | F  # repeat(1, c) is c
@@ -179,12 +172,10 @@ def test_repeat_once_never_runs_more_than_its_child():
     result = explain(tree)
     assert result.tree == parse_tree("successl()")
     assert [(r.rule, r.reason) for r in result.rewrites] == [
-        ("decorators", "successd ignores the status of repeat(1, ifgecon(density, 0.5)), which never returns "
-                       "RUNNING and does nothing, so it is successl()")]
+        ("decorators", ("successd ignores the status of repeat(1, ifgecon(density, 0.5)), which never returns "
+                        "RUNNING and does nothing, so it is successl()"))]
 
 
 def test_an_unknown_node_is_a_type_error_naming_it():
-    from kbt.simplify.analysis import Analysis
-
     with pytest.raises(TypeError, match="unknown node 'not a node'"):
         Analysis(Move(3)).info("not a node")
