@@ -380,7 +380,7 @@ def test_a_rule_that_does_not_apply_returns_its_input():
     tree = parse_tree("seqm2(ifgecon(density, 0.5), mf())")
     for rule in RULES + RANGE_RULES:
         assert rule(tree) is tree, rule.name
-    assert simplify(tree) is tree or simplify(tree) == tree
+    assert simplify(tree) == tree
 
 
 # ------------------------------------------------- the guarantee, quickly
