@@ -37,11 +37,11 @@ ROOT = Path(__file__).resolve().parent.parent
 # further runs only the selected tests that reach the mutated function.
 MODULES: dict[str, tuple[list[str], list[str]]] = {
     "interp": (["kbt/interp.py"], ["tests/test_interp.py", "tests/test_simplify_paper.py"]),
-    "parse": (["kbt/parse.py"], ["tests/test_language.py", "tests/test_cli_lang.py"]),
+    "parse": (["kbt/parse.py"], ["tests/test_parse_messages.py", "tests/test_language.py", "tests/test_cli_lang.py"]),
     "format": (["kbt/format.py"], ["tests/test_language.py", "tests/test_cli_lang.py"]),
     "size": (["kbt/size.py"], ["tests/test_size.py"]),
     "resources": (["kbt/resources.py"], ["tests/test_size.py"]),
-    "encode": (["kbt/encode.py"], ["tests/test_compile.py"]),
+    "encode": (["kbt/encode.py"], ["tests/test_encode_layout.py", "tests/test_compile.py"]),
     # (the property tests of test_simplify_props.py take minutes per mutant here: the
     # rules' own tables and the paper's trees first; add them to MODULES for a long run)
     "simplify": (["kbt/simplify/*"], ["tests/test_simplify_rules.py", "tests/test_simplify_paper.py",
