@@ -37,7 +37,8 @@ ROOT = Path(__file__).resolve().parent.parent
 # further runs only the selected tests that reach the mutated function.
 MODULES: dict[str, tuple[list[str], list[str]]] = {
     "interp": (["kbt/interp.py"], ["tests/test_interp.py", "tests/test_simplify_paper.py"]),
-    "parse": (["kbt/parse.py"], ["tests/test_parse_messages.py", "tests/test_language.py", "tests/test_cli_lang.py"]),
+    "parse": (["kbt/parse.py"], ["tests/test_parse_messages.py", "tests/test_language.py", "tests/test_cli_lang.py",
+                               "tests/test_parse_cache.py"]),
     "format": (["kbt/format.py"], ["tests/test_language.py", "tests/test_cli_lang.py"]),
     "size": (["kbt/size.py"], ["tests/test_size.py"]),
     "resources": (["kbt/resources.py"], ["tests/test_size.py"]),
