@@ -54,6 +54,7 @@ from .nodes import (
     Status,
     f32,
     make_leaf,
+    node_name,
     tag_probms,
     walk,
 )
@@ -465,10 +466,12 @@ def validate(node: Node) -> list[str]:
     for n in walk(node):
         msgs: list[str | None] = []
         if isinstance(n, (Seq, Sel, Prob)):
-            msgs.append(check_arity(type(n).__name__.lower(), len(n.children)))
+            msgs.append(check_arity(node_name(n, suffix=False), len(n.children)))  # as the parser says it
         if isinstance(n, Prob):
-            if len(n.probs) != len(n.children) - 1:
-                msgs.append(f"probm with {len(n.children)} children needs {len(n.children) - 1} probabilities")
+            k = len(n.children)
+            if len(n.probs) != k - 1 and msgs[-1] is None:  # (a bad arity is reported once, above)
+                msgs.append(f"probm with {k} children takes {k - 1} probabilit{'y' if k == 2 else 'ies'}, "
+                            f"got {len(n.probs)}")
             msgs.extend(check_prob(p) for p in n.probs)
         elif isinstance(n, Repeat):
             msgs.append(check_count(n.count))

@@ -388,8 +388,8 @@ def test_syntax_errors_word_for_word(text, message):
 
 
 def test_validate_messages_word_for_word():
-    assert validate(Seq((Move(3),))) == ["seq takes 2 to 63 children, got 1"]
-    assert validate(Sel((Move(3),) * 64)) == ["sel takes 2 to 63 children, got 64"]
+    assert validate(Seq((Move(3),))) == ["seqm takes 2 to 63 children, got 1"]
+    assert validate(Sel((Move(3),) * 64)) == ["selm takes 2 to 63 children, got 64"]
     assert validate(Compare("lt", Entry(0), Const(1.0))) == [
         "entry 0 cannot be read by a comparison: trees read entries 1..9"]
     assert validate(Set(3, 1.0)) == [
