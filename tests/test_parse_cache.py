@@ -81,3 +81,37 @@ def test_unwritable_cache_path_still_parses(tmp_path, monkeypatch):
         assert outcomes(GOOD)[0][0] == "ok"
     finally:
         parse._parser.cache_clear()
+
+
+def test_a_cached_entry_is_loaded_not_rebuilt(cache, monkeypatch):
+    fresh = outcomes(GOOD + BAD)
+    (entry,) = entries(cache)
+    assert len(entry.name) == len("parser-") + 16 + len(".lark")
+    parse._parser.cache_clear()
+
+    def no_build(*args):
+        raise AssertionError("rebuilt although the cache holds the parser")
+
+    monkeypatch.setattr(parse, "_save_parser", no_build)
+    assert outcomes(GOOD + BAD) == fresh
+
+
+def test_the_cache_directory_is_created_with_its_parents(tmp_path, monkeypatch):
+    folder = tmp_path / "a" / "b" / "cache"
+    monkeypatch.setenv("KBT_CACHE_DIR", str(folder))
+    parse._parser.cache_clear()
+    try:
+        assert outcomes(GOOD)[0][0] == "ok"
+        assert len(entries(folder)) == 1
+        assert [p.name for p in folder.iterdir()] == [entries(folder)[0].name]  # no temporary left
+    finally:
+        parse._parser.cache_clear()
+
+
+def test_a_failed_move_into_place_leaves_no_temporary(cache, monkeypatch):
+    def refuse(src, dst):
+        raise OSError("no")
+
+    monkeypatch.setattr(os, "replace", refuse)
+    assert outcomes(GOOD)[0][0] == "ok"
+    assert list(cache.iterdir()) == []
