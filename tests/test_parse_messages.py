@@ -31,7 +31,7 @@ from kbt.nodes import (
     count_nodes,
     with_children,
 )
-from kbt.parse import MAX_DEPTH, parse_tree, validate
+from kbt.parse import MAX_DEPTH, parse_raw, parse_tree, validate
 from kbt.randtree import random_tree
 
 
@@ -397,3 +397,13 @@ def test_validate_agrees_with_the_parser_on_random_trees():
         (message,) = validate(broken)
         text = format_tree(broken)
         assert [ln.split(": ", 1)[1] for ln in error_lines(text)] == [message], text
+
+
+def test_parse_raw_counts_every_line_end_as_the_parser_does():
+    """The raw parse (kbt simplify's positions) normalizes line ends: a lone CR or CRLF is one line end."""
+    for nl in ("\n", "\r\n", "\r"):
+        raw = parse_raw(f"seqm2({nl}  mf(),{nl}{nl}ml())")
+        (call,) = raw.children
+        name, first, second = call.children
+        assert (str(name), name.line, name.column) == ("seqm2", 1, 1)
+        assert (first.meta.line, first.meta.column, second.meta.line, second.meta.column) == (2, 3, 4, 1)
