@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import random
+import re
 import struct
 
 import pytest
@@ -254,6 +255,11 @@ def test_the_largest_image_is_65535_bytes():
     assert str(info.value) == "image of 65536 bytes: the format addresses at most 65535"
 
 
+def plain_id(text: str) -> str:
+    """A plain test id (mutmut passes ids back to pytest: no quotes, no brackets)."""
+    return re.sub(r"[^A-Za-z0-9(),.+-]+", "_", text)[:50]
+
+
 def bad_image(data: bytes) -> str:
     with pytest.raises(ImageError) as info:
         decode(data)
@@ -287,7 +293,7 @@ DECODE_REFUSALS = [
 ]
 
 
-@pytest.mark.parametrize("data, message", DECODE_REFUSALS, ids=[m for _, m in DECODE_REFUSALS])
+@pytest.mark.parametrize("data, message", DECODE_REFUSALS, ids=[plain_id(m) for _, m in DECODE_REFUSALS])
 def test_decode_refusals(data, message):
     assert bad_image(data) == message
 
@@ -332,7 +338,7 @@ ENCODE_REFUSALS = [
 ]
 
 
-@pytest.mark.parametrize("tree, message", ENCODE_REFUSALS, ids=[m for _, m in ENCODE_REFUSALS])
+@pytest.mark.parametrize("tree, message", ENCODE_REFUSALS, ids=[plain_id(m) for _, m in ENCODE_REFUSALS])
 def test_encode_refusals(tree, message):
     with pytest.raises(ImageError) as info:
         encode(Seq((M, tree)))

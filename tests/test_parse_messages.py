@@ -10,6 +10,7 @@ hand: lines and columns count from 1, a tab or form feed is one column.
 from __future__ import annotations
 
 import random
+import re
 
 import pytest
 
@@ -41,8 +42,13 @@ def error_lines(text: str) -> list[str]:
     return [ln for ln in str(info.value).splitlines() if ln.startswith("x.bt:")]
 
 
+def plain_id(text: str) -> str:
+    """A plain test id (mutmut passes ids back to pytest: no escapes, no brackets)."""
+    return re.sub(r"[^A-Za-z0-9(),.+-]+", "_", text)[:40]
+
+
 def table(rows):
-    return pytest.mark.parametrize("text, lines", rows, ids=[repr(r[0])[:50] for r in rows])
+    return pytest.mark.parametrize("text, lines", rows, ids=[plain_id(r[0]) for r in rows])
 
 
 NO_TREE = "no tree here: expected a node such as mf()"
@@ -273,7 +279,7 @@ ACCEPTED = [
 ]
 
 
-@pytest.mark.parametrize("text, tree", ACCEPTED, ids=[r[0][:40] for r in ACCEPTED])
+@pytest.mark.parametrize("text, tree", ACCEPTED, ids=[plain_id(r[0]) for r in ACCEPTED])
 def test_accepted_at_the_edges(text, tree):
     got = parse_tree(text, "x.bt")
     assert got == tree
@@ -356,7 +362,7 @@ VALIDATE = [
 ]
 
 
-@pytest.mark.parametrize("tree, messages", VALIDATE, ids=[repr(r[0])[:50] for r in VALIDATE])
+@pytest.mark.parametrize("tree, messages", VALIDATE, ids=[plain_id(repr(r[0])) for r in VALIDATE])
 def test_validate_messages(tree, messages):
     assert validate(tree) == messages
 
