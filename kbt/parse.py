@@ -147,8 +147,7 @@ def _syntax_problem(err: UnexpectedInput, text: str) -> Problem:
         exp = err.accepts or err.expected
         return Problem(err.line, err.column, f"unexpected {tok.value!r}, expected {_describe(set(exp))}")
     if isinstance(err, UnexpectedCharacters):
-        ch = text[err.pos_in_stream] if err.pos_in_stream < len(text) else "?"
-        return Problem(err.line, err.column, f"unexpected character {ch!r}")
+        return Problem(err.line, err.column, f"unexpected character {text[err.pos_in_stream]!r}")
     return Problem(getattr(err, "line", 1) or 1, getattr(err, "column", 1) or 1, str(err))
 
 
@@ -170,7 +169,7 @@ def parse_tree(text: str, source: str = "<string>") -> Node:
     """Parse and validate a tree text; raise `TreeError` with every problem."""
     text = normalize(text)
     if _NOTHING.fullmatch(text):
-        line, col = _end_position(text) if text.strip(BLANK + "\n") else (1, 1)
+        line, col = _end_position(text)  # 1:1 when there is nothing but blanks
         raise TreeError(source, text, [Problem(line, col, "no tree here: expected a node such as mf()")])
     try:
         raw = _parser().parse(text)
@@ -269,15 +268,15 @@ def _suggest(word: str, choices: list[str]) -> str:
 
 
 def signature(spec: NodeSpec) -> str:
-    kinds = {Arg.ENTRY: "entry", Arg.WRITABLE: "entry", Arg.CONST: "constant",
-             Arg.OPERAND: "a", Arg.COUNT: "count", Arg.PROB: "p0, ..."}
     if spec.name == "probm":
         return "probmN(p0, ..., pN-2, child0, ..., childN-1)"
     if spec.variadic:
         return f"{spec.name}N(child0, ..., childN-1)"
-    args = [kinds[a] for a in spec.params]
     if spec.params == (Arg.OPERAND, Arg.OPERAND):
         args = ["a", "b"]
+    else:
+        kinds = {Arg.ENTRY: "entry", Arg.WRITABLE: "entry", Arg.CONST: "constant", Arg.COUNT: "count"}
+        args = [kinds[a] for a in spec.params]
     args += ["child"] * spec.n_children
     return f"{spec.name}({', '.join(args)})"
 
@@ -300,7 +299,7 @@ class _Builder:
         calls = [a for a in args if a.data == "call"]
         m = _SUFFIXED.match(name)
         spec = SPEC_BY_NAME.get(m.group(1) if m else name)
-        if spec is None or (m is None and name not in SPEC_BY_NAME):
+        if spec is None:  # (a suffixed name matched, or the name is a row of the table)
             self.error(name_tok, f"unknown node {name!r}{_suggest(name, _ALL_NAMES)}")
             for c in calls:
                 self.node(c)
@@ -322,14 +321,14 @@ class _Builder:
             self.error(name_tok, f"{name} takes the form {signature(spec)}, got {' and '.join(got)}")
             self._explain_kinds(scalars, spec.params)
             return None
-        values = [self.scalar(tok, kind, name) for tok, kind in zip(scalars, spec.params)]
+        values = [self.scalar(tok, kind) for tok, kind in zip(scalars, spec.params)]
         if any(v is None for v in values) or any(c is None for c in children):
             return None
         return self._make(call, name_tok, spec, values, children)
 
     def _explain_kinds(self, scalars: list[lark.Tree], kinds: tuple[Arg, ...]) -> None:
         for tok, kind in zip(scalars, kinds):
-            self.scalar(tok, kind, "")
+            self.scalar(tok, kind)
 
     def _composite(self, call, name_tok, spec, m, scalars, calls, children) -> Node | None:
         name = str(name_tok)
@@ -350,7 +349,7 @@ class _Builder:
                 self.error(name_tok, f"{name} with {n} children takes {n - 1} "
                            f"probabilit{'y' if n == 2 else 'ies'} before them, got {len(scalars)}")
                 return None
-            probs = [self.scalar(t, Arg.PROB, name) for t in scalars]
+            probs = [self.scalar(t, Arg.PROB) for t in scalars]
             if any(p is None for p in probs) or any(c is None for c in children):
                 return None
             return Prob(tuple(probs), tuple(children))
@@ -358,7 +357,7 @@ class _Builder:
             return None
         return (Seq if spec.name == "seqm" else Sel)(tuple(children))
 
-    def scalar(self, item: lark.Tree, kind: Arg, owner: str):
+    def scalar(self, item: lark.Tree, kind: Arg):
         tok = item.children[0]
         text = str(tok)
         if kind in (Arg.ENTRY, Arg.WRITABLE):
@@ -434,11 +433,9 @@ class _Builder:
             return Set(values[0].index, values[1])
         if name.startswith("if"):
             op = "lt" if name.startswith("iflt") else "ge"
-            left, right = values
-            if not isinstance(left, (Entry, Const)):
-                left = Const(left)
+            left, right = values  # the left operand is always an entry or a constant already
             if not isinstance(right, (Entry, Const)):
-                right = Const(right)
+                right = Const(right)  # ifltcon/ifgecon's constant
             if isinstance(left, Const) and isinstance(right, Const):
                 self.error(name_tok, f"{name} compares two constants: at least one operand must be a blackboard entry")
                 return None

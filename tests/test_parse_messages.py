@@ -413,3 +413,18 @@ def test_parse_raw_counts_every_line_end_as_the_parser_does():
         name, first, second = call.children
         assert (str(name), name.line, name.column) == ("seqm2", 1, 1)
         assert (first.meta.line, first.meta.column, second.meta.line, second.meta.column) == (2, 3, 4, 1)
+
+
+def test_any_other_grammar_error_keeps_its_own_words_and_position():
+    """lark's other input errors (none seen with kbt's LALR grammar): their text, at their place or 1:1."""
+    from lark.exceptions import UnexpectedInput
+
+    from kbt.errors import Problem
+    from kbt.parse import _syntax_problem
+
+    err = UnexpectedInput("odd input")
+    assert _syntax_problem(err, "mf()") == Problem(1, 1, "odd input")
+    err.line, err.column = 2, 3
+    assert _syntax_problem(err, "mf()") == Problem(2, 3, "odd input")
+    err.line, err.column = 0, 0  # lark's "unknown"
+    assert _syntax_problem(err, "mf()") == Problem(1, 1, "odd input")
