@@ -161,8 +161,7 @@ def encode(tree: Node) -> bytes:
                 out += _operand(a) + _operand(b)
             case Fixed() | Move():
                 pass
-            case _:
-                raise ImageError(f"no image for node {n!r}")
+            # (anything else has no node-table row: offsets() refused it above)
         if len(out) != at[i] + spec_of(n).size(n):  # the node table is the size model
             raise AssertionError(f"{node_name(n)}: encoded size disagrees with the node table")
     return bytes(out)
@@ -317,11 +316,11 @@ def state(data: bytes) -> list[int]:
     for the others."""
     out = []
     for off in _node_offsets(data):
-        t, mem = data[off], data[off + 2] if node_size(data, off) > 2 else 0
+        t = data[off]
         if t & KIND_MASK == PROBM:
-            out.append(-1 if mem == NO_CHILD else mem)
+            out.append(-1 if data[off + 2] == NO_CHILD else data[off + 2])
         elif t & KIND_MASK:
-            out.append(mem)
+            out.append(data[off + 2])
         elif t == REPEAT:
             out.append(data[off + 3])
         else:
