@@ -24,7 +24,7 @@ if _hide_regex:
     sys.modules["regex"] = None  # type: ignore[assignment]
 try:
     import lark
-    from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+    from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedToken
 finally:
     if _hide_regex:
         del sys.modules["regex"]
@@ -54,7 +54,7 @@ from .nodes import (
     Status,
     f32,
     make_leaf,
-    node_name,
+    spec_of,
     tag_probms,
     walk,
 )
@@ -120,8 +120,8 @@ def _save_parser(parser: lark.Lark, path: Path) -> None:
     except OSError:
         pass
     finally:
-        if tmp.exists():
-            tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # gone when it was moved into place; or never made
+            tmp.unlink()
 
 
 _TOKEN_TEXT = {
@@ -136,19 +136,16 @@ def _describe(expected: set[str]) -> str:
 
 
 def _syntax_problem(err: UnexpectedInput, text: str) -> Problem:
-    if isinstance(err, UnexpectedEOF) or (
-        isinstance(err, UnexpectedToken) and err.token.type == "$END"
-    ):
-        line, col = _end_position(text)
-        exp = getattr(err, "expected", None) or getattr(err, "accepts", None) or set()
-        return Problem(line, col, f"unexpected end of file: the tree is incomplete (expected {_describe(set(exp))})")
+    # (kbt's LALR parser reports the end of the text as a "$END" token, never as UnexpectedEOF)
     if isinstance(err, UnexpectedToken):
-        tok = err.token
-        exp = err.accepts or err.expected
-        return Problem(err.line, err.column, f"unexpected {tok.value!r}, expected {_describe(set(exp))}")
+        exp = _describe(set(err.accepts or err.expected))
+        if err.token.type == "$END":
+            line, col = _end_position(text)
+            return Problem(line, col, f"unexpected end of file: the tree is incomplete (expected {exp})")
+        return Problem(err.line, err.column, f"unexpected {err.token.value!r}, expected {exp}")
     if isinstance(err, UnexpectedCharacters):
         return Problem(err.line, err.column, f"unexpected character {text[err.pos_in_stream]!r}")
-    return Problem(getattr(err, "line", 1) or 1, getattr(err, "column", 1) or 1, str(err))
+    return Problem(getattr(err, "line", None) or 1, getattr(err, "column", None) or 1, str(err))
 
 
 def _end_position(text: str) -> tuple[int, int]:
@@ -463,7 +460,7 @@ def validate(node: Node) -> list[str]:
     for n in walk(node):
         msgs: list[str | None] = []
         if isinstance(n, (Seq, Sel, Prob)):
-            msgs.append(check_arity(node_name(n, suffix=False), len(n.children)))  # as the parser says it
+            msgs.append(check_arity(spec_of(n).name, len(n.children)))  # seqm, selm, probm: as the parser says it
         if isinstance(n, Prob):
             k = len(n.children)
             if len(n.probs) != k - 1 and msgs[-1] is None:  # (a bad arity is reported once, above)

@@ -78,6 +78,8 @@ TRUNCATED = [
     ("seqm2(mf(),\n  \n", [f"x.bt:1:12: {EOF_} (expected ')', a name or a number)"]),
     ("mf(\t\f", [f"x.bt:1:4: {EOF_} (expected ')', a name or a number)"]),
     ("mf( # c\n", [f"x.bt:1:8: {EOF_} (expected ')', a name or a number)"]),
+    ("mf( # XX\n", [f"x.bt:1:9: {EOF_} (expected ')', a name or a number)"]),
+    ("mf( # c\x85\u2028\n", [f"x.bt:1:10: {EOF_} (expected ')', a name or a number)"]),  # text in a comment
     ("seqm2(mf(), ml()", [f"x.bt:1:17: {EOF_} (expected ')' or ',')"]),
     ("seqm2(\n  mf(),\n  ml()\n\n", [f"x.bt:3:7: {EOF_} (expected ')' or ',')"]),
     ("repeat(3", [f"x.bt:1:9: {EOF_} (expected ')' or ',')"]),
@@ -428,3 +430,25 @@ def test_any_other_grammar_error_keeps_its_own_words_and_position():
     assert _syntax_problem(err, "mf()") == Problem(2, 3, "odd input")
     err.line, err.column = 0, 0  # lark's "unknown"
     assert _syntax_problem(err, "mf()") == Problem(1, 1, "odd input")
+
+
+def test_expected_tokens_unknown_to_the_table_are_shown_by_their_grammar_name():
+    from kbt.parse import _describe
+
+    assert _describe({"SEMICOLON"}) == "SEMICOLON"
+    assert _describe({"SEMICOLON", "NAME", "RPAR"}) == "')', SEMICOLON or a name"
+
+
+def test_the_grammar_comes_from_the_package_when_installed_else_from_the_source_tree(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from kbt import parse
+
+    source = Path(parse.__file__).resolve().parent.parent / "grammars" / "kbt.lark"
+    packaged = tmp_path / "grammars" / "kbt.lark"
+    monkeypatch.setattr(parse.resources, "files", lambda pkg: tmp_path if pkg == "kbt" else None)
+    assert parse.grammar_path() == source  # not packaged here
+    packaged.parent.mkdir()
+    packaged.write_text("start: call\n")
+    assert parse.grammar_path() == packaged
+    assert isinstance(parse.grammar_path(), Path)
