@@ -37,12 +37,17 @@ ROOT = Path(__file__).resolve().parent.parent
 # further runs only the selected tests that reach the mutated function.
 MODULES: dict[str, tuple[list[str], list[str]]] = {
     "interp": (["kbt/interp.py"], ["tests/test_interp.py", "tests/test_simplify_paper.py"]),
+    # parse, encode: test_parse_messages.py / test_encode_layout.py hold shorter versions of the
+    # random round trips deselected here (seconds per surviving mutant instead of a minute)
     "parse": (["kbt/parse.py"], ["tests/test_parse_messages.py", "tests/test_language.py", "tests/test_cli_lang.py",
-                               "tests/test_parse_cache.py"]),
+                               "tests/test_parse_cache.py",
+                               "--deselect", "tests/test_language.py::test_parse_of_format_is_identity_and_format_is_idempotent",
+                               "--deselect", "tests/test_language.py::test_both_styles_describe_the_same_tree"]),
     "format": (["kbt/format.py"], ["tests/test_language.py", "tests/test_cli_lang.py"]),
     "size": (["kbt/size.py"], ["tests/test_size.py"]),
     "resources": (["kbt/resources.py"], ["tests/test_size.py"]),
-    "encode": (["kbt/encode.py"], ["tests/test_encode_layout.py", "tests/test_compile.py"]),
+    "encode": (["kbt/encode.py"], ["tests/test_encode_layout.py", "tests/test_compile.py",
+                                 "--deselect", "tests/test_compile.py::test_decode_encode_round_trip_on_random_trees"]),
     # (the property tests of test_simplify_props.py take minutes per mutant here: the
     # rules' own tables and the paper's trees first; add them to MODULES for a long run)
     "simplify": (["kbt/simplify/*"], ["tests/test_simplify_rules.py", "tests/test_simplify_paper.py",

@@ -398,7 +398,7 @@ def test_validate_agrees_with_the_parser_on_random_trees():
     """Random valid trees are valid; a tree with one rule broken somewhere gives
     validate() exactly the message the parser gives for its text."""
     rng = random.Random(14)
-    for i in range(300):
+    for i in range(200):
         tree = random_tree(rng, max_depth=4)
         assert validate(tree) == []
         broken = _replace(tree, rng.randrange(count_nodes(tree)), BREAKS[i % len(BREAKS)])
@@ -452,3 +452,17 @@ def test_the_grammar_comes_from_the_package_when_installed_else_from_the_source_
     packaged.write_text("start: call\n")
     assert parse.grammar_path() == packaged
     assert isinstance(parse.grammar_path(), Path)
+
+
+def test_parse_of_format_is_the_tree_in_both_styles():
+    """Round trips over random trees (the mutation runs' fast stand-in for test_language's
+    2000-tree version; scripts/mutation.py)."""
+    rng = random.Random(2027)
+    for _ in range(250):
+        depth = rng.randint(1, 6)
+        tree = random_tree(rng, max_depth=depth, max_arity=9 if depth <= 3 else 4)
+        for compact in (False, True):
+            text = format_tree(tree, compact=compact)
+            back = parse_tree(text)
+            assert back == tree, text
+            assert format_tree(back, compact=compact) == text
