@@ -38,9 +38,9 @@ ROOT = Path(__file__).resolve().parent.parent
 MODULES: dict[str, tuple[list[str], list[str]]] = {
     "interp": (["kbt/interp.py"], ["tests/test_interp.py", "tests/test_simplify_paper.py"]),
     # parse, encode: test_parse_messages.py / test_encode_layout.py hold shorter versions of the
-    # random round trips deselected here (seconds per surviving mutant instead of a minute)
-    "parse": (["kbt/parse.py"], ["tests/test_parse_messages.py", "tests/test_language.py", "tests/test_cli_lang.py",
-                               "tests/test_parse_cache.py",
+    # random round trips deselected here, and every parse message in-process (test_cli_lang.py's
+    # subprocess runs cost two minutes per surviving mutant on the shared machine)
+    "parse": (["kbt/parse.py"], ["tests/test_parse_messages.py", "tests/test_language.py", "tests/test_parse_cache.py",
                                "--deselect", "tests/test_language.py::test_parse_of_format_is_identity_and_format_is_idempotent",
                                "--deselect", "tests/test_language.py::test_both_styles_describe_the_same_tree"]),
     "format": (["kbt/format.py"], ["tests/test_language.py", "tests/test_cli_lang.py"]),
