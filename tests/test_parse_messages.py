@@ -295,6 +295,8 @@ def _chain(levels: int) -> str:
 def test_depth_limit_is_located_at_the_first_node_too_deep():
     """Nested through the first argument (successd) and after a count (repeat)."""
     parse_tree(_chain(MAX_DEPTH))
+    # a leaf's arguments are no level of their own
+    parse_tree("successd(" * (MAX_DEPTH - 1) + "set(scratchpad, 1)" + ")" * (MAX_DEPTH - 1))
     assert error_lines(_chain(MAX_DEPTH + 1)) == [
         f"x.bt:1:{9 * MAX_DEPTH + 1}: tree nested deeper than {MAX_DEPTH} levels"]
     deep = "repeat(2, " * MAX_DEPTH + "mf()" + ")" * MAX_DEPTH
@@ -466,3 +468,9 @@ def test_parse_of_format_is_the_tree_in_both_styles():
             back = parse_tree(text)
             assert back == tree, text
             assert format_tree(back, compact=compact) == text
+
+
+def test_errors_without_a_source_name_are_located_in_string():
+    with pytest.raises(TreeError) as info:
+        parse_tree("mf(")
+    assert str(info.value).splitlines()[0].startswith("<string>:1:4: unexpected end of file")
