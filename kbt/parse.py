@@ -24,7 +24,7 @@ if _hide_regex:
     sys.modules["regex"] = None  # type: ignore[assignment]
 try:
     import lark
-    from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+    from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedToken
 finally:
     if _hide_regex:
         del sys.modules["regex"]
@@ -54,6 +54,7 @@ from .nodes import (
     Status,
     f32,
     make_leaf,
+    spec_of,
     tag_probms,
     walk,
 )
@@ -119,8 +120,8 @@ def _save_parser(parser: lark.Lark, path: Path) -> None:
     except OSError:
         pass
     finally:
-        if tmp.exists():
-            tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # gone when it was moved into place; or never made
+            tmp.unlink()
 
 
 _TOKEN_TEXT = {
@@ -135,20 +136,16 @@ def _describe(expected: set[str]) -> str:
 
 
 def _syntax_problem(err: UnexpectedInput, text: str) -> Problem:
-    if isinstance(err, UnexpectedEOF) or (
-        isinstance(err, UnexpectedToken) and err.token.type == "$END"
-    ):
-        line, col = _end_position(text)
-        exp = getattr(err, "expected", None) or getattr(err, "accepts", None) or set()
-        return Problem(line, col, f"unexpected end of file: the tree is incomplete (expected {_describe(set(exp))})")
+    # (kbt's LALR parser reports the end of the text as a "$END" token, never as UnexpectedEOF)
     if isinstance(err, UnexpectedToken):
-        tok = err.token
-        exp = err.accepts or err.expected
-        return Problem(err.line, err.column, f"unexpected {tok.value!r}, expected {_describe(set(exp))}")
+        exp = _describe(set(err.accepts or err.expected))
+        if err.token.type == "$END":
+            line, col = _end_position(text)
+            return Problem(line, col, f"unexpected end of file: the tree is incomplete (expected {exp})")
+        return Problem(err.line, err.column, f"unexpected {err.token.value!r}, expected {exp}")
     if isinstance(err, UnexpectedCharacters):
-        ch = text[err.pos_in_stream] if err.pos_in_stream < len(text) else "?"
-        return Problem(err.line, err.column, f"unexpected character {ch!r}")
-    return Problem(getattr(err, "line", 1) or 1, getattr(err, "column", 1) or 1, str(err))
+        return Problem(err.line, err.column, f"unexpected character {text[err.pos_in_stream]!r}")
+    return Problem(getattr(err, "line", None) or 1, getattr(err, "column", None) or 1, str(err))
 
 
 def _end_position(text: str) -> tuple[int, int]:
@@ -169,7 +166,7 @@ def parse_tree(text: str, source: str = "<string>") -> Node:
     """Parse and validate a tree text; raise `TreeError` with every problem."""
     text = normalize(text)
     if _NOTHING.fullmatch(text):
-        line, col = _end_position(text) if text.strip(BLANK + "\n") else (1, 1)
+        line, col = _end_position(text)  # 1:1 when there is nothing but blanks
         raise TreeError(source, text, [Problem(line, col, "no tree here: expected a node such as mf()")])
     try:
         raw = _parser().parse(text)
@@ -268,15 +265,15 @@ def _suggest(word: str, choices: list[str]) -> str:
 
 
 def signature(spec: NodeSpec) -> str:
-    kinds = {Arg.ENTRY: "entry", Arg.WRITABLE: "entry", Arg.CONST: "constant",
-             Arg.OPERAND: "a", Arg.COUNT: "count", Arg.PROB: "p0, ..."}
     if spec.name == "probm":
         return "probmN(p0, ..., pN-2, child0, ..., childN-1)"
     if spec.variadic:
         return f"{spec.name}N(child0, ..., childN-1)"
-    args = [kinds[a] for a in spec.params]
     if spec.params == (Arg.OPERAND, Arg.OPERAND):
         args = ["a", "b"]
+    else:
+        kinds = {Arg.ENTRY: "entry", Arg.WRITABLE: "entry", Arg.CONST: "constant", Arg.COUNT: "count"}
+        args = [kinds[a] for a in spec.params]
     args += ["child"] * spec.n_children
     return f"{spec.name}({', '.join(args)})"
 
@@ -299,7 +296,7 @@ class _Builder:
         calls = [a for a in args if a.data == "call"]
         m = _SUFFIXED.match(name)
         spec = SPEC_BY_NAME.get(m.group(1) if m else name)
-        if spec is None or (m is None and name not in SPEC_BY_NAME):
+        if spec is None:  # (a suffixed name matched, or the name is a row of the table)
             self.error(name_tok, f"unknown node {name!r}{_suggest(name, _ALL_NAMES)}")
             for c in calls:
                 self.node(c)
@@ -321,14 +318,14 @@ class _Builder:
             self.error(name_tok, f"{name} takes the form {signature(spec)}, got {' and '.join(got)}")
             self._explain_kinds(scalars, spec.params)
             return None
-        values = [self.scalar(tok, kind, name) for tok, kind in zip(scalars, spec.params)]
+        values = [self.scalar(tok, kind) for tok, kind in zip(scalars, spec.params)]
         if any(v is None for v in values) or any(c is None for c in children):
             return None
         return self._make(call, name_tok, spec, values, children)
 
     def _explain_kinds(self, scalars: list[lark.Tree], kinds: tuple[Arg, ...]) -> None:
         for tok, kind in zip(scalars, kinds):
-            self.scalar(tok, kind, "")
+            self.scalar(tok, kind)
 
     def _composite(self, call, name_tok, spec, m, scalars, calls, children) -> Node | None:
         name = str(name_tok)
@@ -349,7 +346,7 @@ class _Builder:
                 self.error(name_tok, f"{name} with {n} children takes {n - 1} "
                            f"probabilit{'y' if n == 2 else 'ies'} before them, got {len(scalars)}")
                 return None
-            probs = [self.scalar(t, Arg.PROB, name) for t in scalars]
+            probs = [self.scalar(t, Arg.PROB) for t in scalars]
             if any(p is None for p in probs) or any(c is None for c in children):
                 return None
             return Prob(tuple(probs), tuple(children))
@@ -357,7 +354,7 @@ class _Builder:
             return None
         return (Seq if spec.name == "seqm" else Sel)(tuple(children))
 
-    def scalar(self, item: lark.Tree, kind: Arg, owner: str):
+    def scalar(self, item: lark.Tree, kind: Arg):
         tok = item.children[0]
         text = str(tok)
         if kind in (Arg.ENTRY, Arg.WRITABLE):
@@ -433,11 +430,9 @@ class _Builder:
             return Set(values[0].index, values[1])
         if name.startswith("if"):
             op = "lt" if name.startswith("iflt") else "ge"
-            left, right = values
-            if not isinstance(left, (Entry, Const)):
-                left = Const(left)
+            left, right = values  # the left operand is always an entry or a constant already
             if not isinstance(right, (Entry, Const)):
-                right = Const(right)
+                right = Const(right)  # ifltcon/ifgecon's constant
             if isinstance(left, Const) and isinstance(right, Const):
                 self.error(name_tok, f"{name} compares two constants: at least one operand must be a blackboard entry")
                 return None
@@ -465,10 +460,12 @@ def validate(node: Node) -> list[str]:
     for n in walk(node):
         msgs: list[str | None] = []
         if isinstance(n, (Seq, Sel, Prob)):
-            msgs.append(check_arity(type(n).__name__.lower(), len(n.children)))
+            msgs.append(check_arity(spec_of(n).name, len(n.children)))  # seqm, selm, probm: as the parser says it
         if isinstance(n, Prob):
-            if len(n.probs) != len(n.children) - 1:
-                msgs.append(f"probm with {len(n.children)} children needs {len(n.children) - 1} probabilities")
+            k = len(n.children)
+            if len(n.probs) != k - 1 and msgs[-1] is None:  # (a bad arity is reported once, above)
+                msgs.append(f"probm with {k} children takes {k - 1} probabilit{'y' if k == 2 else 'ies'}, "
+                            f"got {len(n.probs)}")
             msgs.extend(check_prob(p) for p in n.probs)
         elif isinstance(n, Repeat):
             msgs.append(check_count(n.count))
