@@ -46,7 +46,9 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
     # rules' own tables and the paper's trees first; add them to MODULES for a long run)
     "simplify": (["kbt/simplify/*"], ["tests/test_simplify_rules.py", "tests/test_simplify_paper.py",
                                       "tests/test_simplify_cli.py"]),
-    "evolve_run": (["kbt/evolve/run.py"], ["tests/test_evolve_loop.py"]),
+    # (test_evolve_fast.py: tiny runs checked against independent recomputations, a few
+    # seconds per mutant; test_evolve_loop.py's longer runs would take ~20 s per survivor)
+    "evolve_run": (["kbt/evolve/run.py"], ["tests/test_evolve_fast.py", "tests/test_evolve_fast_edges.py"]),
     # (the subprocess tests of test_evolve_cli.py run mutants too, but mutmut
     # cannot see which functions a subprocess reached: in-process tests only)
     "evolve_evaluate": (["kbt/evolve/evaluate.py"], ["tests/test_evolve_loop.py"]),
