@@ -50,8 +50,10 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
     # seconds per mutant; test_evolve_loop.py's longer runs would take ~20 s per survivor)
     "evolve_run": (["kbt/evolve/run.py"], ["tests/test_evolve_fast.py", "tests/test_evolve_fast_edges.py"]),
     # (the subprocess tests of test_evolve_cli.py run mutants too, but mutmut
-    # cannot see which functions a subprocess reached: in-process tests only)
-    "evolve_evaluate": (["kbt/evolve/evaluate.py"], ["tests/test_evolve_loop.py"]),
+    # cannot see which functions a subprocess reached: in-process tests only;
+    # test_evolve_evaluators.py drives real worker processes and an in-process Dask cluster)
+    "evolve_evaluate": (["kbt/evolve/evaluate.py"], ["tests/test_evolve_evaluators.py",
+                                                     "tests/test_evolve_fast.py"]),
 }
 
 
