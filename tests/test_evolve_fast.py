@@ -27,18 +27,22 @@ import io
 import json
 import math
 import os
+import random
 import shutil
 import statistics
 import tempfile
+import time
 import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import kbt.evolve.run as run_module
 from kbt.errors import KbtError, UsageError
+from kbt.evolve.convert import text_of
 from kbt.evolve.evaluate import Evaluator, Interrupted
-from kbt.evolve.operators import Variation
+from kbt.evolve.operators import Variation, new_individual
 from kbt.evolve.run import Evolution, EvolveConfig, Progress, header_safe, seed_for
 from kbt.evolve.savings import savings_key
 from kbt.format import format_tree
@@ -125,7 +129,7 @@ def record(cfg: EvolveConfig, out: Path, fn=fitness, stop=None):
     return ev, summary, rec, calls
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def tree_stats(text: str) -> tuple[int, int, int]:
     """(nodes, bytes, depth) of a tree, from kbt's own tree (not DEAP's)."""
     tree = parse_tree(text)
@@ -208,15 +212,14 @@ def lineage_best(lin: dict) -> dict:
 # ---------------------------------------------------------------------------- one paper run
 
 
-@pytest.fixture(scope="module")
-def paper():
-    d = Path(tempfile.mkdtemp(prefix="kbt-evolve-fast-", dir="/dev/shm" if os.access("/dev/shm", os.W_OK)
-                              else None))
-    try:
-        ev, summary, rec, calls = record(TINY, d / "run")
-        yield ev, summary, rec, calls, d / "run"
-    finally:
-        shutil.rmtree(d, ignore_errors=True)
+@pytest.fixture
+def paper(out):
+    """A tiny paper run, made afresh for each test: mutation testing runs only the tests that reach
+    the mutated function, and a run shared by a module fixture reaches it in the first test alone."""
+    t0 = time.perf_counter()
+    ev, summary, rec, calls = record(TINY, out / "run")
+    ev.wall = time.perf_counter() - t0
+    return ev, summary, rec, calls, out / "run"
 
 
 def test_every_new_individual_has_the_fitness_of_its_lineages_generation_seed(paper):
@@ -245,6 +248,11 @@ def test_every_new_individual_has_the_fitness_of_its_lineages_generation_seed(pa
                         assert (p["tree"], p["fitness"], p["born"]) in before
     assert evo_calls == expect_calls
     assert ev.evaluations == len(expect_calls)
+    # generation 0 of lineage L: the first draws of its own stream seed_for(S, LINEAGE, L)
+    for li in range(cfg.lineages):
+        random.seed(seed_for(cfg.seed, LINEAGE, li))
+        want = [text_of(new_individual(cfg.variation)) for _ in range(cfg.population)]
+        assert [p["tree"] for p in rec.snaps[0]["lineages"][li]["population"]] == want
     # some generation had a duplicate offspring, so `cached` is really tested
     assert any(r["cached"] for r in expected_rows(cfg, rec.snaps))
 
@@ -264,8 +272,11 @@ def test_history_csv_is_the_populations_statistics(paper):
         assert el == sorted(el) and all(r["wall_time"] >= 0 for r in lin["history"])
         assert all(r["elapsed"] == round(r["elapsed"], 3) and r["wall_time"] == round(r["wall_time"], 3)
                    for r in lin["history"])
-    # elapsed counts evolution and the final re-evaluation
-    assert ev.elapsed >= max(el) - 0.0005 and ckpt["elapsed"] == ev.elapsed
+        assert all(type(r["elapsed"]) is float and type(r["wall_time"]) is float for r in lin["history"])
+    # rounded to ms, not to 10 ms (all twelve on a multiple of 10 ms: chance 1e-12)
+    assert any(r[k] != round(r[k], 2) for lin in ckpt["lineages"] for r in lin["history"] for k in TIMING)
+    # elapsed counts evolution and the final re-evaluation, and no more than the run took
+    assert max(el) - 0.0005 <= ev.elapsed <= ev.wall and ckpt["elapsed"] == ev.elapsed
 
 
 def test_hall_of_fame_keeps_each_trees_first_fitness_best_first(paper):
@@ -284,7 +295,7 @@ def test_hall_of_fame_keeps_each_trees_first_fitness_best_first(paper):
 
 
 def test_final_reevaluation_of_every_lineages_best(paper):
-    ev, summary, rec, calls, run = paper
+    _ev, summary, rec, calls, run = paper
     last = rec.snaps[-1]["lineages"]
     seed = seed_for(TINY.seed, FINAL)
     entries, final_calls, known = [], [], {}
@@ -314,7 +325,7 @@ def test_final_reevaluation_of_every_lineages_best(paper):
 
 
 def test_summary_and_progress_reports(paper):
-    ev, summary, rec, calls, run = paper
+    ev, summary, rec, _calls, run = paper
     last = rec.snaps[-1]
     bl, bp = best_of(last["lineages"])
     rows = expected_rows(TINY, rec.snaps)
@@ -338,7 +349,7 @@ def test_summary_and_progress_reports(paper):
 
 
 def test_best_bt_header_and_body(paper):
-    ev, _, rec, _, run = paper
+    _ev, _, rec, _, run = paper
     # after each generation: the fittest so far, and which generation the run is at
     for g, (snap, text) in enumerate(zip(rec.snaps, rec.best_bt)):
         bl, bp = best_of(snap["lineages"])
@@ -448,17 +459,27 @@ def test_killed_and_resumed_gives_the_same_files(paper, out, when):
         assert len(calls.calls) == ckpt["evaluations"] + 1
     if when == "final":
         assert len(ckpt["final"]["lineages"]) == 1 and "tree" not in ckpt["final"]
-    more = Calls()
-    resumed = Evolution.resume(cut, Evaluator("WORLD", more))
-    resumed.resume_command = "again please"
+    more, rec, polls = Calls(), Recorder(), []
+    resumed = Evolution.resume(cut, Evaluator("WORLD", more), rec, lambda: polls.append(1) or 0)
+    rec.ev = resumed
     resumed.run()
     same_files(cut, ref)
+    assert rec.events[0] == ("begin", 3, g + 1, 2) and len(polls) >= 1
     if when == "final":
         # lineage 0's final result was kept: only lineage 1's best is simulated, unless it is the same tree
         t0, t1 = (e["tree"] for e in json.loads((ref / "final.json").read_text())["lineages"])
         seed = seed_for(TINY.seed, FINAL)
         assert more.calls == ([] if t1 == t0 else [(t1, seed, 0, 2), (t1, seed, 2, 3)])
         assert resumed.evaluations == ckpt["evaluations"]
+
+
+def test_interrupted_in_the_final_reevaluation_of_a_one_generation_run(out):
+    ev = Evolution(cfg_of(generations=1), out, Evaluator("WORLD", Calls()),
+                   should_stop=lambda: 2 if ev.final is not None else 0)
+    with pytest.raises(Interrupted) as info:
+        ev.run()
+    assert str(info.value).startswith("kbt evolve: interrupted during the final re-evaluation; ")
+    assert info.value.exit_code == 2
 
 
 def test_an_interrupting_evaluator_and_the_resume_command(out):
@@ -482,7 +503,7 @@ def test_an_interrupting_evaluator_and_the_resume_command(out):
 
 def test_noise_reevaluates_everyone_with_each_generations_seed(out):
     cfg = cfg_of(strategy="noise", generations=3)
-    ev, summary, rec, calls = record(cfg, out)
+    _ev, summary, rec, _calls = record(cfg, out)
     for g, snap in enumerate(rec.snaps):
         for li, lin in enumerate(snap["lineages"]):
             for p in lin["population"]:
@@ -492,7 +513,7 @@ def test_noise_reevaluates_everyone_with_each_generations_seed(out):
     assert any(len(p["evals"]) > 1 for lin in rec.snaps[-1]["lineages"] for p in lin["population"])
     assert read_history(out / "history.csv") == expected_rows(cfg, rec.snaps)
     head = (out / "best.bt").read_text().splitlines()[1]
-    bl, bp = best_of(rec.snaps[-1]["lineages"])
+    _bl, bp = best_of(rec.snaps[-1]["lineages"])
     assert head == (f"# fitness {bp['fitness']:.6g} (mean of 2-simulation evaluations during evolution, "
                     "averaged over every evaluation)")
     # a resumed noise run reloads each individual's evaluations
@@ -515,7 +536,7 @@ def test_islands_migrate_the_best_into_the_next_lineages_worst_slots(out, monkey
 
     monkeypatch.setattr(run_module, "_migrate", watched)
     cfg = cfg_of(strategy="islands", lineages=3, generations=5, migration_interval=2, migrants=2)
-    ev, _, rec, _ = record(cfg, out)
+    _ev, _, rec, _ = record(cfg, out)
     assert len(seen) == 2  # generations 2 and 4
     for n, (before, after, k) in enumerate(seen):
         g = 2 * (n + 1)
@@ -562,7 +583,7 @@ def test_savings_counters_and_shared_fitness(out):
 def test_without_a_motionless_world_trees_that_never_move_are_simulated(out):
     cfg = cfg_of(savings=True, generations=1, population=8, seed=3, world={"runs": 2, "batch": 2,
                                                                            "grid_spacing": 0.02})
-    ev, summary, rec, calls = record(cfg, out)
+    _ev, _summary, rec, _calls = record(cfg, out)
     rows = expected_rows(cfg, rec.snaps, savings=True)
     got = read_history(out / "history.csv")
     assert all(r["static"] == 0 for r in got)
@@ -584,7 +605,7 @@ def test_max_simulations_stops_exactly_where_the_next_generation_could_exceed_it
     # generation 0 alone: the smallest budget allowed
     for budget, last in ((2 * 5 * 2, 0), (cum[0] + worst - 1, 0), (cum[0] + worst, 1),
                          (cum[1] + worst, 2), (cum[2] + worst, 3), (10 ** 6, 3)):
-        ev, summary, _, calls = record(cfg_of(generations=4, final_runs=0, max_simulations=budget),
+        ev, _summary, _, calls = record(cfg_of(generations=4, final_runs=0, max_simulations=budget),
                                        out / f"b{budget}")
         assert ev.generation == min(last, 3) and ev.done, (budget, last)
         assert sum(b - a for _, _, a, b in calls.calls) == ev.simulations == cum[ev.generation] <= budget
@@ -618,12 +639,12 @@ def test_configuration_at_every_lower_limit_is_accepted():
     ({"variation": Variation(tournament=0)}, "--tournament must be at least 1, got 0"),
     ({"variation": Variation(max_depth=0, init_min_depth=0, init_max_depth=0, subtree_min_depth=0,
                              subtree_max_depth=0)},
-     "--max-depth must be at least 1, got 0; --init-min-depth must be at least 1, got 0; "
-     "--subtree-min-depth must be at least 1, got 0"),
+     ("--max-depth must be at least 1, got 0; --init-min-depth must be at least 1, got 0; "
+     "--subtree-min-depth must be at least 1, got 0")),
     ({"migration_interval": 0}, "--migration-interval must be at least 1, got 0"),
     ({"migrants": 0}, "--migrants must be at least 1, got 0"),
-    ({"max_simulations": -1}, "--max-simulations must be at least 0, got -1; "
-                              "--max-simulations -1 does not cover generation 0 (20 simulations)"),
+    ({"max_simulations": -1}, ("--max-simulations must be at least 0, got -1; "
+                              "--max-simulations -1 does not cover generation 0 (20 simulations)")),
     ({"population": 3, "variation": Variation(elite=3)}, "--elite 3 leaves no offspring in a population of 3"),
     ({"variation": Variation(crossover=1.01)}, "--crossover is a probability in 0..1, got 1.01"),
     ({"variation": Variation(mut_subtree=-0.01)}, "--mut-subtree is a probability in 0..1, got -0.01"),
@@ -723,7 +744,7 @@ def test_final_runs_in_batches_of_the_worlds_batch_default_ten(out):
 
 
 def test_without_a_final_reevaluation(out):
-    ev, summary, rec, calls = record(cfg_of(final_runs=0, generations=2), out)
+    ev, summary, _rec, calls = record(cfg_of(final_runs=0, generations=2), out)
     assert "final" not in summary and "final_lineages" not in summary
     assert not (out / "final.json").exists() and json.loads((out / "checkpoint.json").read_text())["final"] is None
     text = (out / "best.bt").read_text()
@@ -751,6 +772,54 @@ def test_final_results_are_reused_only_for_the_same_runs_and_seed(out):
     ev.final = {**ev.final, "seed": 1, "lineages": [{**e, "seed": 1} for e in ev.final["lineages"]]}
     ev.reevaluate(4)  # another seed's results are not reused
     assert len(calls.calls) == 2 and ev.final["seed"] == seed
+
+
+def test_sem_and_an_empty_final_entry():
+    assert run_module.sem([]) == 0.0 and run_module.sem([3.0]) == 0.0
+    assert run_module.sem([1.0, 2.0, 4.0]) == statistics.stdev([1.0, 2.0, 4.0]) / math.sqrt(3)
+    best = run_module.Best("mf()", 0.5, 1, 2)
+    assert run_module._final_entry(best, 7, 0, []) == {
+        "lineage": 1, "tree": "mf()", "generation": 2, "evolution_fitness": 0.5, "seed": 7, "runs": 0,
+        "mean": 0.0, "std": 0.0, "sem": 0.0, "fitness": []}
+    e = run_module._final_entry(best, 7, 2, [1.0, 2.0])
+    assert (e["mean"], e["std"], e["sem"]) == (1.5, 0.5, statistics.stdev([1.0, 2.0]) / math.sqrt(2))
+
+
+@pytest.mark.parametrize("where", ["new_individual", "breed"])
+def test_a_tree_budget_error_while_breeding_is_a_usage_error(out, monkeypatch, where):
+    from kbt.evolve.pset import TreeBudgetError
+
+    real = getattr(run_module, where)
+
+    def failing(*args):
+        if where == "new_individual" or failing.n > 2:
+            raise TreeBudgetError("no tree of depth 2..5 fits the budget")
+        failing.n += 1
+        return real(*args)
+
+    failing.n = 0
+    monkeypatch.setattr(run_module, where, failing)
+    with pytest.raises(UsageError) as info:
+        Evolution(TINY, out, Evaluator("WORLD", Calls())).run()
+    assert str(info.value) == "no tree of depth 2..5 fits the budget"
+
+
+@pytest.mark.parametrize("lineage, index, tree, message", [
+    (0, 0, "seqm2(mf())", "invalid tree: seqm2 takes 2 children, got 1 (column 1 of its text)"),
+    (1, 4, "seqm2(mf(), mf(), ", "invalid tree: "),
+    (1, 2, "seqm8(mf(), mf(), mf(), mf(), mf(), mf(), mf(), mf())",
+     "tree outside the evolved primitive set: "),
+])
+def test_an_invalid_tree_in_a_checkpoint_names_its_lineage_and_position(out, lineage, index, tree, message):
+    record(cfg_of(generations=1, final_runs=0), out)
+    path = out / "checkpoint.json"
+    ckpt = json.loads(path.read_text())
+    ckpt["lineages"][lineage]["population"][index]["tree"] = tree
+    path.write_text(json.dumps(ckpt))
+    with pytest.raises(UsageError) as info:
+        Evolution.resume(out, Evaluator("WORLD", Calls()))
+    assert str(info.value).startswith(f"{path}: lineage {lineage}, individual {index}: {message}")
+    assert "\n" not in str(info.value)
 
 
 def test_header_lines_are_escaped(out):
