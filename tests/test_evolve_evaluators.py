@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import signal
 import socket
 import time
 import zlib
@@ -51,6 +52,8 @@ def values(text: str, world_json: str, seed: int, start: int, stop: int) -> list
         time.sleep(float(parts[2]))
     elif parts[0] == "raise":
         raise ValueError(f"task {seed} failed")
+    elif parts[0] == "sigint":  # what a worker does on Ctrl-C (which reaches the whole process group)
+        return [float(signal.getsignal(signal.SIGINT) == signal.SIG_IGN)]
     elif parts[0] == "import":
         raise ModuleNotFoundError(f"No module named {parts[1]!r}", name=parts[1])
     return [zlib.crc32(f"{text}|{world_json}|{seed}|{i}".encode()) / 2 ** 32 for i in range(start, stop)]
@@ -157,6 +160,27 @@ def test_pool_gives_the_same_results_in_task_order(pool):
     assert pool.map(TASKS, on_result=seen) == direct(TASKS) == Evaluator("W", values).map(TASKS)
     assert seen.done == sorted(seen.done) and seen.done[-1] == len(TASKS) and seen.done[0] >= 0
     assert pool.map(TASKS[:1]) == direct(TASKS[:1])
+    # spawned workers (safe with threads in this process) that leave Ctrl-C to their parent
+    assert pool.pool._mp_context.get_start_method() == "spawn"
+    assert pool.map([Task("sigint", 1, 0, 1)] * 2) == [[1.0], [1.0]]
+    assert PoolEvaluator("W", 2).fn is simulate_task
+
+
+def test_pool_cancels_the_rest_on_ctrl_c(pool, tmp_path):
+    tasks = [Task(f"mark:{tmp_path}:0.3", 1, i, i + 1) for i in range(12)]
+    polls = []
+
+    def stop():
+        polls.append(1)
+        if len(polls) > 3:
+            raise KeyboardInterrupt
+        return False
+
+    with pytest.raises(KeyboardInterrupt):
+        pool.map(tasks, stop)
+    pool.map([Task("e", 1, 0, 1)])
+    time.sleep(0.4)
+    assert _markers(tmp_path) < 12
 
 
 def _markers(d: Path) -> int:
@@ -257,6 +281,9 @@ def test_dask_gives_the_same_results_in_task_order_and_computes_a_repeated_task_
         assert sorted(CALLS) == sorted({(t.text, t.seed, t.start, t.stop) for t in TASKS})  # "a" 1 0..3 once
         assert seen.done == sorted(set(seen.done)) and seen.done[-1] == len(TASKS)
         assert ev.map([]) == []
+    from distributed.client import _get_global_client
+
+    assert _get_global_client() is None  # not made every Dask user's default client
     with DaskEvaluator("W", dask_address, as_tuple, 5.0) as ev:
         got = ev.map(TASKS[:2])
         assert got == direct(TASKS[:2]) and all(type(r) is list for r in got)
@@ -280,6 +307,36 @@ def test_dask_stops_soon_and_cancels_the_rest(dask_address):
         assert len(CALLS) <= 8, len(CALLS)
 
 
+def test_dask_cancels_the_rest_on_ctrl_c(dask_address):
+    CALLS.clear()
+    polls = []
+
+    def stop():
+        polls.append(1)
+        if len(polls) > 3:
+            raise KeyboardInterrupt
+        return False
+
+    with DaskEvaluator("W", dask_address, counted, 5.0) as ev:
+        with pytest.raises(KeyboardInterrupt):
+            ev.map([Task("sleep:0.2:z", 9, i, i + 1) for i in range(20)], stop)
+        time.sleep(0.6)
+        assert len(CALLS) <= 8, len(CALLS)
+
+
+def test_dask_defaults(monkeypatch):
+    seen = []
+
+    def check(address, timeout):
+        seen.append((address, timeout))
+        raise UsageError("checked")
+
+    monkeypatch.setattr(evaluate, "check_scheduler_address", check)
+    with pytest.raises(UsageError, match="checked"):
+        DaskEvaluator("W", "tcp://h:1")
+    assert seen == [("tcp://h:1", 20.0)]
+
+
 def test_dask_errors(dask_address):
     with DaskEvaluator("W", dask_address, values, 5.0) as ev:
         with pytest.raises(UsageError) as info:
@@ -289,6 +346,8 @@ def test_dask_errors(dask_address):
         with pytest.raises(ValueError, match="task 5 failed"):
             ev.map([Task("raise", 5, 0, 1)])
         assert ev.map([Task("a", 1, 0, 2)]) == direct([Task("a", 1, 0, 2)])  # still usable
+    with DaskEvaluator("W", dask_address) as ev:
+        assert ev.fn is simulate_task
 
 
 def test_dask_without_workers_is_a_one_line_error():
