@@ -116,3 +116,15 @@ def test_islands_with_a_migration_every_generation(out, monkeypatch):
                              Evaluator("WORLD", Calls()))
     holder["ev"].run()
     assert at == [1, 2]  # never generation 0
+
+
+def test_depth_bounds_no_tree_fits_are_refused_up_front():
+    from kbt.errors import UsageError
+    from kbt.evolve.operators import Variation
+    from kbt.evolve.run import EvolveConfig
+
+    with pytest.raises(UsageError) as info:
+        EvolveConfig(variation=Variation(init_min_depth=20, init_max_depth=20)).check()
+    assert str(info.value) == ("--init-min-depth/--init-max-depth 20..20: random trees of 20..20 levels do not "
+                               "fit the kilobot's tree memory (at most 512 nodes): 100 tries in a row grew past "
+                               "it; lower the minimum depth")
