@@ -830,3 +830,17 @@ def test_header_lines_are_escaped(out):
         assert header_safe(text) == want, text
     record(cfg_of(generations=1, final_runs=0, command="kbt evolve\n--seed 1"), out)
     assert "# command: kbt evolve\\n--seed 1\n" in (out / "best.bt").read_text()
+
+
+def test_the_evaluator_the_worker_option_chooses():
+    """(kbt/evolve/evaluate.py; test_evolve_evaluators.py drives the evaluators themselves.)"""
+    from kbt.evolve.evaluate import PoolEvaluator, make_evaluator
+
+    for workers in (0, 1):
+        ev = make_evaluator("WORLD", workers, fn=fitness)
+        assert type(ev) is Evaluator and ev.fn is fitness and ev.world_json == "WORLD"
+    ev = make_evaluator("WORLD", 2, fn=fitness)
+    try:
+        assert type(ev) is PoolEvaluator and ev.fn is fitness and ev.pool._max_workers == 2
+    finally:
+        ev.close()
