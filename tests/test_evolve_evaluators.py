@@ -289,6 +289,13 @@ def test_dask_gives_the_same_results_in_task_order_and_computes_a_repeated_task_
         assert got == direct(TASKS[:2]) and all(type(r) is list for r in got)
 
 
+def test_dask_reports_a_single_task(dask_address):
+    seen = Seen()
+    with DaskEvaluator("W", dask_address, values, 5.0) as ev:
+        assert ev.map([Task("sleep:0.2:s", 1, 0, 1)], on_result=seen) == direct([Task("sleep:0.2:s", 1, 0, 1)])
+    assert seen.done == [1]
+
+
 def test_dask_stops_soon_and_cancels_the_rest(dask_address):
     CALLS.clear()
     tasks = [Task("sleep:0.3:x", 9, i, i + 1) for i in range(20)]
