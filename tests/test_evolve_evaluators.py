@@ -310,8 +310,8 @@ def test_dask_stops_soon_and_cancels_the_rest(dask_address):
             ev.map(tasks, stop)
         assert str(info.value) == "interrupted" and info.value.exit_code == 130
         assert len(polls) >= 4  # polled every 0.05 s while nothing finished
-        time.sleep(0.8)
-        assert len(CALLS) <= 8, len(CALLS)
+        time.sleep(1.5)  # uncancelled, 2 threads would have started 12 or more by now
+        assert len(CALLS) <= 6, len(CALLS)
 
 
 def test_dask_cancels_the_rest_on_ctrl_c(dask_address):
@@ -325,10 +325,13 @@ def test_dask_cancels_the_rest_on_ctrl_c(dask_address):
         return False
 
     with DaskEvaluator("W", dask_address, counted, 5.0) as ev:
-        with pytest.raises(KeyboardInterrupt):
-            ev.map([Task("sleep:0.2:z", 9, i, i + 1) for i in range(20)], stop)
-        time.sleep(0.6)
-        assert len(CALLS) <= 8, len(CALLS)
+        with pytest.raises(KeyboardInterrupt) as info:
+            ev.map([Task("sleep:0.3:z", 9, i, i + 1) for i in range(20)], stop)
+        # (the traceback keeps map's futures alive, as while a caller reports the interruption:
+        # futures nobody holds would be released, which stops them too)
+        time.sleep(1.5)  # uncancelled, 2 threads would have started 10 or more by now
+        assert len(CALLS) <= 6, len(CALLS)
+        assert info.traceback
 
 
 def test_dask_defaults(monkeypatch):
