@@ -283,8 +283,8 @@ def test_dask_gives_the_same_results_in_task_order_and_computes_a_repeated_task_
         assert ev.map([]) == []
     from distributed.client import _get_global_client
 
-    assert _get_global_client() is None  # not made every Dask user's default client
     with DaskEvaluator("W", dask_address, as_tuple, 5.0) as ev:
+        assert _get_global_client() is None  # not made every Dask user's default client
         got = ev.map(TASKS[:2])
         assert got == direct(TASKS[:2]) and all(type(r) is list for r in got)
 
