@@ -216,7 +216,10 @@ def test_pool_passes_a_tasks_error_on(pool):
 
 
 def test_closing_a_pool_stops_its_workers():
+    # (its own pool: mutation testing attributes a module fixture's set-up to one test only)
     ev = PoolEvaluator("W", 2, values)
+    assert ev.pool._mp_context.get_start_method() == "spawn"
+    assert ev.map([Task("sigint", 1, 0, 1)]) == [[1.0]]  # workers leave Ctrl-C to their parent
     assert ev.map([Task("x", 1, 0, 2), Task("y", 1, 0, 2)]) == direct([Task("x", 1, 0, 2), Task("y", 1, 0, 2)])
     procs = list(ev.pool._processes.values())
     assert len(procs) >= 1
