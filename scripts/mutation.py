@@ -60,10 +60,14 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
         "tests/test_simplify_paper.py::test_fig5_explain_names_lines_and_reasons",
         "tests/test_simplify_props.py::test_probm_tags_survive_so_draws_stay_per_node",
         "tests/test_simplify_props.py::test_untagged_probms_get_the_interpreters_preorder_keys"]),
-    "evolve_run": (["kbt/evolve/run.py"], ["tests/test_evolve_loop.py"]),
+    # (test_evolve_fast.py: tiny runs checked against independent recomputations, a few
+    # seconds per mutant; test_evolve_loop.py's longer runs would take ~20 s per survivor)
+    "evolve_run": (["kbt/evolve/run.py"], ["tests/test_evolve_fast.py", "tests/test_evolve_fast_edges.py"]),
     # (the subprocess tests of test_evolve_cli.py run mutants too, but mutmut
-    # cannot see which functions a subprocess reached: in-process tests only)
-    "evolve_evaluate": (["kbt/evolve/evaluate.py"], ["tests/test_evolve_loop.py"]),
+    # cannot see which functions a subprocess reached: in-process tests only;
+    # test_evolve_evaluators.py drives real worker processes and an in-process Dask cluster)
+    "evolve_evaluate": (["kbt/evolve/evaluate.py"], ["tests/test_evolve_evaluators.py",
+                                                     "tests/test_evolve_fast.py"]),
 }
 
 
