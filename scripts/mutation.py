@@ -71,18 +71,24 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
 }
 
 
+# Extra [tool.mutmut] settings per module.  Dask's workers, forked from mutmut's main process
+# after it has run the Dask tests once, hang until mutmut's CPU-time limit: a fork server.
+EXTRA_CONFIG: dict[str, str] = {"evolve_evaluate": 'process_isolation = "forkserver"'}
+
+
 def files_to_copy() -> list[str]:
     out = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
                          capture_output=True, text=True, check=True).stdout.split()
     return [f for f in out if (ROOT / f).is_file()]
 
 
-def narrowed_config(text: str, only: list[str], tests: list[str]) -> str:
-    """The pyproject text with [tool.mutmut]'s only_mutate and test selection replaced."""
+def narrowed_config(text: str, only: list[str], tests: list[str], extra: str = "") -> str:
+    """The pyproject text with [tool.mutmut]'s only_mutate and test selection replaced (and `extra` added)."""
     def toml_list(items: list[str]) -> str:
         return "[" + ", ".join(json.dumps(i) for i in items) + "]"
 
-    text = re.sub(r"(?ms)^only_mutate = \[.*?\]\n", f"only_mutate = {toml_list(only)}\n", text)
+    text = re.sub(r"(?ms)^only_mutate = \[.*?\]\n",
+                  lambda _: f"only_mutate = {toml_list(only)}\n" + (extra + "\n" if extra else ""), text)
     return re.sub(r"(?ms)^pytest_add_cli_args_test_selection = \[.*?\]\n",
                   f"pytest_add_cli_args_test_selection = {toml_list(tests)}\n", text)
 
@@ -97,7 +103,8 @@ def prepare(module: str, base: Path) -> Path:
         if not dst.exists() or dst.read_bytes() != src.read_bytes():
             shutil.copy2(src, dst)
     pyproject = dest / "pyproject.toml"
-    pyproject.write_text(narrowed_config((ROOT / "pyproject.toml").read_text(), only, tests))
+    pyproject.write_text(narrowed_config((ROOT / "pyproject.toml").read_text(), only, tests,
+                                         EXTRA_CONFIG.get(module, "")))
     return dest
 
 
