@@ -75,21 +75,29 @@ class BtcppRobot:
             self.logger = None
 
 
-def wait_for_log(robot: BtcppRobot, path, records: int, polls: int = 500):
-    """BT.CPP's FileLogger writes from a background thread: flush until `records` are on disk (or give up)."""
+def wait_for_log(robot: BtcppRobot, path, records: int, timeout: float = 60.0):
+    """BT.CPP's FileLogger writes from a background thread: flush until `records` are on disk (or give up).
+
+    Time-bounded, not poll-counted: on a loaded machine the writer thread can lag by seconds."""
     import time
 
     from kbt.trace import read_btlog
 
-    for _ in range(polls):
-        robot.logger.flush()
+    def complete() -> bool:
         try:
-            if len(read_btlog(Path(path).read_bytes()).records) >= records:
-                break
-        except ValueError:  # caught mid-record
-            pass
+            return len(read_btlog(Path(path).read_bytes()).records) >= records
+        except (OSError, ValueError):  # not there yet, or caught mid-record
+            return False
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        robot.logger.flush()
+        if complete():
+            break
         time.sleep(0.01)
     robot.close()
+    while not complete() and time.monotonic() < deadline:  # the last records, written on close
+        time.sleep(0.01)
     return read_btlog(Path(path).read_bytes())
 
 

@@ -167,11 +167,20 @@ def test_btlog_matches_behaviortree_cpp_file_logger(tmp_path):
         tree = runnable_variant(random_tree(rng, max_depth=5), rng)
         inputs = random_inputs(np.random.default_rng(case), 15)
         mine = read_btlog(btlog_bytes(tree, list(trace_inputs(tree, inputs, seeded_draw(0)))))
-        path = tmp_path / f"{case}.btlog"
-        robot = client.BtcppRobot(tree, str(path))
-        for row in inputs:
-            robot.tick(row)
-        theirs = client.wait_for_log(robot, path, len(mine.records))
+        for attempt in range(3):
+            # BT.CPP's FileLogger writes from its own thread while flush() is called from this one
+            # (std::ofstream is not thread-safe): on a loaded machine a log can come out torn
+            # mid-record.  That is the harness's race, not a transition: tick the case again.
+            path = tmp_path / f"{case}-{attempt}.btlog"
+            robot = client.BtcppRobot(tree, str(path))
+            for row in inputs:
+                robot.tick(row)
+            try:
+                theirs = client.wait_for_log(robot, path, len(mine.records), timeout=20.0)
+                break
+            except ValueError:
+                if attempt == 2:
+                    raise
         assert nodes(theirs.xml) == nodes(mine.xml)
         assert [(u, s) for _, u, s in theirs.records] == [(u, s) for _, u, s in mine.records], f"case {case}"
 
