@@ -166,15 +166,22 @@ def test_pool_gives_the_same_results_in_task_order(pool):
     assert PoolEvaluator("W", 2).fn is simulate_task
 
 
-def test_pool_cancels_the_rest_on_ctrl_c(pool, tmp_path):
-    tasks = [Task(f"mark:{tmp_path}:0.3", 1, i, i + 1) for i in range(12)]
+def ctrl_c_on_poll(n: int):
+    """A should_stop that raises KeyboardInterrupt (a Ctrl-C) on its n-th call."""
     polls = []
 
     def stop():
         polls.append(1)
-        if len(polls) > 3:
+        if len(polls) >= n:
             raise KeyboardInterrupt
         return False
+
+    return stop
+
+
+def test_pool_cancels_the_rest_on_ctrl_c(pool, tmp_path):
+    tasks = [Task(f"mark:{tmp_path}:0.3", 1, i, i + 1) for i in range(12)]
+    stop = ctrl_c_on_poll(4)
 
     with pytest.raises(KeyboardInterrupt):
         pool.map(tasks, stop)
@@ -319,13 +326,7 @@ def test_dask_stops_soon_and_cancels_the_rest(dask_address):
 
 def test_dask_cancels_the_rest_on_ctrl_c(dask_address):
     CALLS.clear()
-    polls = []
-
-    def stop():
-        polls.append(1)
-        if len(polls) > 3:
-            raise KeyboardInterrupt
-        return False
+    stop = ctrl_c_on_poll(4)
 
     with DaskEvaluator("W", dask_address, counted, 5.0) as ev:
         with pytest.raises(KeyboardInterrupt) as info:
