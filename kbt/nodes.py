@@ -16,10 +16,10 @@ ties included.
 from __future__ import annotations
 
 import enum
+import math
+import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-
-import numpy as np
 
 
 class Status(enum.IntEnum):
@@ -28,10 +28,20 @@ class Status(enum.IntEnum):
     RUNNING = 2
 
 
+_F32 = struct.Struct("<f")
+
+
 def f32(x: float) -> float:
-    """Round a Python float to the nearest single-precision value."""
-    with np.errstate(over="ignore"):
-        return float(np.float32(x))
+    """Round a Python float to the nearest single-precision value (ties to even, as C's cast).
+
+    Beyond the largest float32 the result is +-inf.  (Plain Python, not numpy: commands that
+    only read and write trees start without importing numpy.)
+    """
+    x = float(x)
+    try:
+        return _F32.unpack(_F32.pack(x))[0]
+    except OverflowError:  # rounds beyond the largest float32
+        return math.copysign(math.inf, x)
 
 
 # --------------------------------------------------------------------------

@@ -34,3 +34,32 @@ def test_non_simulating_commands_import_no_heavy_dependency(args, tmp_path):
                        timeout=120, check=False)
     last = r.stdout.strip().splitlines()[-1]
     assert last == "HEAVY []", (last, r.stderr[-500:])
+
+
+@pytest.mark.parametrize("args", [
+    ["fmt", "trees/paper_fig5.bt"],
+    ["size", "trees/paper_fig5.bt"],
+    ["compile", "trees/paper_fig5.bt"],
+    ["show", "trees/paper_fig5.bt"],
+], ids=lambda a: a[0])
+def test_commands_that_only_read_and_write_trees_do_not_import_numpy(args, tmp_path):
+    # numpy's import is the largest part of a kbt process's start-up; `kbt size` runs in CI loops
+    if args[0] == "compile":
+        args = [*args, "-o", str(tmp_path / "bt_tree.h")]
+    r = subprocess.run([sys.executable, "-c", PROBE.format(heavy=("numpy",)), *args], capture_output=True,
+                       text=True, timeout=120, check=False)
+    last = r.stdout.strip().splitlines()[-1]
+    assert last == "HEAVY []", (last, r.stderr[-500:])
+
+
+@pytest.mark.parametrize("preset", [None, "3"])
+def test_the_command_line_limits_openblas_to_one_thread_unless_the_user_chose(preset):
+    # numpy's OpenBLAS starts one thread per core at import; kbt makes no BLAS calls.  (The
+    # library leaves the environment alone: a program using both may want BLAS threads.)
+    import os
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if preset:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    probe = "import os, kbt.cli, numpy; print(os.environ['OPENBLAS_NUM_THREADS'])"
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=120, check=True)
+    assert r.stdout.strip() == (preset or "1")
