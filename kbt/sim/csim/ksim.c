@@ -40,13 +40,29 @@ typedef struct {
     double jn, jt;
 } cache_t;
 
+/* Pairs of doubles (x, y lanes), for the solver: GCC's and Clang's vector extension, whose
+ * lane-wise + - * are the scalar IEEE operations (no fusing under -ffp-contract=off), so a
+ * vector expression gives exactly the bits of the two scalar ones it stands for.  Aligned
+ * to 8 only: loads and stores through a v2d pointer may be unaligned. */
+#if defined(__GNUC__) && !defined(KSIM_SCALAR)
+#define KSIM_V2D 1
+typedef double v2d __attribute__((vector_size(16), aligned(8)));
+#endif
+
+/* A contact as the solver reads it.  The contact points are not kept: robot a's is n r (robot
+ * and wall contacts alike), robot b's -n r (a wall's is never used: walls do not move). */
 typedef struct {
-    int a, b;  /* b < 0: wall -1-b */
-    int warm;  /* apply the cached impulse before iterating */
-    double nx, ny, r1x, r1y, r2x, r2y, nmass, tmass, bias, jbias, jn, jt, mu;
+    double nx, ny, nmass, tmass, bias, jbias, jn, jt, mu;
     double bounce; /* restitution: the separating normal velocity the solver aims at */
-    cache_t *slot;
+    int a, b;      /* b < 0: wall -1-b */
 } contact_t;
+
+/* The rest of a contact (its cache slot and whether it is warm started), apart from the
+ * solver's array so that the iterations stream less memory. */
+typedef struct {
+    cache_t *slot;
+    int warm; /* apply the cached impulse before iterating */
+} contact_aux_t;
 
 /* A uniform grid over the arena with a border of empty cells (no bounds tests): each cell
  * lists its robots (highest index first); head[] holds -1 but for the cells robots are in. */
@@ -66,7 +82,7 @@ typedef struct {
 } sgrid_t;
 
 typedef struct {
-    double vx, vy, w, vbx, vby, wb;
+    double vx, vy, vbx, vby, w, wb; /* pairs for the solver: (vx, vy), (vbx, vby), (w, wb) */
 } body_t;
 
 struct ksim_arena {
@@ -81,6 +97,7 @@ struct ksim_arena {
     sgrid_t msg;
     cache_t *cache;
     contact_t *contacts;
+    contact_aux_t *aux;
 };
 
 static void grid_free(grid_t *g)
@@ -151,6 +168,7 @@ static void arena_free(ksim_arena *s)
     sgrid_free(&s->msg);
     free(s->cache);
     free(s->contacts);
+    free(s->aux);
     free(s);
 }
 
@@ -189,7 +207,8 @@ static ksim_arena *arena_new(const double *P, int n)
     s->cache = malloc(sizeof(cache_t) * (size_t)CACHE_SLOTS * (n + 1));
     s->cap_contacts = 4 * n + 16;
     s->contacts = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
-    if (bad || !s->x || !s->v || !s->cache || !s->contacts) {
+    s->aux = malloc(sizeof(contact_aux_t) * (size_t)s->cap_contacts);
+    if (bad || !s->x || !s->v || !s->cache || !s->contacts || !s->aux) {
         arena_free(s);
         return NULL;
     }
@@ -298,32 +317,30 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
                         double r2y, double dist, double mu)
 {
     contact_t *c;
+    contact_aux_t *x;
     double kn, kt, cr1, cr2, bi_inv, age_jn, age_jt;
     int age;
     cache_t *slot;
     if (s->n_contacts == s->cap_contacts) {
         return; /* cannot happen for discs (at most 6 robots and 2 walls touch one) */
     }
+    x = s->aux + s->n_contacts;
     c = s->contacts + s->n_contacts++;
     c->a = a;
     c->b = b;
     c->nx = nx;
     c->ny = ny;
-    c->r1x = r1x;
-    c->r1y = r1y;
-    c->r2x = r2x;
-    c->r2y = r2y;
     c->mu = mu;
     slot = cache_slot(s, a, b, &age);
     age_jn = slot->jn;
     age_jt = slot->jt;
     /* Chipmunk: a pair touching last step is warm started; one that touched two
      * or three steps ago starts from its old impulses without the warm start. */
-    c->warm = age == 1;
+    x->warm = age == 1;
     c->jn = age > 0 ? age_jn : 0.0;
     c->jt = age > 0 ? age_jt : 0.0;
     slot->stamp = s->stamp;
-    c->slot = slot;
+    x->slot = slot;
     /* Prestep: effective masses along the normal and the tangent, bias velocity. */
     bi_inv = b >= 0 ? s->i_inv : 0.0;
     cr1 = r1x * ny - r1y * nx;
@@ -410,24 +427,92 @@ static void collide(ksim_arena *s)
 HOT void apply(ksim_arena *s, const contact_t *c, double jx, double jy)
 {
     int a = c->a, b = c->b;
+    double r1x = c->nx * s->r, r1y = c->ny * s->r;
     s->v[a].vx -= jx;
     s->v[a].vy -= jy;
-    s->v[a].w -= s->i_inv * (c->r1x * jy - c->r1y * jx);
+    s->v[a].w -= s->i_inv * (r1x * jy - r1y * jx);
     if (b >= 0) {
+        double r2x = -r1x, r2y = -r1y; /* collide's -nx r, -ny r */
         s->v[b].vx += jx;
         s->v[b].vy += jy;
-        s->v[b].w += s->i_inv * (c->r2x * jy - c->r2y * jx);
+        s->v[b].w += s->i_inv * (r2x * jy - r2y * jx);
     }
 }
 
+#ifdef KSIM_V2D
+/* solve() in pairs of lanes, operation for operation the scalar one below (which is the
+ * reference and what other compilers build): each lane computes one of its scalar
+ * expressions, rewritten only by exact identities of IEEE arithmetic (a - b c = a + (-b) c,
+ * -(a - b) = -a + b, a + b = b + a; r2 = -r1, so robot b's cross products are robot a's
+ * negated). */
+HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r)
+{
+    const int b = c->b;
+    body_t *A = v + c->a;
+    const double nx = c->nx, ny = c->ny;
+    const double nmass = c->nmass, jbn_old = c->jbias, jn_old = c->jn, jt_old = c->jt;
+    const v2d n = {nx, ny}, nt = {ny, nx}, r1 = {nx * r, ny * r};
+    const v2d p1 = {-r1[1], r1[0]}; /* perp(r1): v + w perp(r1) is the contact point's velocity */
+    v2d *Av = (v2d *)&A->vx, *Ab = (v2d *)&A->vbx, *Aw = (v2d *)&A->w;
+    v2d va = *Av, vba = *Ab, wa = *Aw, vb1, vr1, vb2 = {0.0, 0.0}, vr2 = {0.0, 0.0}, dvb, vr, t, bv, jv, cr;
+    double vbn, vrn, vrt, jbn, jb_new, jn, jn_new, jt, jt_new, jt_max, djn, djt;
+    vb1 = vba + p1 * wa[1];
+    vr1 = va + p1 * wa[0];
+    if (b >= 0) {
+        const body_t *B = v + b;
+        const v2d p2 = -p1; /* perp(r2) */
+        vb2 = *(const v2d *)&B->vbx + p2 * B->wb;
+        vr2 = *(const v2d *)&B->vx + p2 * B->w;
+    }
+    dvb = vb2 - vb1;
+    t = dvb * n;
+    vbn = t[0] + t[1];
+    vr = vr2 - vr1;
+    t = vr * n;
+    vrn = t[0] + t[1];
+    t = vr * nt;
+    vrt = -t[0] + t[1];
+    jbn = (c->bias - vbn) * nmass;
+    jb_new = MAX(jbn_old + jbn, 0.0);
+    jn = (c->bounce - vrn) * nmass;
+    jn_new = MAX(jn_old + jn, 0.0);
+    jt_max = c->mu * jn_new;
+    jt = -vrt * c->tmass;
+    jt_new = MIN(MAX(jt_old + jt, -jt_max), jt_max);
+    c->jbias = jb_new;
+    c->jn = jn_new;
+    c->jt = jt_new;
+    bv = n * (jb_new - jbn_old);
+    djn = jn_new - jn_old;
+    djt = jt_new - jt_old;
+    {
+        const v2d sgn = {-1.0, 1.0};
+        jv = n * djn + (nt * djt) * sgn; /* (nx djn - ny djt, ny djn + nx djt) */
+    }
+    {
+        const v2d jb_y = {jv[1], bv[1]}, jb_x = {jv[0], bv[0]};
+        cr = (r1[0] * jb_y - r1[1] * jb_x) * i_inv; /* i_inv (r1 x j, r1 x b): the (w, wb) lanes */
+    }
+    *Ab = vba - bv;
+    *Av = va - jv;
+    *Aw = wa - cr;
+    if (b >= 0) {
+        body_t *B = v + b;
+        v2d *Bv = (v2d *)&B->vx, *Bb = (v2d *)&B->vbx, *Bw = (v2d *)&B->w;
+        *Bb = *Bb + bv;
+        *Bv = *Bv + jv;
+        *Bw = *Bw - cr; /* + i_inv (r2 x .) = + i_inv (-(r1 x .)) */
+    }
+}
+#else
 /* One round of sequential impulses on contact c: the bias impulse (position correction), then the
  * normal and friction impulses, applied to both bodies.  Everything is read into locals first and
  * stored last (the same operations, in the same order, as Chipmunk's cpArbiterApplyImpulse). */
-HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv)
+HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r)
 {
     const int b = c->b;
     body_t *A = v + c->a, *B = v + (b >= 0 ? b : c->a);
-    const double nx = c->nx, ny = c->ny, r1x = c->r1x, r1y = c->r1y, r2x = c->r2x, r2y = c->r2y;
+    const double nx = c->nx, ny = c->ny, r1x = nx * r, r1y = ny * r, r2x = -r1x, r2y = -r1y;
     const double nmass = c->nmass, jbn_old = c->jbias, jn_old = c->jn, jt_old = c->jt;
     double vb1x = A->vbx - r1y * A->wb, vb1y = A->vby + r1x * A->wb;
     double vr1x = A->vx - r1y * A->w, vr1y = A->vy + r1x * A->w;
@@ -475,6 +560,7 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv)
         B->w += i_inv * (r2x * jy - r2y * jx);
     }
 }
+#endif
 
 /* One physics step with the forces and torques in fx, fy, t (then cleared). */
 static void phys_step(ksim_arena *s)
@@ -506,16 +592,19 @@ static void phys_step(ksim_arena *s)
          * forces, before the warm start, a contact approaching faster than the threshold aims at
          * separating at restitution x its approach speed. */
         for (k = 0; k < s->n_contacts; k++) {
-            double v1x, v1y, v2x = 0.0, v2y = 0.0, vn;
+            double v1x, v1y, v2x = 0.0, v2y = 0.0, vn, r1x, r1y;
             int a, b;
             c = s->contacts + k;
             a = c->a;
             b = c->b;
-            v1x = s->v[a].vx - c->r1y * s->v[a].w;
-            v1y = s->v[a].vy + c->r1x * s->v[a].w;
+            r1x = c->nx * s->r;
+            r1y = c->ny * s->r;
+            v1x = s->v[a].vx - r1y * s->v[a].w;
+            v1y = s->v[a].vy + r1x * s->v[a].w;
             if (b >= 0) {
-                v2x = s->v[b].vx - c->r2y * s->v[b].w;
-                v2y = s->v[b].vy + c->r2x * s->v[b].w;
+                double r2x = -r1x, r2y = -r1y;
+                v2x = s->v[b].vx - r2y * s->v[b].w;
+                v2y = s->v[b].vy + r2x * s->v[b].w;
             }
             vn = (v2x - v1x) * c->nx + (v2y - v1y) * c->ny;
             if (vn < -s->rest_threshold) {
@@ -527,20 +616,20 @@ static void phys_step(ksim_arena *s)
     s->prev_dt = dt;
     for (k = 0; k < s->n_contacts; k++) {
         c = s->contacts + k;
-        if (c->warm) {
+        if (s->aux[k].warm) {
             apply(s, c, (c->nx * c->jn - c->ny * c->jt) * dt_coef, (c->nx * c->jt + c->ny * c->jn) * dt_coef);
         }
     }
     s->contact_steps += s->n_contacts;
     for (i = 0; i < s->iters; i++) {
         for (k = 0; k < s->n_contacts; k++) {
-            solve(s->v, s->contacts + k, s->i_inv);
+            solve(s->v, s->contacts + k, s->i_inv, s->r);
         }
     }
     for (k = 0; k < s->n_contacts; k++) {
         c = s->contacts + k;
-        c->slot->jn = c->jn;
-        c->slot->jt = c->jt;
+        s->aux[k].slot->jn = c->jn;
+        s->aux[k].slot->jt = c->jt;
     }
 }
 
