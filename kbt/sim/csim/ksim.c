@@ -34,11 +34,16 @@
 #define PERSIST 3       /* Chipmunk's collisionPersistence */
 #define WALL(k) (-1 - (k))
 
+/* A robot's remembered contacts: which pair and when (searched at every contact), and apart
+ * from them the impulses (read and written once a contact). */
 typedef struct {
     int other;  /* robot index > owner, or WALL(k); INT32_MIN: empty */
     int stamp;  /* last step it touched */
-    double jn, jt;
 } cache_t;
+
+typedef struct {
+    double jn, jt;
+} impulse_t;
 
 /* Pairs of doubles (x, y lanes), for the solver: GCC's and Clang's vector extension, whose
  * lane-wise + - * are the scalar IEEE operations (no fusing under -ffp-contract=off), so a
@@ -60,7 +65,7 @@ typedef struct {
 /* The rest of a contact (its cache slot and whether it is warm started), apart from the
  * solver's array so that the iterations stream less memory. */
 typedef struct {
-    cache_t *slot;
+    impulse_t *slot;
     int warm; /* apply the cached impulse before iterating */
 } contact_aux_t;
 
@@ -96,6 +101,7 @@ struct ksim_arena {
     grid_t touch;
     sgrid_t msg;
     cache_t *cache;
+    impulse_t *imp;
     contact_t *contacts;
     contact_aux_t *aux;
 };
@@ -167,6 +173,7 @@ static void arena_free(ksim_arena *s)
     grid_free(&s->touch);
     sgrid_free(&s->msg);
     free(s->cache);
+    free(s->imp);
     free(s->contacts);
     free(s->aux);
     free(s);
@@ -205,10 +212,11 @@ static ksim_arena *arena_new(const double *P, int n)
     s->x = calloc((size_t)6 * n + 1, sizeof(double));
     s->v = calloc((size_t)n + 1, sizeof(body_t));
     s->cache = malloc(sizeof(cache_t) * (size_t)CACHE_SLOTS * (n + 1));
+    s->imp = calloc((size_t)CACHE_SLOTS * (n + 1), sizeof(impulse_t));
     s->cap_contacts = 4 * n + 16;
     s->contacts = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
     s->aux = malloc(sizeof(contact_aux_t) * (size_t)s->cap_contacts);
-    if (bad || !s->x || !s->v || !s->cache || !s->contacts || !s->aux) {
+    if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux) {
         arena_free(s);
         return NULL;
     }
@@ -291,26 +299,27 @@ static void grid_build(ksim_arena *s)
     sgrid_fill(&s->msg, s);
 }
 
-/* The cache slot of pair (i, other): found (with its impulses), or a fresh one. */
-static cache_t *cache_slot(ksim_arena *s, int i, int other, int *age)
+/* The cache slot of pair (i, other), an index into s->cache and s->imp: found (with its
+ * impulses), or a fresh one. */
+static size_t cache_slot(ksim_arena *s, int i, int other, int *age)
 {
-    cache_t *c = s->cache + (size_t)CACHE_SLOTS * i;
-    cache_t *victim = c;
-    int k;
+    size_t base = (size_t)CACHE_SLOTS * i;
+    cache_t *c = s->cache + base;
+    int k, victim = 0;
     for (k = 0; k < CACHE_SLOTS; k++) {
         if (c[k].other == other && s->stamp - c[k].stamp <= PERSIST) {
             *age = s->stamp - c[k].stamp;
-            return c + k;
+            return base + k;
         }
-        if (c[k].stamp < victim->stamp) {
-            victim = c + k;
+        if (c[k].stamp < c[victim].stamp) {
+            victim = k;
         }
     }
-    victim->other = other;
-    victim->jn = 0.0;
-    victim->jt = 0.0;
+    c[victim].other = other;
+    s->imp[base + victim].jn = 0.0;
+    s->imp[base + victim].jt = 0.0;
     *age = -1;
-    return victim;
+    return base + victim;
 }
 
 static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, double r1x, double r1y, double r2x,
@@ -320,7 +329,8 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     contact_aux_t *x;
     double kn, kt, cr1, cr2, bi_inv, age_jn, age_jt;
     int age;
-    cache_t *slot;
+    size_t k;
+    impulse_t *slot;
     if (s->n_contacts == s->cap_contacts) {
         return; /* cannot happen for discs (at most 6 robots and 2 walls touch one) */
     }
@@ -331,7 +341,8 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     c->nx = nx;
     c->ny = ny;
     c->mu = mu;
-    slot = cache_slot(s, a, b, &age);
+    k = cache_slot(s, a, b, &age);
+    slot = s->imp + k;
     age_jn = slot->jn;
     age_jt = slot->jt;
     /* Chipmunk: a pair touching last step is warm started; one that touched two
@@ -339,7 +350,7 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     x->warm = age == 1;
     c->jn = age > 0 ? age_jn : 0.0;
     c->jt = age > 0 ? age_jt : 0.0;
-    slot->stamp = s->stamp;
+    s->cache[k].stamp = s->stamp;
     x->slot = slot;
     /* Prestep: effective masses along the normal and the tangent, bias velocity. */
     bi_inv = b >= 0 ? s->i_inv : 0.0;
@@ -729,9 +740,16 @@ typedef struct {
     int any, sig, n_heard;
 } inbox_t;
 
+/* What every step reads of every robot (the region sampler's and the drive's), apart from the
+ * rest of robot_t so that a swarm's per-step passes stream less memory. */
 typedef struct {
-    int phase, motor, carry, hops_f, hops_n, sig, sense_k, sense_next, sense_ptr, hist_ptr, ticks;
-    double bias_v, bias_w, dist_f, dist_n, avg_f, avg_n, avg_d, angle, cos_a, sin_a;
+    double angle, cos_a, sin_a, bias_v, bias_w;
+    int motor, sense_next;
+} motion_t;
+
+typedef struct {
+    int phase, carry, hops_f, hops_n, sig, sense_k, sense_ptr, hist_ptr, ticks;
+    double dist_f, dist_n, avg_f, avg_n, avg_d;
     /* the kilobot clock (P_KILOTICK > 0): rate, offset, last send's local time, last
      * sample's and last tick's kilo tick counts, what is due this step (1 send, 2 sample) */
     double rate, offs, last_msg;
@@ -797,7 +815,7 @@ static void gradient(int in_region, int any, double in_hops, double in_dist, int
 #define TC(k) (1.0 / ((k) * ((k) - 1.0)))
 
 /* The heading vector at angle a, rotated from the last one (kbt/sim/_kernels.py follow_heading). */
-static void follow_heading(robot_t *rb, double a, double *c, double *s)
+static void follow_heading(motion_t *rb, double a, double *c, double *s)
 {
     double d = a - rb->angle, cd, sd, d2, c0, s0;
     if (d == 0.0) {
@@ -953,6 +971,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
     double v_cmd[4], w_cmd[4];
     ksim_arena *s = arena_new(P, n);
     robot_t *rob = calloc((size_t)n, sizeof(robot_t));
+    motion_t *mot = calloc((size_t)n, sizeof(motion_t));
     inbox_t *inbox = calloc((size_t)n, sizeof(inbox_t));
     int8_t *sense = malloc((size_t)n * mw);
     double *hist = malloc(sizeof(double) * (size_t)n * 3 * sw);
@@ -985,7 +1004,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         heard_id = malloc(sizeof(int32_t) * (size_t)n * cap);
         heard_d = malloc(sizeof(double) * (size_t)n * cap);
     }
-    if (!s || !rob || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
+    if (!s || !rob || !mot || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
         !due_tick ||
         (dedup && (!heard_id || !heard_d))) {
         status = 2;
@@ -994,13 +1013,14 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
     counts[0] = counts[1] = counts[2] = 0;
     for (i = 0; i < n; i++) {
         robot_t *rb = rob + i;
+        motion_t *mt = mot + i;
         int code;
         s->x[i] = xy[2 * i];
         s->y[i] = xy[2 * i + 1];
         s->a[i] = heading[i];
         rb->phase = phase[i];
-        rb->bias_v = bias[2 * i];
-        rb->bias_w = bias[2 * i + 1];
+        mt->bias_v = bias[2 * i];
+        mt->bias_w = bias[2 * i + 1];
         rb->hops_f = rb->hops_n = hop_limit;
         rb->dist_f = rb->dist_n = far;
         rb->avg_f = rb->avg_n = far;
@@ -1009,10 +1029,10 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
             rb->rate = clock[2 * i];
             rb->offs = clock[2 * i + 1];
         }
-        rb->sense_next = rb->phase;
-        rb->angle = heading[i];
-        rb->cos_a = cos(heading[i]);
-        rb->sin_a = sin(heading[i]);
+        mt->sense_next = rb->phase;
+        mt->angle = heading[i];
+        mt->cos_a = cos(heading[i]);
+        mt->sin_a = sin(heading[i]);
         clear_inbox(inbox + i, 0);
         /* The region window starts full of the start region; kilobox's (clock mode) all "none". */
         code = clock_mode ? GAP : region_of(xy[2 * i], xy[2 * i + 1], P);
@@ -1099,12 +1119,12 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         }
         /* Region samples due now (8 Hz on the 10 Hz clock: the latest state). */
         for (i = 0; i < n && !clock_mode; i++) {
-            robot_t *rb = rob + i;
-            while (rb->sense_next == step) {
+            while (mot[i].sense_next == step) {
+                robot_t *rb = rob + i;
                 sense[i * mw + rb->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
                 rb->sense_ptr = (rb->sense_ptr + 1) % mw;
                 rb->sense_k++;
-                rb->sense_next = rb->phase + (int)floor(rb->sense_k * P[P_SENSE_RATIO] + 1e-9);
+                mot[i].sense_next = rb->phase + (int)floor(rb->sense_k * P[P_SENSE_RATIO] + 1e-9);
             }
         }
         /* The robots whose control phase is now: blackboard, tick, motors. */
@@ -1200,7 +1220,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
                 memcpy(rec->rec_bb + row * BT_ENTRIES, bb, sizeof(float) * BT_ENTRIES);
             }
             bt_tick(tree, bb, draw_hook);
-            rb->motor = (int)bb[0];
+            mot[r].motor = (int)bb[0];
             rb->sig = bb[2] > 0.5f;
             if (rec) {
                 size_t row = (size_t)rb->ticks * n + r;
@@ -1208,15 +1228,15 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
                 rec->rec_f[row * 4 + 1] = s->x[r];
                 rec->rec_f[row * 4 + 2] = s->y[r];
                 rec->rec_f[row * 4 + 3] = s->a[r];
-                rec->rec_i[row * 2 + 0] = (int8_t)rb->motor;
+                rec->rec_i[row * 2 + 0] = (int8_t)mot[r].motor;
                 rec->rec_i[row * 2 + 1] = (int8_t)rb->carry;
             }
             rb->ticks++;
             /* Once a tick, the heading vector afresh from the angle (follow_heading between ticks). */
             a = s->a[r] + s->v[r].w * dt;
-            rb->angle = a;
-            rb->cos_a = cos(a);
-            rb->sin_a = sin(a);
+            mot[r].angle = a;
+            mot[r].cos_a = cos(a);
+            mot[r].sin_a = sin(a);
         }
         /* Broadcasts: a robot's first message follows its first tick. */
         p = step % ms;
@@ -1229,14 +1249,14 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         /* Drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),
          * turning about a point P_OFFSET behind the centre; noise and bias only while moving. */
         for (i = 0; i < n; i++) {
-            robot_t *rb = rob + i;
+            motion_t *mt = mot + i;
             double v = 0.0, w = 0.0, c, sn, side;
-            if (rb->motor != M_OFF) {
+            if (mt->motor != M_OFF) {
                 const float *z = noise + ((size_t)step * n + i) * 2;
-                v = v_cmd[rb->motor] + sig_v * (double)z[0] + rb->bias_v;
-                w = w_cmd[rb->motor] + sig_w * (double)z[1] + rb->bias_w;
+                v = v_cmd[mt->motor] + sig_v * (double)z[0] + mt->bias_v;
+                w = w_cmd[mt->motor] + sig_w * (double)z[1] + mt->bias_w;
             }
-            follow_heading(rb, s->a[i] + s->v[i].w * dt, &c, &sn);
+            follow_heading(mt, s->a[i] + s->v[i].w * dt, &c, &sn);
             side = offset * w;
             drive(s, i, v * c - side * sn, v * sn + side * c, w);
         }
@@ -1257,6 +1277,7 @@ done:
     free(sense);
     free(inbox);
     free(rob);
+    free(mot);
     arena_free(s);
     return status;
 }
