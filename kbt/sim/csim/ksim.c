@@ -104,6 +104,10 @@ struct ksim_arena {
     impulse_t *imp;
     contact_t *contacts;
     contact_aux_t *aux;
+    /* reorder(): the contacts again in wave order, and its scratch */
+    contact_t *contacts2;
+    contact_aux_t *aux2;
+    int *wave_of, *wave_start, *last_wave;
 };
 
 static void grid_free(grid_t *g)
@@ -176,6 +180,11 @@ static void arena_free(ksim_arena *s)
     free(s->imp);
     free(s->contacts);
     free(s->aux);
+    free(s->contacts2);
+    free(s->aux2);
+    free(s->wave_of);
+    free(s->wave_start);
+    free(s->last_wave);
     free(s);
 }
 
@@ -216,7 +225,13 @@ static ksim_arena *arena_new(const double *P, int n)
     s->cap_contacts = 4 * n + 16;
     s->contacts = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
     s->aux = malloc(sizeof(contact_aux_t) * (size_t)s->cap_contacts);
-    if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux) {
+    s->contacts2 = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
+    s->aux2 = malloc(sizeof(contact_aux_t) * (size_t)s->cap_contacts);
+    s->wave_of = malloc(sizeof(int) * (size_t)s->cap_contacts);
+    s->wave_start = malloc(sizeof(int) * ((size_t)s->cap_contacts + 2));
+    s->last_wave = calloc((size_t)n + 1, sizeof(int));
+    if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux || !s->contacts2 || !s->aux2 ||
+        !s->wave_of || !s->wave_start || !s->last_wave) {
         arena_free(s);
         return NULL;
     }
@@ -573,6 +588,65 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
 }
 #endif
 
+/* The contacts in waves, for the solver's sake: contact k's wave is one more than the latest
+ * wave of an earlier contact sharing a robot with it, so no two contacts of a wave share a
+ * robot, and the contacts are stably sorted by wave.  A robot's contacts keep their order
+ * (each comes in a later wave than the one before it), and contacts of different robots
+ * commute (solve() reads and writes only its two bodies and itself), so every iteration
+ * computes exactly what it computes in collide()'s order, bit for bit; but consecutive
+ * solves no longer wait for each other's results, which lets the processor overlap them.
+ * The robots' wave counters are left at zero for the next step. */
+static void reorder(ksim_arena *s)
+{
+    int k, w, a, b, m = s->n_contacts, n_waves = 0;
+    int *wave_of = s->wave_of, *start = s->wave_start, *last = s->last_wave;
+    contact_t *c = s->contacts, *c2 = s->contacts2;
+    contact_aux_t *x = s->aux, *x2 = s->aux2;
+    if (m < 2) {
+        return;
+    }
+    for (k = 0; k < m; k++) {
+        a = c[k].a;
+        b = c[k].b;
+        w = last[a];
+        if (b >= 0 && last[b] > w) {
+            w = last[b];
+        }
+        w++;
+        wave_of[k] = w;
+        last[a] = w;
+        if (b >= 0) {
+            last[b] = w;
+        }
+        n_waves = w > n_waves ? w : n_waves;
+    }
+    for (k = 0; k < m; k++) {
+        last[c[k].a] = 0;
+        if (c[k].b >= 0) {
+            last[c[k].b] = 0;
+        }
+    }
+    if (n_waves == m) {
+        return; /* one long chain: the order stays */
+    }
+    memset(start, 0, sizeof(int) * ((size_t)n_waves + 2));
+    for (k = 0; k < m; k++) {
+        start[wave_of[k] + 1]++;
+    }
+    for (w = 1; w <= n_waves; w++) { /* start[w]: the first place of wave w */
+        start[w + 1] += start[w];
+    }
+    for (k = 0; k < m; k++) {
+        int to = start[wave_of[k]]++;
+        c2[to] = c[k];
+        x2[to] = x[k];
+    }
+    s->contacts = c2;
+    s->contacts2 = c;
+    s->aux = x2;
+    s->aux2 = x;
+}
+
 /* One physics step with the forces and torques in fx, fy, t (then cleared). */
 static void phys_step(ksim_arena *s)
 {
@@ -590,6 +664,7 @@ static void phys_step(ksim_arena *s)
     }
     grid_build(s);
     collide(s);
+    reorder(s);
     for (i = 0; i < n; i++) {
         s->v[i].vx += s->fx[i] * dt;
         s->v[i].vy += s->fy[i] * dt;
