@@ -29,6 +29,18 @@
 /* Chipmunk's cpfmax/cpfmin (plain comparisons: no libm call) */
 #define MAX(a, b) ((a) > (b) ? (a) : (b))
 #define MIN(a, b) ((a) < (b) ? (a) : (b))
+/* MAX(a, b) without a branch where SSE2's maxsd computes it: maxsd a, b is a > b ? a : b, b for
+ * equal operands (+0 and -0 alike) and unordered ones, exactly the macro's result.  (Compilers
+ * branch on MAX(x, 0.0), and whether an impulse is clamped is a coin toss in a crowd.) */
+#if defined(__SSE2__) && !defined(KSIM_SCALAR)
+#include <emmintrin.h>
+HOT double max_sd(double a, double b)
+{
+    return _mm_cvtsd_f64(_mm_max_sd(_mm_set_sd(a), _mm_set_sd(b)));
+}
+#else
+#define max_sd MAX
+#endif
 
 #define CACHE_SLOTS 12  /* remembered contacts per robot (partners above it, walls) */
 #define PERSIST 3       /* Chipmunk's collisionPersistence */
@@ -499,9 +511,9 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
     t = vr * nt;
     vrt = -t[0] + t[1];
     jbn = (c->bias - vbn) * nmass;
-    jb_new = MAX(jbn_old + jbn, 0.0);
+    jb_new = max_sd(jbn_old + jbn, 0.0);
     jn = (c->bounce - vrn) * nmass;
-    jn_new = MAX(jn_old + jn, 0.0);
+    jn_new = max_sd(jn_old + jn, 0.0);
     jt_max = c->mu * jn_new;
     jt = -vrt * c->tmass;
     jt_new = MIN(MAX(jt_old + jt, -jt_max), jt_max);
@@ -707,9 +719,16 @@ static void phys_step(ksim_arena *s)
         }
     }
     s->contact_steps += s->n_contacts;
-    for (i = 0; i < s->iters; i++) {
-        for (k = 0; k < s->n_contacts; k++) {
-            solve(s->v, s->contacts + k, s->i_inv, s->r);
+    {
+        /* locals: the solver's stores cannot alias them */
+        body_t *v = s->v;
+        contact_t *cs = s->contacts;
+        const int m = s->n_contacts, iters = s->iters;
+        const double i_inv = s->i_inv, r = s->r;
+        for (i = 0; i < iters; i++) {
+            for (k = 0; k < m; k++) {
+                solve(v, cs + k, i_inv, r);
+            }
         }
     }
     for (k = 0; k < s->n_contacts; k++) {
@@ -938,7 +957,9 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
     const robot_t *sr = rob + me;
     double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2];
     double ddx, ddy, d2, d, cand, hf = sr->hops_f, hn = sr->hops_n;
-    int ties_first = P[P_TIES_FIRST] != 0.0;
+    /* the sender's state and the parameters in locals: the inbox stores cannot alias them */
+    const double dist_f = sr->dist_f, dist_n = sr->dist_n, dist_res = P[P_DIST_RES];
+    const int sig = sr->sig, ties_first = P[P_TIES_FIRST] != 0.0;
     uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0);
     uint64_t thr = g_recv.thr;
     const sgrid_t *g = &s->msg;
@@ -989,8 +1010,8 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
                     continue;
                 }
                 d = sqrt(d2);
-                if (P[P_DIST_RES] > 0.0) {
-                    d = floor(d / P[P_DIST_RES]) * P[P_DIST_RES];
+                if (dist_res > 0.0) {
+                    d = floor(d / dist_res) * dist_res;
                 }
                 b = inbox + t;
                 if (dedup) {
@@ -1014,15 +1035,15 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
                     b->n_heard++;
                 }
                 b->any = 1;
-                if (sr->sig) {
+                if (sig) {
                     b->sig = 1;
                 }
-                cand = sr->dist_f + d;
+                cand = dist_f + d;
                 if (hf < b->hops_f || (!ties_first && hf == b->hops_f && cand < b->dist_f)) {
                     b->hops_f = hf;
                     b->dist_f = cand;
                 }
-                cand = sr->dist_n + d;
+                cand = dist_n + d;
                 if (hn < b->hops_n || (!ties_first && hn == b->hops_n && cand < b->dist_n)) {
                     b->hops_n = hn;
                     b->dist_n = cand;
