@@ -614,6 +614,9 @@ static void reorder(ksim_arena *s)
     int *wave_of = s->wave_of, *start = s->wave_start, *last = s->last_wave;
     contact_t *c = s->contacts, *c2 = s->contacts2;
     contact_aux_t *x = s->aux, *x2 = s->aux2;
+#ifdef KSIM_NO_WAVES
+    m = 0; /* the reference build of tests/test_csim_layout.py: collide()'s order */
+#endif
     if (m < 2) {
         return;
     }

@@ -1,0 +1,89 @@
+"""kbt's C core against a plain build of itself: the solver's speed-ups change no bit.
+
+ksim.c solves contacts in pairs of lanes (GCC's vector extension), clamps
+impulses with SSE2's maxsd and visits contacts in waves (no two of a wave share
+a robot) rather than in collide()'s order.  Each is claimed to compute exactly
+what the plain code computes; `-DKSIM_SCALAR -DKSIM_NO_WAVES` builds that plain
+code (scalar solver, MAX by comparison, collide()'s order), and here both builds
+run the same crowded worlds: every state and every run's record must agree bit
+for bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import subprocess
+
+import numpy as np
+import pytest
+
+from kbt.io import read_tree
+from kbt.sim import World, native
+
+FIG5 = read_tree("trees/paper_fig5.bt")
+
+
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory):
+    """The core built with -DKSIM_SCALAR -DKSIM_NO_WAVES (ctypes-typed like native.library())."""
+    out = tmp_path_factory.mktemp("ksim") / "ksim-plain.so"
+    cmd = [native._compiler(), *native.FLAGS, "-DKSIM_SCALAR", "-DKSIM_NO_WAVES", "-I",
+           str(native.HERE.parent / "runtime"), *map(str, native.SOURCES), "-o", str(out), "-lm"]
+    subprocess.run(cmd, check=True, capture_output=True)
+    mp = pytest.MonkeyPatch()
+    mp.setattr(native, "_library_path", lambda: out)
+    lib = native.library.__wrapped__()
+    mp.undo()
+    return lib
+
+
+def with_library(monkeypatch, lib, f):
+    monkeypatch.setattr(native, "library", lambda: lib)
+    try:
+        return f()
+    finally:
+        monkeypatch.undo()
+
+
+def crowd_states(world: World, steps: int = 150) -> np.ndarray:
+    """A 12 x 12 pile pushed into a corner, spinning: several contacts per robot, walls among them."""
+    xy = [(0.6 - 0.034 * c, 0.4 - 0.034 * r) for r in range(12) for c in range(12)]
+    rng = np.random.default_rng(3)
+    arena = native.Arena(world, xy, rng.uniform(-math.pi, math.pi, len(xy)))
+    goal = np.zeros((len(xy), 3))
+    out = []
+    for k in range(steps):
+        goal[:, 0] = 0.02 + rng.normal(0, 0.01, len(xy))
+        goal[:, 1] = 0.02 + rng.normal(0, 0.01, len(xy))
+        goal[:, 2] = rng.normal(0, 1.0, len(xy))
+        arena.step(goal)
+        out.append((arena.state(), arena.contacts))
+    assert sum(c for _, c in out) > len(xy) * steps  # a crowd indeed: more than a contact per robot and step
+    return np.array([s for s, _ in out]), [c for _, c in out]
+
+
+WORLD = World(physics="kbt", arena_width=1.3, arena_height=0.9)
+
+
+@pytest.mark.parametrize("world", [WORLD, dataclasses.replace(WORLD, restitution=0.4)], ids=["plain", "restitution"])
+def test_a_crowd_steps_to_the_same_bits_as_the_plain_build(monkeypatch, plain, world):
+    fast_states, fast_contacts = crowd_states(world)
+    slow_states, slow_contacts = with_library(monkeypatch, plain, lambda: crowd_states(world))
+    assert fast_contacts == slow_contacts
+    assert fast_states.tobytes() == slow_states.tobytes()
+
+
+def run_bits(world: World, seed: int):
+    r = native.run(FIG5, world, seed, 0, record=True)
+    t = r.trajectory
+    return (r.food, r.pickups, native.last_contacts,
+            b"".join(np.ascontiguousarray(a).tobytes() for a in (t.x, t.y, t.heading, t.motor, t.blackboard)))
+
+
+def test_a_swarm_run_records_the_same_bits_as_the_plain_build(monkeypatch, plain):
+    w = World(physics="kbt", grid_cols=12, grid_rows=12, grid_spacing=0.034, test_length=20.0)
+    fast = [run_bits(w, s) for s in (0, 1)]
+    slow = with_library(monkeypatch, plain, lambda: [run_bits(w, s) for s in (0, 1)])
+    assert fast == slow
+    assert all(f[2] > 0.5 * 144 * 200 for f in fast)  # a crowd: most robots touch another at every step
