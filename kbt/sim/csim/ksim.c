@@ -959,7 +959,7 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
 {
     const robot_t *sr = rob + me;
     double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2];
-    double ddx, ddy, d2, d, cand, hf = sr->hops_f, hn = sr->hops_n;
+    double ddx, ddy, d2, d, hf = sr->hops_f, hn = sr->hops_n;
     /* the sender's state and the parameters in locals: the inbox stores cannot alias them */
     const double dist_f = sr->dist_f, dist_n = sr->dist_n, dist_res = P[P_DIST_RES];
     const int sig = sr->sig, ties_first = P[P_TIES_FIRST] != 0.0;
@@ -1041,15 +1041,18 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
                 if (sig) {
                     b->sig = 1;
                 }
-                cand = dist_f + d;
-                if (hf < b->hops_f || (!ties_first && hf == b->hops_f && cand < b->dist_f)) {
-                    b->hops_f = hf;
-                    b->dist_f = cand;
+                /* the better offers, chosen without branches (which offer wins is data, not pattern) */
+                {
+                    const double bh = b->hops_f, bd = b->dist_f;
+                    const int better = (hf < bh) | (!ties_first & (hf == bh) & (dist_f + d < bd));
+                    b->hops_f = better ? hf : bh;
+                    b->dist_f = better ? dist_f + d : bd;
                 }
-                cand = dist_n + d;
-                if (hn < b->hops_n || (!ties_first && hn == b->hops_n && cand < b->dist_n)) {
-                    b->hops_n = hn;
-                    b->dist_n = cand;
+                {
+                    const double bh = b->hops_n, bd = b->dist_n;
+                    const int better = (hn < bh) | (!ties_first & (hn == bh) & (dist_n + d < bd));
+                    b->hops_n = better ? hn : bh;
+                    b->dist_n = better ? dist_n + d : bd;
                 }
             }
         }
