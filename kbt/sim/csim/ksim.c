@@ -26,6 +26,12 @@
 #else
 #define HOT static inline
 #endif
+/* A hint to fetch memory soon needed (no effect on any result) */
+#if defined(__GNUC__)
+#define PREFETCH(p) __builtin_prefetch(p)
+#else
+#define PREFETCH(p) ((void)0)
+#endif
 /* Chipmunk's cpfmax/cpfmin (plain comparisons: no libm call) */
 #define MAX(a, b) ((a) > (b) ? (a) : (b))
 #define MIN(a, b) ((a) < (b) ? (a) : (b))
@@ -1241,6 +1247,25 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
             rb = rob + r;
             b = inbox + r;
             tree = trees + (size_t)r * image_len;
+            if (q + 2 < n_ticking) {
+                /* the robot after next: in a swarm its state is far from this one's, and out of cache */
+                int r2 = ticking[q + 2], off;
+                for (off = 0; off < image_len; off += 64) {
+                    PREFETCH(trees + (size_t)r2 * image_len + off);
+                }
+                PREFETCH(trees + (size_t)r2 * image_len + image_len - 1);
+                PREFETCH(hist + (size_t)r2 * 3 * sw);
+                PREFETCH(hist + (size_t)r2 * 3 * sw + 3 * sw - 1);
+                PREFETCH(rob + r2);
+                PREFETCH((const char *)(rob + r2) + sizeof(robot_t) - 1);
+                PREFETCH(inbox + r2);
+                PREFETCH(sense + (size_t)r2 * mw);
+                PREFETCH(bbs + (size_t)r2 * BT_ENTRIES);
+                PREFETCH(mot + r2);
+                if (dedup) {
+                    PREFETCH(heard_d + (size_t)r2 * cap);
+                }
+            }
             for (j = 0; j < mw; j++) {
                 int c = sense[r * mw + j];
                 n_nest += c == NEST;
