@@ -70,6 +70,7 @@ typedef struct {
 #if defined(__GNUC__) && !defined(KSIM_SCALAR)
 #define KSIM_V2D 1
 typedef double v2d __attribute__((vector_size(16), aligned(8)));
+#define SPLAT(x) ((v2d){(x), (x)})
 #endif
 
 /* A contact as the solver reads it.  The contact points are not kept: robot a's is n r (robot
@@ -500,13 +501,13 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
     v2d *Av = (v2d *)&A->vx, *Ab = (v2d *)&A->vbx, *Aw = (v2d *)&A->w;
     v2d va = *Av, vba = *Ab, wa = *Aw, vb1, vr1, vb2 = {0.0, 0.0}, vr2 = {0.0, 0.0}, dvb, vr, t, bv, jv, cr;
     double vbn, vrn, vrt, jbn, jb_new, jn, jn_new, jt, jt_new, jt_max, djn, djt;
-    vb1 = vba + p1 * wa[1];
-    vr1 = va + p1 * wa[0];
+    vb1 = vba + p1 * SPLAT(wa[1]);
+    vr1 = va + p1 * SPLAT(wa[0]);
     if (b >= 0) {
         const body_t *B = v + b;
         const v2d p2 = -p1; /* perp(r2) */
-        vb2 = *(const v2d *)&B->vbx + p2 * B->wb;
-        vr2 = *(const v2d *)&B->vx + p2 * B->w;
+        vb2 = *(const v2d *)&B->vbx + p2 * SPLAT(B->wb);
+        vr2 = *(const v2d *)&B->vx + p2 * SPLAT(B->w);
     }
     dvb = vb2 - vb1;
     t = dvb * n;
@@ -526,16 +527,16 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
     c->jbias = jb_new;
     c->jn = jn_new;
     c->jt = jt_new;
-    bv = n * (jb_new - jbn_old);
+    bv = n * SPLAT(jb_new - jbn_old);
     djn = jn_new - jn_old;
     djt = jt_new - jt_old;
     {
         const v2d sgn = {-1.0, 1.0};
-        jv = n * djn + (nt * djt) * sgn; /* (nx djn - ny djt, ny djn + nx djt) */
+        jv = n * SPLAT(djn) + (nt * SPLAT(djt)) * sgn; /* (nx djn - ny djt, ny djn + nx djt) */
     }
     {
         const v2d jb_y = {jv[1], bv[1]}, jb_x = {jv[0], bv[0]};
-        cr = (r1[0] * jb_y - r1[1] * jb_x) * i_inv; /* i_inv (r1 x j, r1 x b): the (w, wb) lanes */
+        cr = (SPLAT(r1[0]) * jb_y - SPLAT(r1[1]) * jb_x) * SPLAT(i_inv); /* i_inv (r1 x j, r1 x b): the (w, wb) lanes */
     }
     *Ab = vba - bv;
     *Av = va - jv;
