@@ -76,7 +76,7 @@ typedef double v2d __attribute__((vector_size(16), aligned(8)));
 /* A contact as the solver reads it.  The contact points are not kept: robot a's is n r (robot
  * and wall contacts alike), robot b's -n r (a wall's is never used: walls do not move). */
 typedef struct {
-    double nx, ny, nmass, tmass, bias, jbias, jn, jt, mu;
+    double nx, ny, nmass, tmass, bias, jbias, jn, jt; /* friction: the arena's mu_rr, or mu_rw (walls) */
     double bounce; /* restitution: the separating normal velocity the solver aims at */
     int a, b;      /* b < 0: wall -1-b */
 } contact_t;
@@ -357,7 +357,7 @@ static size_t cache_slot(ksim_arena *s, int i, int other, int *age)
 }
 
 static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, double r1x, double r1y, double r2x,
-                        double r2y, double dist, double mu)
+                        double r2y, double dist)
 {
     contact_t *c;
     contact_aux_t *x;
@@ -374,7 +374,6 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     c->b = b;
     c->nx = nx;
     c->ny = ny;
-    c->mu = mu;
     k = cache_slot(s, a, b, &age);
     slot = s->imp + k;
     age_jn = slot->jn;
@@ -440,7 +439,7 @@ static void collide(ksim_arena *s)
                     nx = sy / sqrt(sx * sx + sy * sy);
                     ny = -sx / sqrt(sx * sx + sy * sy);
                 }
-                add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r, s->mu_rw);
+                add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r);
             }
         }
         for (dy = -1; dy <= 1; dy++) {
@@ -460,7 +459,7 @@ static void collide(ksim_arena *s)
                             nx = 1.0;
                             ny = 0.0;
                         }
-                        add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r, s->mu_rr);
+                        add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
                     }
                 }
             }
@@ -490,7 +489,7 @@ HOT void apply(ksim_arena *s, const contact_t *c, double jx, double jy)
  * expressions, rewritten only by exact identities of IEEE arithmetic (a - b c = a + (-b) c,
  * -(a - b) = -a + b, a + b = b + a; r2 = -r1, so robot b's cross products are robot a's
  * negated). */
-HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r)
+HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r, double mu_rr, double mu_rw)
 {
     const int b = c->b;
     body_t *A = v + c->a;
@@ -521,7 +520,7 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
     jb_new = max_sd(jbn_old + jbn, 0.0);
     jn = (c->bounce - vrn) * nmass;
     jn_new = max_sd(jn_old + jn, 0.0);
-    jt_max = c->mu * jn_new;
+    jt_max = (b >= 0 ? mu_rr : mu_rw) * jn_new;
     jt = -vrt * c->tmass;
     jt_new = MIN(MAX(jt_old + jt, -jt_max), jt_max);
     c->jbias = jb_new;
@@ -553,7 +552,7 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
 /* One round of sequential impulses on contact c: the bias impulse (position correction), then the
  * normal and friction impulses, applied to both bodies.  Everything is read into locals first and
  * stored last (the same operations, in the same order, as Chipmunk's cpArbiterApplyImpulse). */
-HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r)
+HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r, double mu_rr, double mu_rw)
 {
     const int b = c->b;
     body_t *A = v + c->a, *B = v + (b >= 0 ? b : c->a);
@@ -578,7 +577,7 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
     jb_new = MAX(jbn_old + jbn, 0.0);
     jn = (c->bounce - vrn) * nmass;
     jn_new = MAX(jn_old + jn, 0.0);
-    jt_max = c->mu * jn_new;
+    jt_max = (b >= 0 ? mu_rr : mu_rw) * jn_new;
     jt = -vrt * c->tmass;
     jt_new = MIN(MAX(jt_old + jt, -jt_max), jt_max);
     c->jbias = jb_new;
@@ -734,10 +733,10 @@ static void phys_step(ksim_arena *s)
         body_t *v = s->v;
         contact_t *cs = s->contacts;
         const int m = s->n_contacts, iters = s->iters;
-        const double i_inv = s->i_inv, r = s->r;
+        const double i_inv = s->i_inv, r = s->r, mu_rr = s->mu_rr, mu_rw = s->mu_rw;
         for (i = 0; i < iters; i++) {
             for (k = 0; k < m; k++) {
-                solve(v, cs + k, i_inv, r);
+                solve(v, cs + k, i_inv, r, mu_rr, mu_rw);
             }
         }
     }
