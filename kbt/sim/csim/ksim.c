@@ -26,27 +26,67 @@
 #else
 #define HOT static inline
 #endif
+/* A hint to fetch memory soon needed (no effect on any result) */
+#if defined(__GNUC__)
+#define PREFETCH(p) __builtin_prefetch(p)
+#else
+#define PREFETCH(p) ((void)0)
+#endif
 /* Chipmunk's cpfmax/cpfmin (plain comparisons: no libm call) */
 #define MAX(a, b) ((a) > (b) ? (a) : (b))
 #define MIN(a, b) ((a) < (b) ? (a) : (b))
+/* MAX(a, b) without a branch where SSE2's maxsd computes it: maxsd a, b is a > b ? a : b, b for
+ * equal operands (+0 and -0 alike) and unordered ones, exactly the macro's result.  (Compilers
+ * branch on MAX(x, 0.0), and whether an impulse is clamped is a coin toss in a crowd.) */
+#if defined(__SSE2__) && !defined(KSIM_SCALAR)
+#include <emmintrin.h>
+HOT double max_sd(double a, double b)
+{
+    return _mm_cvtsd_f64(_mm_max_sd(_mm_set_sd(a), _mm_set_sd(b)));
+}
+#else
+#define max_sd MAX
+#endif
 
 #define CACHE_SLOTS 12  /* remembered contacts per robot (partners above it, walls) */
 #define PERSIST 3       /* Chipmunk's collisionPersistence */
 #define WALL(k) (-1 - (k))
 
+/* A robot's remembered contacts: which pair and when (searched at every contact), and apart
+ * from them the impulses (read and written once a contact). */
 typedef struct {
     int other;  /* robot index > owner, or WALL(k); INT32_MIN: empty */
     int stamp;  /* last step it touched */
-    double jn, jt;
 } cache_t;
 
 typedef struct {
-    int a, b;  /* b < 0: wall -1-b */
-    int warm;  /* apply the cached impulse before iterating */
-    double nx, ny, r1x, r1y, r2x, r2y, nmass, tmass, bias, jbias, jn, jt, mu;
+    double jn, jt;
+} impulse_t;
+
+/* Pairs of doubles (x, y lanes), for the solver: GCC's and Clang's vector extension, whose
+ * lane-wise + - * are the scalar IEEE operations (no fusing under -ffp-contract=off), so a
+ * vector expression gives exactly the bits of the two scalar ones it stands for.  Aligned
+ * to 8 only: loads and stores through a v2d pointer may be unaligned. */
+#if defined(__GNUC__) && !defined(KSIM_SCALAR)
+#define KSIM_V2D 1
+typedef double v2d __attribute__((vector_size(16), aligned(8)));
+#define SPLAT(x) ((v2d){(x), (x)})
+#endif
+
+/* A contact as the solver reads it.  The contact points are not kept: robot a's is n r (robot
+ * and wall contacts alike), robot b's -n r (a wall's is never used: walls do not move). */
+typedef struct {
+    double nx, ny, nmass, tmass, bias, jbias, jn, jt; /* friction: the arena's mu_rr, or mu_rw (walls) */
     double bounce; /* restitution: the separating normal velocity the solver aims at */
-    cache_t *slot;
+    int a, b;      /* b < 0: wall -1-b */
 } contact_t;
+
+/* The rest of a contact (its cache slot and whether it is warm started), apart from the
+ * solver's array so that the iterations stream less memory. */
+typedef struct {
+    impulse_t *slot;
+    int warm; /* apply the cached impulse before iterating */
+} contact_aux_t;
 
 /* A uniform grid over the arena with a border of empty cells (no bounds tests): each cell
  * lists its robots (highest index first); head[] holds -1 but for the cells robots are in. */
@@ -66,7 +106,7 @@ typedef struct {
 } sgrid_t;
 
 typedef struct {
-    double vx, vy, w, vbx, vby, wb;
+    double vx, vy, vbx, vby, w, wb; /* pairs for the solver: (vx, vy), (vbx, vby), (w, wb) */
 } body_t;
 
 struct ksim_arena {
@@ -80,7 +120,13 @@ struct ksim_arena {
     grid_t touch;
     sgrid_t msg;
     cache_t *cache;
+    impulse_t *imp;
     contact_t *contacts;
+    contact_aux_t *aux;
+    /* reorder(): the contacts again in wave order, and its scratch */
+    contact_t *contacts2;
+    contact_aux_t *aux2;
+    int *wave_of, *wave_start, *last_wave;
 };
 
 static void grid_free(grid_t *g)
@@ -150,7 +196,14 @@ static void arena_free(ksim_arena *s)
     grid_free(&s->touch);
     sgrid_free(&s->msg);
     free(s->cache);
+    free(s->imp);
     free(s->contacts);
+    free(s->aux);
+    free(s->contacts2);
+    free(s->aux2);
+    free(s->wave_of);
+    free(s->wave_start);
+    free(s->last_wave);
     free(s);
 }
 
@@ -187,9 +240,17 @@ static ksim_arena *arena_new(const double *P, int n)
     s->x = calloc((size_t)6 * n + 1, sizeof(double));
     s->v = calloc((size_t)n + 1, sizeof(body_t));
     s->cache = malloc(sizeof(cache_t) * (size_t)CACHE_SLOTS * (n + 1));
+    s->imp = calloc((size_t)CACHE_SLOTS * (n + 1), sizeof(impulse_t));
     s->cap_contacts = 4 * n + 16;
     s->contacts = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
-    if (bad || !s->x || !s->v || !s->cache || !s->contacts) {
+    s->aux = malloc(sizeof(contact_aux_t) * (size_t)s->cap_contacts);
+    s->contacts2 = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
+    s->aux2 = malloc(sizeof(contact_aux_t) * (size_t)s->cap_contacts);
+    s->wave_of = malloc(sizeof(int) * (size_t)s->cap_contacts);
+    s->wave_start = malloc(sizeof(int) * ((size_t)s->cap_contacts + 2));
+    s->last_wave = calloc((size_t)n + 1, sizeof(int));
+    if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux || !s->contacts2 || !s->aux2 ||
+        !s->wave_of || !s->wave_start || !s->last_wave) {
         arena_free(s);
         return NULL;
     }
@@ -272,58 +333,58 @@ static void grid_build(ksim_arena *s)
     sgrid_fill(&s->msg, s);
 }
 
-/* The cache slot of pair (i, other): found (with its impulses), or a fresh one. */
-static cache_t *cache_slot(ksim_arena *s, int i, int other, int *age)
+/* The cache slot of pair (i, other), an index into s->cache and s->imp: found (with its
+ * impulses), or a fresh one. */
+static size_t cache_slot(ksim_arena *s, int i, int other, int *age)
 {
-    cache_t *c = s->cache + (size_t)CACHE_SLOTS * i;
-    cache_t *victim = c;
-    int k;
+    size_t base = (size_t)CACHE_SLOTS * i;
+    cache_t *c = s->cache + base;
+    int k, victim = 0;
     for (k = 0; k < CACHE_SLOTS; k++) {
         if (c[k].other == other && s->stamp - c[k].stamp <= PERSIST) {
             *age = s->stamp - c[k].stamp;
-            return c + k;
+            return base + k;
         }
-        if (c[k].stamp < victim->stamp) {
-            victim = c + k;
+        if (c[k].stamp < c[victim].stamp) {
+            victim = k;
         }
     }
-    victim->other = other;
-    victim->jn = 0.0;
-    victim->jt = 0.0;
+    c[victim].other = other;
+    s->imp[base + victim].jn = 0.0;
+    s->imp[base + victim].jt = 0.0;
     *age = -1;
-    return victim;
+    return base + victim;
 }
 
 static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, double r1x, double r1y, double r2x,
-                        double r2y, double dist, double mu)
+                        double r2y, double dist)
 {
     contact_t *c;
+    contact_aux_t *x;
     double kn, kt, cr1, cr2, bi_inv, age_jn, age_jt;
     int age;
-    cache_t *slot;
+    size_t k;
+    impulse_t *slot;
     if (s->n_contacts == s->cap_contacts) {
         return; /* cannot happen for discs (at most 6 robots and 2 walls touch one) */
     }
+    x = s->aux + s->n_contacts;
     c = s->contacts + s->n_contacts++;
     c->a = a;
     c->b = b;
     c->nx = nx;
     c->ny = ny;
-    c->r1x = r1x;
-    c->r1y = r1y;
-    c->r2x = r2x;
-    c->r2y = r2y;
-    c->mu = mu;
-    slot = cache_slot(s, a, b, &age);
+    k = cache_slot(s, a, b, &age);
+    slot = s->imp + k;
     age_jn = slot->jn;
     age_jt = slot->jt;
     /* Chipmunk: a pair touching last step is warm started; one that touched two
      * or three steps ago starts from its old impulses without the warm start. */
-    c->warm = age == 1;
+    x->warm = age == 1;
     c->jn = age > 0 ? age_jn : 0.0;
     c->jt = age > 0 ? age_jt : 0.0;
-    slot->stamp = s->stamp;
-    c->slot = slot;
+    s->cache[k].stamp = s->stamp;
+    x->slot = slot;
     /* Prestep: effective masses along the normal and the tangent, bias velocity. */
     bi_inv = b >= 0 ? s->i_inv : 0.0;
     cr1 = r1x * ny - r1y * nx;
@@ -378,7 +439,7 @@ static void collide(ksim_arena *s)
                     nx = sy / sqrt(sx * sx + sy * sy);
                     ny = -sx / sqrt(sx * sx + sy * sy);
                 }
-                add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r, s->mu_rw);
+                add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r);
             }
         }
         for (dy = -1; dy <= 1; dy++) {
@@ -398,7 +459,7 @@ static void collide(ksim_arena *s)
                             nx = 1.0;
                             ny = 0.0;
                         }
-                        add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r, s->mu_rr);
+                        add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
                     }
                 }
             }
@@ -410,24 +471,92 @@ static void collide(ksim_arena *s)
 HOT void apply(ksim_arena *s, const contact_t *c, double jx, double jy)
 {
     int a = c->a, b = c->b;
+    double r1x = c->nx * s->r, r1y = c->ny * s->r;
     s->v[a].vx -= jx;
     s->v[a].vy -= jy;
-    s->v[a].w -= s->i_inv * (c->r1x * jy - c->r1y * jx);
+    s->v[a].w -= s->i_inv * (r1x * jy - r1y * jx);
     if (b >= 0) {
+        double r2x = -r1x, r2y = -r1y; /* collide's -nx r, -ny r */
         s->v[b].vx += jx;
         s->v[b].vy += jy;
-        s->v[b].w += s->i_inv * (c->r2x * jy - c->r2y * jx);
+        s->v[b].w += s->i_inv * (r2x * jy - r2y * jx);
     }
 }
 
+#ifdef KSIM_V2D
+/* solve() in pairs of lanes, operation for operation the scalar one below (which is the
+ * reference and what other compilers build): each lane computes one of its scalar
+ * expressions, rewritten only by exact identities of IEEE arithmetic (a - b c = a + (-b) c,
+ * -(a - b) = -a + b, a + b = b + a; r2 = -r1, so robot b's cross products are robot a's
+ * negated). */
+HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r, double mu_rr, double mu_rw)
+{
+    const int b = c->b;
+    body_t *A = v + c->a;
+    const double nx = c->nx, ny = c->ny;
+    const double nmass = c->nmass, jbn_old = c->jbias, jn_old = c->jn, jt_old = c->jt;
+    const v2d n = {nx, ny}, nt = {ny, nx}, r1 = {nx * r, ny * r};
+    const v2d p1 = {-r1[1], r1[0]}; /* perp(r1): v + w perp(r1) is the contact point's velocity */
+    v2d *Av = (v2d *)&A->vx, *Ab = (v2d *)&A->vbx, *Aw = (v2d *)&A->w;
+    v2d va = *Av, vba = *Ab, wa = *Aw, vb1, vr1, vb2 = {0.0, 0.0}, vr2 = {0.0, 0.0}, dvb, vr, t, bv, jv, cr;
+    double vbn, vrn, vrt, jbn, jb_new, jn, jn_new, jt, jt_new, jt_max, djn, djt;
+    vb1 = vba + p1 * SPLAT(wa[1]);
+    vr1 = va + p1 * SPLAT(wa[0]);
+    if (b >= 0) {
+        const body_t *B = v + b;
+        const v2d p2 = -p1; /* perp(r2) */
+        vb2 = *(const v2d *)&B->vbx + p2 * SPLAT(B->wb);
+        vr2 = *(const v2d *)&B->vx + p2 * SPLAT(B->w);
+    }
+    dvb = vb2 - vb1;
+    t = dvb * n;
+    vbn = t[0] + t[1];
+    vr = vr2 - vr1;
+    t = vr * n;
+    vrn = t[0] + t[1];
+    t = vr * nt;
+    vrt = -t[0] + t[1];
+    jbn = (c->bias - vbn) * nmass;
+    jb_new = max_sd(jbn_old + jbn, 0.0);
+    jn = (c->bounce - vrn) * nmass;
+    jn_new = max_sd(jn_old + jn, 0.0);
+    jt_max = (b >= 0 ? mu_rr : mu_rw) * jn_new;
+    jt = -vrt * c->tmass;
+    jt_new = MIN(MAX(jt_old + jt, -jt_max), jt_max);
+    c->jbias = jb_new;
+    c->jn = jn_new;
+    c->jt = jt_new;
+    bv = n * SPLAT(jb_new - jbn_old);
+    djn = jn_new - jn_old;
+    djt = jt_new - jt_old;
+    {
+        const v2d sgn = {-1.0, 1.0};
+        jv = n * SPLAT(djn) + (nt * SPLAT(djt)) * sgn; /* (nx djn - ny djt, ny djn + nx djt) */
+    }
+    {
+        const v2d jb_y = {jv[1], bv[1]}, jb_x = {jv[0], bv[0]};
+        cr = (SPLAT(r1[0]) * jb_y - SPLAT(r1[1]) * jb_x) * SPLAT(i_inv); /* i_inv (r1 x j, r1 x b): the (w, wb) lanes */
+    }
+    *Ab = vba - bv;
+    *Av = va - jv;
+    *Aw = wa - cr;
+    if (b >= 0) {
+        body_t *B = v + b;
+        v2d *Bv = (v2d *)&B->vx, *Bb = (v2d *)&B->vbx, *Bw = (v2d *)&B->w;
+        *Bb = *Bb + bv;
+        *Bv = *Bv + jv;
+        *Bw = *Bw - cr; /* + i_inv (r2 x .) = + i_inv (-(r1 x .)) */
+    }
+}
+#else
 /* One round of sequential impulses on contact c: the bias impulse (position correction), then the
  * normal and friction impulses, applied to both bodies.  Everything is read into locals first and
  * stored last (the same operations, in the same order, as Chipmunk's cpArbiterApplyImpulse). */
-HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv)
+HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r, double mu_rr, double mu_rw)
 {
     const int b = c->b;
     body_t *A = v + c->a, *B = v + (b >= 0 ? b : c->a);
-    const double nx = c->nx, ny = c->ny, r1x = c->r1x, r1y = c->r1y, r2x = c->r2x, r2y = c->r2y;
+    const double nx = c->nx, ny = c->ny, r1x = nx * r, r1y = ny * r, r2x = -r1x, r2y = -r1y;
     const double nmass = c->nmass, jbn_old = c->jbias, jn_old = c->jn, jt_old = c->jt;
     double vb1x = A->vbx - r1y * A->wb, vb1y = A->vby + r1x * A->wb;
     double vr1x = A->vx - r1y * A->w, vr1y = A->vy + r1x * A->w;
@@ -448,7 +577,7 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv)
     jb_new = MAX(jbn_old + jbn, 0.0);
     jn = (c->bounce - vrn) * nmass;
     jn_new = MAX(jn_old + jn, 0.0);
-    jt_max = c->mu * jn_new;
+    jt_max = (b >= 0 ? mu_rr : mu_rw) * jn_new;
     jt = -vrt * c->tmass;
     jt_new = MIN(MAX(jt_old + jt, -jt_max), jt_max);
     c->jbias = jb_new;
@@ -475,6 +604,69 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv)
         B->w += i_inv * (r2x * jy - r2y * jx);
     }
 }
+#endif
+
+/* The contacts in waves, for the solver's sake: contact k's wave is one more than the latest
+ * wave of an earlier contact sharing a robot with it, so no two contacts of a wave share a
+ * robot, and the contacts are stably sorted by wave.  A robot's contacts keep their order
+ * (each comes in a later wave than the one before it), and contacts of different robots
+ * commute (solve() reads and writes only its two bodies and itself), so every iteration
+ * computes exactly what it computes in collide()'s order, bit for bit; but consecutive
+ * solves no longer wait for each other's results, which lets the processor overlap them.
+ * The robots' wave counters are left at zero for the next step. */
+static void reorder(ksim_arena *s)
+{
+    int k, w, a, b, m = s->n_contacts, n_waves = 0;
+    int *wave_of = s->wave_of, *start = s->wave_start, *last = s->last_wave;
+    contact_t *c = s->contacts, *c2 = s->contacts2;
+    contact_aux_t *x = s->aux, *x2 = s->aux2;
+#ifdef KSIM_NO_WAVES
+    m = 0; /* the reference build of tests/test_csim_layout.py: collide()'s order */
+#endif
+    if (m < 2) {
+        return;
+    }
+    for (k = 0; k < m; k++) {
+        a = c[k].a;
+        b = c[k].b;
+        w = last[a];
+        if (b >= 0 && last[b] > w) {
+            w = last[b];
+        }
+        w++;
+        wave_of[k] = w;
+        last[a] = w;
+        if (b >= 0) {
+            last[b] = w;
+        }
+        n_waves = w > n_waves ? w : n_waves;
+    }
+    for (k = 0; k < m; k++) {
+        last[c[k].a] = 0;
+        if (c[k].b >= 0) {
+            last[c[k].b] = 0;
+        }
+    }
+    if (n_waves == m) {
+        return; /* one long chain: the order stays */
+    }
+    memset(start, 0, sizeof(int) * ((size_t)n_waves + 2));
+    for (k = 0; k < m; k++) {
+        start[wave_of[k] + 1]++;
+    }
+    for (w = 1; w <= n_waves; w++) { /* start[w]: the first place of wave w */
+        start[w + 1] += start[w];
+    }
+    for (k = 0; k < m; k++) {
+        int to = start[wave_of[k]]++;
+        c2[to] = c[k];
+        x2[to] = x[k];
+    }
+    s->contacts = c2;
+    s->contacts2 = c;
+    s->aux = x2;
+    s->aux2 = x;
+}
 
 /* One physics step with the forces and torques in fx, fy, t (then cleared). */
 static void phys_step(ksim_arena *s)
@@ -493,6 +685,7 @@ static void phys_step(ksim_arena *s)
     }
     grid_build(s);
     collide(s);
+    reorder(s);
     for (i = 0; i < n; i++) {
         s->v[i].vx += s->fx[i] * dt;
         s->v[i].vy += s->fy[i] * dt;
@@ -506,16 +699,19 @@ static void phys_step(ksim_arena *s)
          * forces, before the warm start, a contact approaching faster than the threshold aims at
          * separating at restitution x its approach speed. */
         for (k = 0; k < s->n_contacts; k++) {
-            double v1x, v1y, v2x = 0.0, v2y = 0.0, vn;
+            double v1x, v1y, v2x = 0.0, v2y = 0.0, vn, r1x, r1y;
             int a, b;
             c = s->contacts + k;
             a = c->a;
             b = c->b;
-            v1x = s->v[a].vx - c->r1y * s->v[a].w;
-            v1y = s->v[a].vy + c->r1x * s->v[a].w;
+            r1x = c->nx * s->r;
+            r1y = c->ny * s->r;
+            v1x = s->v[a].vx - r1y * s->v[a].w;
+            v1y = s->v[a].vy + r1x * s->v[a].w;
             if (b >= 0) {
-                v2x = s->v[b].vx - c->r2y * s->v[b].w;
-                v2y = s->v[b].vy + c->r2x * s->v[b].w;
+                double r2x = -r1x, r2y = -r1y;
+                v2x = s->v[b].vx - r2y * s->v[b].w;
+                v2y = s->v[b].vy + r2x * s->v[b].w;
             }
             vn = (v2x - v1x) * c->nx + (v2y - v1y) * c->ny;
             if (vn < -s->rest_threshold) {
@@ -527,20 +723,27 @@ static void phys_step(ksim_arena *s)
     s->prev_dt = dt;
     for (k = 0; k < s->n_contacts; k++) {
         c = s->contacts + k;
-        if (c->warm) {
+        if (s->aux[k].warm) {
             apply(s, c, (c->nx * c->jn - c->ny * c->jt) * dt_coef, (c->nx * c->jt + c->ny * c->jn) * dt_coef);
         }
     }
     s->contact_steps += s->n_contacts;
-    for (i = 0; i < s->iters; i++) {
-        for (k = 0; k < s->n_contacts; k++) {
-            solve(s->v, s->contacts + k, s->i_inv);
+    {
+        /* locals: the solver's stores cannot alias them */
+        body_t *v = s->v;
+        contact_t *cs = s->contacts;
+        const int m = s->n_contacts, iters = s->iters;
+        const double i_inv = s->i_inv, r = s->r, mu_rr = s->mu_rr, mu_rw = s->mu_rw;
+        for (i = 0; i < iters; i++) {
+            for (k = 0; k < m; k++) {
+                solve(v, cs + k, i_inv, r, mu_rr, mu_rw);
+            }
         }
     }
     for (k = 0; k < s->n_contacts; k++) {
         c = s->contacts + k;
-        c->slot->jn = c->jn;
-        c->slot->jt = c->jt;
+        s->aux[k].slot->jn = c->jn;
+        s->aux[k].slot->jt = c->jt;
     }
 }
 
@@ -640,9 +843,16 @@ typedef struct {
     int any, sig, n_heard;
 } inbox_t;
 
+/* What every step reads of every robot (the region sampler's and the drive's), apart from the
+ * rest of robot_t so that a swarm's per-step passes stream less memory. */
 typedef struct {
-    int phase, motor, carry, hops_f, hops_n, sig, sense_k, sense_next, sense_ptr, hist_ptr, ticks;
-    double bias_v, bias_w, dist_f, dist_n, avg_f, avg_n, avg_d, angle, cos_a, sin_a;
+    double angle, cos_a, sin_a, bias_v, bias_w;
+    int motor, sense_next;
+} motion_t;
+
+typedef struct {
+    int phase, carry, hops_f, hops_n, sig, sense_k, sense_ptr, hist_ptr, ticks;
+    double dist_f, dist_n, avg_f, avg_n, avg_d;
     /* the kilobot clock (P_KILOTICK > 0): rate, offset, last send's local time, last
      * sample's and last tick's kilo tick counts, what is due this step (1 send, 2 sample) */
     double rate, offs, last_msg;
@@ -708,7 +918,7 @@ static void gradient(int in_region, int any, double in_hops, double in_dist, int
 #define TC(k) (1.0 / ((k) * ((k) - 1.0)))
 
 /* The heading vector at angle a, rotated from the last one (kbt/sim/_kernels.py follow_heading). */
-static void follow_heading(robot_t *rb, double a, double *c, double *s)
+static void follow_heading(motion_t *rb, double a, double *c, double *s)
 {
     double d = a - rb->angle, cd, sd, d2, c0, s0;
     if (d == 0.0) {
@@ -755,8 +965,10 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
 {
     const robot_t *sr = rob + me;
     double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2];
-    double ddx, ddy, d2, d, cand, hf = sr->hops_f, hn = sr->hops_n;
-    int ties_first = P[P_TIES_FIRST] != 0.0;
+    double ddx, ddy, d2, d, hf = sr->hops_f, hn = sr->hops_n;
+    /* the sender's state and the parameters in locals: the inbox stores cannot alias them */
+    const double dist_f = sr->dist_f, dist_n = sr->dist_n, dist_res = P[P_DIST_RES];
+    const int sig = sr->sig, ties_first = P[P_TIES_FIRST] != 0.0;
     uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0);
     uint64_t thr = g_recv.thr;
     const sgrid_t *g = &s->msg;
@@ -807,8 +1019,8 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
                     continue;
                 }
                 d = sqrt(d2);
-                if (P[P_DIST_RES] > 0.0) {
-                    d = floor(d / P[P_DIST_RES]) * P[P_DIST_RES];
+                if (dist_res > 0.0) {
+                    d = floor(d / dist_res) * dist_res;
                 }
                 b = inbox + t;
                 if (dedup) {
@@ -832,18 +1044,21 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
                     b->n_heard++;
                 }
                 b->any = 1;
-                if (sr->sig) {
+                if (sig) {
                     b->sig = 1;
                 }
-                cand = sr->dist_f + d;
-                if (hf < b->hops_f || (!ties_first && hf == b->hops_f && cand < b->dist_f)) {
-                    b->hops_f = hf;
-                    b->dist_f = cand;
+                /* the better offers, chosen without branches (which offer wins is data, not pattern) */
+                {
+                    const double bh = b->hops_f, bd = b->dist_f;
+                    const int better = (hf < bh) | (!ties_first & (hf == bh) & (dist_f + d < bd));
+                    b->hops_f = better ? hf : bh;
+                    b->dist_f = better ? dist_f + d : bd;
                 }
-                cand = sr->dist_n + d;
-                if (hn < b->hops_n || (!ties_first && hn == b->hops_n && cand < b->dist_n)) {
-                    b->hops_n = hn;
-                    b->dist_n = cand;
+                {
+                    const double bh = b->hops_n, bd = b->dist_n;
+                    const int better = (hn < bh) | (!ties_first & (hn == bh) & (dist_n + d < bd));
+                    b->hops_n = better ? hn : bh;
+                    b->dist_n = better ? dist_n + d : bd;
                 }
             }
         }
@@ -864,6 +1079,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
     double v_cmd[4], w_cmd[4];
     ksim_arena *s = arena_new(P, n);
     robot_t *rob = calloc((size_t)n, sizeof(robot_t));
+    motion_t *mot = calloc((size_t)n, sizeof(motion_t));
     inbox_t *inbox = calloc((size_t)n, sizeof(inbox_t));
     int8_t *sense = malloc((size_t)n * mw);
     double *hist = malloc(sizeof(double) * (size_t)n * 3 * sw);
@@ -896,7 +1112,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         heard_id = malloc(sizeof(int32_t) * (size_t)n * cap);
         heard_d = malloc(sizeof(double) * (size_t)n * cap);
     }
-    if (!s || !rob || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
+    if (!s || !rob || !mot || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
         !due_tick ||
         (dedup && (!heard_id || !heard_d))) {
         status = 2;
@@ -905,13 +1121,14 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
     counts[0] = counts[1] = counts[2] = 0;
     for (i = 0; i < n; i++) {
         robot_t *rb = rob + i;
+        motion_t *mt = mot + i;
         int code;
         s->x[i] = xy[2 * i];
         s->y[i] = xy[2 * i + 1];
         s->a[i] = heading[i];
         rb->phase = phase[i];
-        rb->bias_v = bias[2 * i];
-        rb->bias_w = bias[2 * i + 1];
+        mt->bias_v = bias[2 * i];
+        mt->bias_w = bias[2 * i + 1];
         rb->hops_f = rb->hops_n = hop_limit;
         rb->dist_f = rb->dist_n = far;
         rb->avg_f = rb->avg_n = far;
@@ -920,10 +1137,10 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
             rb->rate = clock[2 * i];
             rb->offs = clock[2 * i + 1];
         }
-        rb->sense_next = rb->phase;
-        rb->angle = heading[i];
-        rb->cos_a = cos(heading[i]);
-        rb->sin_a = sin(heading[i]);
+        mt->sense_next = rb->phase;
+        mt->angle = heading[i];
+        mt->cos_a = cos(heading[i]);
+        mt->sin_a = sin(heading[i]);
         clear_inbox(inbox + i, 0);
         /* The region window starts full of the start region; kilobox's (clock mode) all "none". */
         code = clock_mode ? GAP : region_of(xy[2 * i], xy[2 * i + 1], P);
@@ -1010,12 +1227,12 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         }
         /* Region samples due now (8 Hz on the 10 Hz clock: the latest state). */
         for (i = 0; i < n && !clock_mode; i++) {
-            robot_t *rb = rob + i;
-            while (rb->sense_next == step) {
+            while (mot[i].sense_next == step) {
+                robot_t *rb = rob + i;
                 sense[i * mw + rb->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
                 rb->sense_ptr = (rb->sense_ptr + 1) % mw;
                 rb->sense_k++;
-                rb->sense_next = rb->phase + (int)floor(rb->sense_k * P[P_SENSE_RATIO] + 1e-9);
+                mot[i].sense_next = rb->phase + (int)floor(rb->sense_k * P[P_SENSE_RATIO] + 1e-9);
             }
         }
         /* The robots whose control phase is now: blackboard, tick, motors. */
@@ -1030,6 +1247,25 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
             rb = rob + r;
             b = inbox + r;
             tree = trees + (size_t)r * image_len;
+            if (q + 2 < n_ticking) {
+                /* the robot after next: in a swarm its state is far from this one's, and out of cache */
+                int r2 = ticking[q + 2], off;
+                for (off = 0; off < image_len; off += 64) {
+                    PREFETCH(trees + (size_t)r2 * image_len + off);
+                }
+                PREFETCH(trees + (size_t)r2 * image_len + image_len - 1);
+                PREFETCH(hist + (size_t)r2 * 3 * sw);
+                PREFETCH(hist + (size_t)r2 * 3 * sw + 3 * sw - 1);
+                PREFETCH(rob + r2);
+                PREFETCH((const char *)(rob + r2) + sizeof(robot_t) - 1);
+                PREFETCH(inbox + r2);
+                PREFETCH(sense + (size_t)r2 * mw);
+                PREFETCH(bbs + (size_t)r2 * BT_ENTRIES);
+                PREFETCH(mot + r2);
+                if (dedup) {
+                    PREFETCH(heard_d + (size_t)r2 * cap);
+                }
+            }
             for (j = 0; j < mw; j++) {
                 int c = sense[r * mw + j];
                 n_nest += c == NEST;
@@ -1111,7 +1347,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
                 memcpy(rec->rec_bb + row * BT_ENTRIES, bb, sizeof(float) * BT_ENTRIES);
             }
             bt_tick(tree, bb, draw_hook);
-            rb->motor = (int)bb[0];
+            mot[r].motor = (int)bb[0];
             rb->sig = bb[2] > 0.5f;
             if (rec) {
                 size_t row = (size_t)rb->ticks * n + r;
@@ -1119,15 +1355,15 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
                 rec->rec_f[row * 4 + 1] = s->x[r];
                 rec->rec_f[row * 4 + 2] = s->y[r];
                 rec->rec_f[row * 4 + 3] = s->a[r];
-                rec->rec_i[row * 2 + 0] = (int8_t)rb->motor;
+                rec->rec_i[row * 2 + 0] = (int8_t)mot[r].motor;
                 rec->rec_i[row * 2 + 1] = (int8_t)rb->carry;
             }
             rb->ticks++;
             /* Once a tick, the heading vector afresh from the angle (follow_heading between ticks). */
             a = s->a[r] + s->v[r].w * dt;
-            rb->angle = a;
-            rb->cos_a = cos(a);
-            rb->sin_a = sin(a);
+            mot[r].angle = a;
+            mot[r].cos_a = cos(a);
+            mot[r].sin_a = sin(a);
         }
         /* Broadcasts: a robot's first message follows its first tick. */
         p = step % ms;
@@ -1140,14 +1376,14 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         /* Drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),
          * turning about a point P_OFFSET behind the centre; noise and bias only while moving. */
         for (i = 0; i < n; i++) {
-            robot_t *rb = rob + i;
+            motion_t *mt = mot + i;
             double v = 0.0, w = 0.0, c, sn, side;
-            if (rb->motor != M_OFF) {
+            if (mt->motor != M_OFF) {
                 const float *z = noise + ((size_t)step * n + i) * 2;
-                v = v_cmd[rb->motor] + sig_v * (double)z[0] + rb->bias_v;
-                w = w_cmd[rb->motor] + sig_w * (double)z[1] + rb->bias_w;
+                v = v_cmd[mt->motor] + sig_v * (double)z[0] + mt->bias_v;
+                w = w_cmd[mt->motor] + sig_w * (double)z[1] + mt->bias_w;
             }
-            follow_heading(rb, s->a[i] + s->v[i].w * dt, &c, &sn);
+            follow_heading(mt, s->a[i] + s->v[i].w * dt, &c, &sn);
             side = offset * w;
             drive(s, i, v * c - side * sn, v * sn + side * c, w);
         }
@@ -1168,6 +1404,7 @@ done:
     free(sense);
     free(inbox);
     free(rob);
+    free(mot);
     arena_free(s);
     return status;
 }
