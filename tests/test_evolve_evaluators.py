@@ -400,6 +400,30 @@ def test_dask_scheduler_that_does_not_speak_dask():
         assert "\n" not in str(info.value)
 
 
+def test_dask_scheduler_that_never_answers_is_given_up_within_the_timeout():
+    """The connection and Dask's handshake succeed, the scheduler's first answer never comes:
+    the client gives up after the evaluator's timeout, not after Dask's own default (here 60 s)."""
+    import asyncio
+
+    import dask
+    from distributed import LocalCluster
+
+    async def never(*args, **kwargs):
+        await asyncio.sleep(3600)
+
+    with LocalCluster(n_workers=0, processes=False, protocol="tcp", host="127.0.0.1",
+                      dashboard_address=":0") as cluster:
+        cluster.scheduler.handlers["identity"] = never  # the client's first request
+        address = cluster.scheduler_address
+        with dask.config.set({"distributed.comm.timeouts.connect": "60s"}):
+            t0 = time.monotonic()
+            with pytest.raises(UsageError) as info:
+                DaskEvaluator("W", address, values, 1.0)
+            took = time.monotonic() - t0
+    assert str(info.value) == f"--scheduler {address}: cannot connect to a Dask scheduler: no answer within 1 s"
+    assert 0.9 < took < 20, took
+
+
 @pytest.mark.parametrize("address, message", [
     ("nonsense", "not a Dask address (missing port number in address 'nonsense'); expected e.g. tcp://10.0.0.5:8786"),
     ("tcp://127.0.0.1:x", ("not a Dask address (invalid literal for int() with base 10: 'x'); "

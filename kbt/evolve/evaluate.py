@@ -163,8 +163,9 @@ class DaskEvaluator(Evaluator):
         check_scheduler_address(address, timeout)
         try:
             self.client = Client(address, timeout=timeout, set_as_default=False)
-        except (OSError, TimeoutError) as err:
-            raise UsageError(f"--scheduler {address}: cannot connect to a Dask scheduler: {err}") from None
+        except (OSError, TimeoutError) as err:  # (a scheduler that never answers: a TimeoutError without text)
+            why = str(err) or f"no answer within {timeout:g} s"
+            raise UsageError(f"--scheduler {address}: cannot connect to a Dask scheduler: {why}") from None
         try:
             self.client.wait_for_workers(1, timeout=timeout)
         except TimeoutError:
