@@ -166,6 +166,22 @@ def test_pool_gives_the_same_results_in_task_order(pool):
     assert PoolEvaluator("W", 2).fn is simulate_task
 
 
+def test_pool_reports_a_finished_task_at_once_not_at_the_next_poll(pool):
+    """The wait returns at the first task to finish: progress is reported then, while a slow task
+    still runs, not only when the 0.2 s poll interval has passed (up to 3 tries: the machine may be busy)."""
+    firsts = []
+    for _ in range(3):
+        calls = []
+        t0 = time.monotonic()
+        assert pool.map([Task("a", 1, 0, 1), Task("sleep:0.6:b", 1, 0, 1)],
+                        on_result=lambda n: calls.append((time.monotonic() - t0, n))) == \
+            direct([Task("a", 1, 0, 1), Task("sleep:0.6:b", 1, 0, 1)])
+        firsts.append(min(t for t, n in calls if n == 1))
+        if firsts[-1] < 0.15:
+            break
+    assert min(firsts) < 0.15, firsts
+
+
 def ctrl_c_on_poll(n: int):
     """A should_stop that raises KeyboardInterrupt (a Ctrl-C) on its n-th call."""
     polls = []
