@@ -169,14 +169,13 @@ def test_pool_gives_the_same_results_in_task_order(pool):
 def test_pool_reports_a_finished_task_at_once_not_at_the_next_poll(pool):
     """The wait returns at the first task to finish: progress is reported then, while a slow task
     still runs, not only when the 0.2 s poll interval has passed (up to 3 tries: the machine may be busy)."""
+    tasks = [Task("a", 1, 0, 1), Task("sleep:0.6:b", 1, 0, 1)]
     firsts = []
     for _ in range(3):
-        calls = []
+        calls: list[tuple[float, int]] = []
         t0 = time.monotonic()
-        assert pool.map([Task("a", 1, 0, 1), Task("sleep:0.6:b", 1, 0, 1)],
-                        on_result=lambda n: calls.append((time.monotonic() - t0, n))) == \
-            direct([Task("a", 1, 0, 1), Task("sleep:0.6:b", 1, 0, 1)])
-        firsts.append(min(t for t, n in calls if n == 1))
+        assert pool.map(tasks, on_result=lambda n, calls=calls: calls.append((time.monotonic(), n))) == direct(tasks)
+        firsts.append(min(t for t, n in calls if n == 1) - t0)
         if firsts[-1] < 0.15:
             break
     assert min(firsts) < 0.15, firsts
