@@ -237,8 +237,25 @@ def test_pool_passes_a_tasks_error_on(pool):
     assert pool.map([Task("e", 1, 0, 1)]) == direct([Task("e", 1, 0, 1)])  # still usable
 
 
+@contextlib.contextmanager
+def _ctrl_c_as_python_sets_it():
+    """SIGINT raising KeyboardInterrupt, Python's default.  A process that ignores SIGINT (a shell's
+    background job, mutmut's workers) hands that on to the workers it spawns, which then ignore
+    Ctrl-C whatever kbt does: checked so, the workers' own set-up would go untested."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def test_closing_a_pool_stops_its_workers():
     # (its own pool: mutation testing attributes a module fixture's set-up to one test only)
+    with _ctrl_c_as_python_sets_it():
+        _closing_a_pool_stops_its_workers()
+
+
+def _closing_a_pool_stops_its_workers():
     ev = PoolEvaluator("W", 2, values)
     assert ev.pool._mp_context.get_start_method() == "spawn"
     assert ev.map([Task("sigint", 1, 0, 1)]) == [[1.0]]  # workers leave Ctrl-C to their parent
