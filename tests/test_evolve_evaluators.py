@@ -166,6 +166,21 @@ def test_pool_gives_the_same_results_in_task_order(pool):
     assert PoolEvaluator("W", 2).fn is simulate_task
 
 
+def test_pool_reports_a_finished_task_at_once_not_at_the_next_poll(pool):
+    """The wait returns at the first task to finish: progress is reported then, while a slow task
+    still runs, not only when the 0.2 s poll interval has passed (up to 3 tries: the machine may be busy)."""
+    tasks = [Task("a", 1, 0, 1), Task("sleep:0.6:b", 1, 0, 1)]
+    firsts = []
+    for _ in range(3):
+        calls: list[tuple[float, int]] = []
+        t0 = time.monotonic()
+        assert pool.map(tasks, on_result=lambda n, calls=calls: calls.append((time.monotonic(), n))) == direct(tasks)
+        firsts.append(min(t for t, n in calls if n == 1) - t0)
+        if firsts[-1] < 0.15:
+            break
+    assert min(firsts) < 0.15, firsts
+
+
 def ctrl_c_on_poll(n: int):
     """A should_stop that raises KeyboardInterrupt (a Ctrl-C) on its n-th call."""
     polls = []
@@ -222,8 +237,25 @@ def test_pool_passes_a_tasks_error_on(pool):
     assert pool.map([Task("e", 1, 0, 1)]) == direct([Task("e", 1, 0, 1)])  # still usable
 
 
+@contextlib.contextmanager
+def _ctrl_c_as_python_sets_it():
+    """SIGINT raising KeyboardInterrupt, Python's default.  A process that ignores SIGINT (a shell's
+    background job, mutmut's workers) hands that on to the workers it spawns, which then ignore
+    Ctrl-C whatever kbt does: checked so, the workers' own set-up would go untested."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def test_closing_a_pool_stops_its_workers():
     # (its own pool: mutation testing attributes a module fixture's set-up to one test only)
+    with _ctrl_c_as_python_sets_it():
+        _closing_a_pool_stops_its_workers()
+
+
+def _closing_a_pool_stops_its_workers():
     ev = PoolEvaluator("W", 2, values)
     assert ev.pool._mp_context.get_start_method() == "spawn"
     assert ev.map([Task("sigint", 1, 0, 1)]) == [[1.0]]  # workers leave Ctrl-C to their parent
@@ -398,6 +430,30 @@ def test_dask_scheduler_that_does_not_speak_dask():
             thread.join()
         assert str(info.value).startswith(f"--scheduler {address}: cannot connect to a Dask scheduler: ")
         assert "\n" not in str(info.value)
+
+
+def test_dask_scheduler_that_never_answers_is_given_up_within_the_timeout():
+    """The connection and Dask's handshake succeed, the scheduler's first answer never comes:
+    the client gives up after the evaluator's timeout, not after Dask's own default (here 60 s)."""
+    import asyncio
+
+    import dask
+    from distributed import LocalCluster
+
+    async def never(*args, **kwargs):
+        await asyncio.sleep(3600)
+
+    with LocalCluster(n_workers=0, processes=False, protocol="tcp", host="127.0.0.1",
+                      dashboard_address=":0") as cluster:
+        cluster.scheduler.handlers["identity"] = never  # the client's first request
+        address = cluster.scheduler_address
+        with dask.config.set({"distributed.comm.timeouts.connect": "60s"}):
+            t0 = time.monotonic()
+            with pytest.raises(UsageError) as info:
+                DaskEvaluator("W", address, values, 1.0)
+            took = time.monotonic() - t0
+    assert str(info.value) == f"--scheduler {address}: cannot connect to a Dask scheduler: no answer within 1 s"
+    assert 0.9 < took < 20, took
 
 
 @pytest.mark.parametrize("address, message", [
