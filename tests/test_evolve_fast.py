@@ -844,3 +844,19 @@ def test_the_evaluator_the_worker_option_chooses():
         assert type(ev) is PoolEvaluator and ev.fn is fitness and ev.pool._max_workers == 2
     finally:
         ev.close()
+
+
+def test_elapsed_counts_the_time_of_the_final_re_evaluation(out):
+    # the final re-evaluation's tasks (runs up to final_runs = 3) each take 30 ms; evolution's (2 runs) none
+    def slow_final(text, world_json, seed, start, stop):
+        if stop > TINY.world["runs"]:
+            time.sleep(0.03)
+        return fitness(text, world_json, seed, start, stop)
+
+    t0 = time.perf_counter()
+    ev, _, _, calls = record(TINY, out, slow_final)
+    wall = time.perf_counter() - t0
+    finals = sum(1 for c in calls.calls if c[3] > TINY.world["runs"])
+    assert finals >= 1
+    evolution = max(r["elapsed"] for lin in ev.lineages for r in lin.history)
+    assert evolution + 0.03 * finals - 0.0005 <= ev.elapsed <= wall
