@@ -1,12 +1,13 @@
-"""kbt's C core against a plain build of itself: the solver's speed-ups change no bit.
+"""kbt's C core against plain builds of itself: the solver's speed-ups change no bit.
 
 ksim.c solves contacts in pairs of lanes (GCC's vector extension), clamps
-impulses with SSE2's maxsd and visits contacts in waves (no two of a wave share
-a robot) rather than in collide()'s order.  Each is claimed to compute exactly
-what the plain code computes; `-DKSIM_SCALAR -DKSIM_NO_WAVES` builds that plain
-code (scalar solver, MAX by comparison, collide()'s order), and here both builds
-run the same crowded worlds: every state and every run's record must agree bit
-for bit.
+impulses with SSE2's maxsd, visits contacts in waves (no two of a wave share
+a robot) rather than in collide()'s order, and solves two contacts of a wave at
+once (one in each lane).  Each is claimed to compute exactly what the plain
+code computes; `-DKSIM_SCALAR -DKSIM_NO_WAVES` builds that plain code (scalar
+solver, MAX by comparison, collide()'s order), `-DKSIM_NO_PAIRS` the same waves
+solved one contact at a time, and here the builds run the same crowded worlds:
+every state and every run's record must agree bit for bit.
 """
 
 from __future__ import annotations
@@ -24,11 +25,14 @@ from kbt.sim import World, native
 FIG5 = read_tree("trees/paper_fig5.bt")
 
 
-@pytest.fixture(scope="module")
-def plain(tmp_path_factory):
-    """The core built with -DKSIM_SCALAR -DKSIM_NO_WAVES (ctypes-typed like native.library())."""
-    out = tmp_path_factory.mktemp("ksim") / "ksim-plain.so"
-    cmd = [native._compiler(), *native.FLAGS, "-DKSIM_SCALAR", "-DKSIM_NO_WAVES", "-I",
+REFERENCES = {"plain": ["-DKSIM_SCALAR", "-DKSIM_NO_WAVES"], "no-pairs": ["-DKSIM_NO_PAIRS"]}
+
+
+@pytest.fixture(scope="module", params=sorted(REFERENCES))
+def plain(request, tmp_path_factory):
+    """The core built with a reference's flags (ctypes-typed like native.library())."""
+    out = tmp_path_factory.mktemp("ksim") / f"ksim-{request.param}.so"
+    cmd = [native._compiler(), *native.FLAGS, *REFERENCES[request.param], "-I",
            str(native.HERE.parent / "runtime"), *map(str, native.SOURCES), "-o", str(out), "-lm"]
     subprocess.run(cmd, check=True, capture_output=True)
     mp = pytest.MonkeyPatch()

@@ -72,6 +72,11 @@ typedef struct {
 typedef double v2d __attribute__((vector_size(16), aligned(8)));
 #define SPLAT(x) ((v2d){(x), (x)})
 #endif
+/* Two contacts of a wave solved together, one in each lane (solve2 below); -DKSIM_NO_PAIRS
+ * solves one contact at a time (tests/test_csim_layout.py compares the two). */
+#if defined(KSIM_V2D) && !defined(KSIM_NO_PAIRS) && !defined(KSIM_NO_WAVES)
+#define KSIM_PAIRS 1
+#endif
 
 /* A contact as the solver reads it.  The contact points are not kept: robot a's is n r (robot
  * and wall contacts alike), robot b's -n r (a wall's is never used: walls do not move). */
@@ -109,6 +114,21 @@ typedef struct {
     double vx, vy, vbx, vby, w, wb; /* pairs for the solver: (vx, vy), (vbx, vby), (w, wb) */
 } body_t;
 
+#ifdef KSIM_PAIRS
+/* Two contacts of one wave (no robot in common) as solve2 reads them: each field a pair of
+ * lanes, contact 0's and contact 1's.  a, br, bw: the bodies of robot a, and the bodies robot
+ * b's velocities are read from and written to (a wall's: ZERO_BODY and SCRATCH_BODY); a
+ * lane without a contact is all zeros on DUMMY_BODY, and stays so. */
+typedef struct {
+    v2d nx, ny, nmass, tmass, bias, jbias, jn, jt, bounce, mu;
+    int a[2], br[2], bw[2], k[2]; /* k: the contact's place in s->contacts, -1 for none */
+} pair_t;
+#endif
+/* Bodies after the robots' (s->v has n + 3): always zero, written by walls, the empty lanes'. */
+#define ZERO_BODY(n) (n)
+#define SCRATCH_BODY(n) ((n) + 1)
+#define DUMMY_BODY(n) ((n) + 2)
+
 struct ksim_arena {
     int n, stamp, iters, n_contacts, cap_contacts;
     int64_t contact_steps; /* contacts solved, summed over steps */
@@ -127,6 +147,10 @@ struct ksim_arena {
     contact_t *contacts2;
     contact_aux_t *aux2;
     int *wave_of, *wave_start, *last_wave;
+#ifdef KSIM_PAIRS
+    pair_t *pairs; /* reorder(): each wave's contacts two by two */
+    int n_pairs;   /* 0: solve one by one in s->contacts' order */
+#endif
 };
 
 static void grid_free(grid_t *g)
@@ -204,6 +228,9 @@ static void arena_free(ksim_arena *s)
     free(s->wave_of);
     free(s->wave_start);
     free(s->last_wave);
+#ifdef KSIM_PAIRS
+    free(s->pairs);
+#endif
     free(s);
 }
 
@@ -238,7 +265,7 @@ static ksim_arena *arena_new(const double *P, int n)
     bad = grid_init(&s->touch, touch_cell, s->hw, s->hh, n);
     bad |= sgrid_init(&s->msg, P[P_CELL], s->hw, s->hh, n);
     s->x = calloc((size_t)6 * n + 1, sizeof(double));
-    s->v = calloc((size_t)n + 1, sizeof(body_t));
+    s->v = calloc((size_t)n + 3, sizeof(body_t));
     s->cache = malloc(sizeof(cache_t) * (size_t)CACHE_SLOTS * (n + 1));
     s->imp = calloc((size_t)CACHE_SLOTS * (n + 1), sizeof(impulse_t));
     s->cap_contacts = 4 * n + 16;
@@ -249,6 +276,10 @@ static ksim_arena *arena_new(const double *P, int n)
     s->wave_of = malloc(sizeof(int) * (size_t)s->cap_contacts);
     s->wave_start = malloc(sizeof(int) * ((size_t)s->cap_contacts + 2));
     s->last_wave = calloc((size_t)n + 1, sizeof(int));
+#ifdef KSIM_PAIRS
+    s->pairs = malloc(sizeof(pair_t) * (size_t)s->cap_contacts);
+    bad |= !s->pairs;
+#endif
     if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux || !s->contacts2 || !s->aux2 ||
         !s->wave_of || !s->wave_start || !s->last_wave) {
         arena_free(s);
@@ -548,6 +579,120 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
         *Bw = *Bw - cr; /* + i_inv (r2 x .) = + i_inv (-(r1 x .)) */
     }
 }
+
+#ifdef KSIM_PAIRS
+/* The scalar solve() below on two contacts at once, one in each lane: each lane's operations
+ * are that solve()'s, in its order, so each lane computes exactly its contact's bits (GCC's
+ * and Clang's lane-wise + - * are the scalar IEEE operations, max_pd / min_pd are maxsd /
+ * minsd lane by lane: see max_sd; a wall lane reads robot b's velocities from ZERO_BODY, which
+ * gives the scalar code's zeros, and writes them to SCRATCH_BODY).  The two contacts share no
+ * robot, so solving them together is solving one after the other. */
+HOT v2d lanes_lo(v2d p, v2d q) { return (v2d){p[0], q[0]}; }
+HOT v2d lanes_hi(v2d p, v2d q) { return (v2d){p[1], q[1]}; }
+#ifdef __SSE2__
+HOT v2d max_pd(v2d a, v2d b) { return (v2d)_mm_max_pd((__m128d)a, (__m128d)b); }
+HOT v2d min_pd(v2d a, v2d b) { return (v2d)_mm_min_pd((__m128d)a, (__m128d)b); }
+#else
+HOT v2d max_pd(v2d a, v2d b) { return (v2d){MAX(a[0], b[0]), MAX(a[1], b[1])}; }
+HOT v2d min_pd(v2d a, v2d b) { return (v2d){MIN(a[0], b[0]), MIN(a[1], b[1])}; }
+#endif
+
+HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_)
+{
+    body_t *A0 = v + p->a[0], *A1 = v + p->a[1], *W0 = v + p->bw[0], *W1 = v + p->bw[1];
+    const body_t *B0 = v + p->br[0], *B1 = v + p->br[1];
+    const v2d r = SPLAT(r_), i_inv = SPLAT(i_inv_), zero = SPLAT(0.0);
+    const v2d nx = p->nx, ny = p->ny, jbn_old = p->jbias, jn_old = p->jn, jt_old = p->jt;
+    const v2d r1x = nx * r, r1y = ny * r, r2x = -r1x, r2y = -r1y;
+    v2d vbn, vrx, vry, vrn, vrt, jbn, jb_new, jn, jn_new, jt, jt_new, jt_max, db, bx, by, djn, djt, jx, jy;
+    {
+        /* the bodies' velocities, lane 0 from contact 0's bodies, lane 1 from contact 1's */
+        const v2d a01 = *(const v2d *)&A0->vx, a23 = *(const v2d *)&A0->vbx, a45 = *(const v2d *)&A0->w;
+        const v2d b01 = *(const v2d *)&A1->vx, b23 = *(const v2d *)&A1->vbx, b45 = *(const v2d *)&A1->w;
+        const v2d c01 = *(const v2d *)&B0->vx, c23 = *(const v2d *)&B0->vbx, c45 = *(const v2d *)&B0->w;
+        const v2d d01 = *(const v2d *)&B1->vx, d23 = *(const v2d *)&B1->vbx, d45 = *(const v2d *)&B1->w;
+        const v2d awb = lanes_hi(a45, b45), aw = lanes_lo(a45, b45), bwb = lanes_hi(c45, d45), bw = lanes_lo(c45, d45);
+        const v2d vb1x = lanes_lo(a23, b23) - r1y * awb, vb1y = lanes_hi(a23, b23) + r1x * awb;
+        const v2d vr1x = lanes_lo(a01, b01) - r1y * aw, vr1y = lanes_hi(a01, b01) + r1x * aw;
+        const v2d vb2x = lanes_lo(c23, d23) - r2y * bwb, vb2y = lanes_hi(c23, d23) + r2x * bwb;
+        const v2d vr2x = lanes_lo(c01, d01) - r2y * bw, vr2y = lanes_hi(c01, d01) + r2x * bw;
+        vbn = (vb2x - vb1x) * nx + (vb2y - vb1y) * ny;
+        vrx = vr2x - vr1x;
+        vry = vr2y - vr1y;
+    }
+    vrn = vrx * nx + vry * ny;
+    vrt = -vrx * ny + vry * nx;
+    jbn = (p->bias - vbn) * p->nmass;
+    jb_new = max_pd(jbn_old + jbn, zero);
+    jn = (p->bounce - vrn) * p->nmass;
+    jn_new = max_pd(jn_old + jn, zero);
+    jt_max = p->mu * jn_new;
+    jt = -vrt * p->tmass;
+    jt_new = min_pd(max_pd(jt_old + jt, -jt_max), jt_max);
+    p->jbias = jb_new;
+    p->jn = jn_new;
+    p->jt = jt_new;
+    db = jb_new - jbn_old;
+    bx = nx * db;
+    by = ny * db;
+    djn = jn_new - jn_old;
+    djt = jt_new - jt_old;
+    jx = nx * djn - ny * djt;
+    jy = nx * djt + ny * djn;
+    {
+        /* each body's fields and their changes, lane by lane: a -= (bx, by), (jx, jy) and
+         * i_inv (r1 x b, r1 x j); b (read from br, written to bw) += the same with r2 */
+        const v2d ca = i_inv * (r1x * jy - r1y * jx), cab = i_inv * (r1x * by - r1y * bx);
+        const v2d cb = i_inv * (r2x * jy - r2y * jx), cbb = i_inv * (r2x * by - r2y * bx);
+        *(v2d *)&A0->vx = *(const v2d *)&A0->vx - lanes_lo(jx, jy);
+        *(v2d *)&A0->vbx = *(const v2d *)&A0->vbx - lanes_lo(bx, by);
+        *(v2d *)&A0->w = *(const v2d *)&A0->w - lanes_lo(ca, cab);
+        *(v2d *)&A1->vx = *(const v2d *)&A1->vx - lanes_hi(jx, jy);
+        *(v2d *)&A1->vbx = *(const v2d *)&A1->vbx - lanes_hi(bx, by);
+        *(v2d *)&A1->w = *(const v2d *)&A1->w - lanes_hi(ca, cab);
+        *(v2d *)&W0->vx = *(const v2d *)&B0->vx + lanes_lo(jx, jy);
+        *(v2d *)&W0->vbx = *(const v2d *)&B0->vbx + lanes_lo(bx, by);
+        *(v2d *)&W0->w = *(const v2d *)&B0->w + lanes_lo(cb, cbb);
+        *(v2d *)&W1->vx = *(const v2d *)&B1->vx + lanes_hi(jx, jy);
+        *(v2d *)&W1->vbx = *(const v2d *)&B1->vbx + lanes_hi(bx, by);
+        *(v2d *)&W1->w = *(const v2d *)&B1->w + lanes_hi(cb, cbb);
+    }
+}
+
+/* s->pairs' fields from their contacts (after the warm start). */
+static void pairs_fill(ksim_arena *s)
+{
+    int q, j, n = s->n;
+    for (q = 0; q < s->n_pairs; q++) {
+        pair_t *p = s->pairs + q;
+        for (j = 0; j < 2; j++) {
+            int k = p->k[j];
+            if (k >= 0) {
+                const contact_t *c = s->contacts + k;
+                p->nx[j] = c->nx;
+                p->ny[j] = c->ny;
+                p->nmass[j] = c->nmass;
+                p->tmass[j] = c->tmass;
+                p->bias[j] = c->bias;
+                p->jbias[j] = c->jbias;
+                p->jn[j] = c->jn;
+                p->jt[j] = c->jt;
+                p->bounce[j] = c->bounce;
+                p->mu[j] = c->b >= 0 ? s->mu_rr : s->mu_rw;
+                p->a[j] = c->a;
+                p->br[j] = c->b >= 0 ? c->b : ZERO_BODY(n);
+                p->bw[j] = c->b >= 0 ? c->b : SCRATCH_BODY(n);
+            } else {
+                p->nx[j] = p->ny[j] = p->nmass[j] = p->tmass[j] = p->bias[j] = 0.0;
+                p->jbias[j] = p->jn[j] = p->jt[j] = p->bounce[j] = p->mu[j] = 0.0;
+                p->a[j] = DUMMY_BODY(n);
+                p->br[j] = ZERO_BODY(n);
+                p->bw[j] = SCRATCH_BODY(n);
+            }
+        }
+    }
+}
+#endif
 #else
 /* One round of sequential impulses on contact c: the bias impulse (position correction), then the
  * normal and friction impulses, applied to both bodies.  Everything is read into locals first and
@@ -606,61 +751,102 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
 }
 #endif
 
-/* The contacts in waves, for the solver's sake: contact k's wave is one more than the latest
- * wave of an earlier contact sharing a robot with it, so no two contacts of a wave share a
- * robot, and the contacts are stably sorted by wave.  A robot's contacts keep their order
- * (each comes in a later wave than the one before it), and contacts of different robots
+/* The contacts in waves, for the solver's sake, chunk by chunk: collide()'s order is cut into
+ * chunks of WAVE_CHUNK consecutive contacts, and within a chunk contact k's wave is one more
+ * than the latest wave of an earlier contact of the chunk sharing a robot with it, so no two
+ * contacts of a wave share a robot; each chunk's contacts are stably sorted by wave.  A
+ * robot's contacts keep their order (a chunk's come after the earlier chunks', and within a
+ * chunk each comes in a later wave than the one before it), and contacts of different robots
  * commute (solve() reads and writes only its two bodies and itself), so every iteration
  * computes exactly what it computes in collide()'s order, bit for bit; but consecutive
  * solves no longer wait for each other's results, which lets the processor overlap them.
+ * Chunks keep the bodies a wave touches near each other: in a swarm a chunk's contacts are
+ * those of a hundred or so robots of neighbouring indices, whose bodies stay in cache through
+ * the chunk's waves, where waves over the whole list would visit every body in every wave.
  * The robots' wave counters are left at zero for the next step. */
+#define WAVE_CHUNK 64
+#ifdef KSIM_PAIRS
+/* The next pair: contacts k0 and k1 of the wave order (k1 < 0: none), fields filled later. */
+static void pair_lanes(ksim_arena *s, int k0, int k1)
+{
+    pair_t *p = s->pairs + s->n_pairs++;
+    p->k[0] = k0;
+    p->k[1] = k1;
+}
+#endif
 static void reorder(ksim_arena *s)
 {
-    int k, w, a, b, m = s->n_contacts, n_waves = 0;
+    int k, k0, k1, w, a, b, m = s->n_contacts, n_waves;
     int *wave_of = s->wave_of, *start = s->wave_start, *last = s->last_wave;
     contact_t *c = s->contacts, *c2 = s->contacts2;
     contact_aux_t *x = s->aux, *x2 = s->aux2;
 #ifdef KSIM_NO_WAVES
     m = 0; /* the reference build of tests/test_csim_layout.py: collide()'s order */
 #endif
+#ifdef KSIM_PAIRS
+    s->n_pairs = 0;
+#endif
     if (m < 2) {
         return;
     }
-    for (k = 0; k < m; k++) {
-        a = c[k].a;
-        b = c[k].b;
-        w = last[a];
-        if (b >= 0 && last[b] > w) {
-            w = last[b];
+    for (k0 = 0; k0 < m; k0 = k1) {
+        k1 = m - k0 > WAVE_CHUNK ? k0 + WAVE_CHUNK : m;
+        n_waves = 0;
+        for (k = k0; k < k1; k++) {
+            a = c[k].a;
+            b = c[k].b;
+            w = last[a];
+            if (b >= 0 && last[b] > w) {
+                w = last[b];
+            }
+            w++;
+            wave_of[k] = w;
+            last[a] = w;
+            if (b >= 0) {
+                last[b] = w;
+            }
+            n_waves = w > n_waves ? w : n_waves;
         }
-        w++;
-        wave_of[k] = w;
-        last[a] = w;
-        if (b >= 0) {
-            last[b] = w;
+        for (k = k0; k < k1; k++) {
+            last[c[k].a] = 0;
+            if (c[k].b >= 0) {
+                last[c[k].b] = 0;
+            }
         }
-        n_waves = w > n_waves ? w : n_waves;
-    }
-    for (k = 0; k < m; k++) {
-        last[c[k].a] = 0;
-        if (c[k].b >= 0) {
-            last[c[k].b] = 0;
+        if (n_waves == k1 - k0) { /* one long chain: the order stays */
+            memcpy(c2 + k0, c + k0, sizeof *c * (size_t)(k1 - k0));
+            memcpy(x2 + k0, x + k0, sizeof *x * (size_t)(k1 - k0));
+#ifdef KSIM_PAIRS
+            for (k = k0; k < k1; k++) {
+                pair_lanes(s, k, -1);
+            }
+#endif
+            continue;
         }
-    }
-    if (n_waves == m) {
-        return; /* one long chain: the order stays */
-    }
-    memset(start, 0, sizeof(int) * ((size_t)n_waves + 2));
-    for (k = 0; k < m; k++) {
-        start[wave_of[k] + 1]++;
-    }
-    for (w = 1; w <= n_waves; w++) { /* start[w]: the first place of wave w */
-        start[w + 1] += start[w];
-    }
-    for (k = 0; k < m; k++) {
-        int to = start[wave_of[k]]++;
-        c2[to] = c[k];
-        x2[to] = x[k];
+        memset(start, 0, sizeof(int) * ((size_t)n_waves + 2));
+        start[1] = k0;
+        for (k = k0; k < k1; k++) {
+            start[wave_of[k] + 1]++;
+        }
+        for (w = 1; w <= n_waves; w++) { /* start[w]: the first place of wave w */
+            start[w + 1] += start[w];
+        }
+        for (k = k0; k < k1; k++) {
+            int to = start[wave_of[k]]++;
+            c2[to] = c[k];
+            x2[to] = x[k];
+        }
+#ifdef KSIM_PAIRS
+        /* start[w] is now the end of wave w: its contacts two by two, an odd one alone */
+        for (w = 1, k = k0; w <= n_waves; w++) {
+            for (; k + 1 < start[w]; k += 2) {
+                pair_lanes(s, k, k + 1);
+            }
+            if (k < start[w]) {
+                pair_lanes(s, k++, -1);
+            }
+        }
+#endif
     }
     s->contacts = c2;
     s->contacts2 = c;
@@ -734,6 +920,28 @@ static void phys_step(ksim_arena *s)
         contact_t *cs = s->contacts;
         const int m = s->n_contacts, iters = s->iters;
         const double i_inv = s->i_inv, r = s->r, mu_rr = s->mu_rr, mu_rw = s->mu_rw;
+#ifdef KSIM_PAIRS
+        if (s->n_pairs > 0) {
+            pair_t *ps = s->pairs;
+            const int np = s->n_pairs;
+            int q, j;
+            pairs_fill(s);
+            for (i = 0; i < iters; i++) {
+                for (q = 0; q < np; q++) {
+                    solve2(v, ps + q, i_inv, r);
+                }
+            }
+            for (q = 0; q < np; q++) {
+                for (j = 0; j < 2; j++) {
+                    if (ps[q].k[j] >= 0) {
+                        s->aux[ps[q].k[j]].slot->jn = ps[q].jn[j];
+                        s->aux[ps[q].k[j]].slot->jt = ps[q].jt[j];
+                    }
+                }
+            }
+            return;
+        }
+#endif
         for (i = 0; i < iters; i++) {
             for (k = 0; k < m; k++) {
                 solve(v, cs + k, i_inv, r, mu_rr, mu_rw);
