@@ -1056,10 +1056,12 @@ typedef struct {
 typedef struct {
     double angle, cos_a, sin_a, bias_v, bias_w;
     int motor, sense_next;
+    /* the region sampler's: the robot's phase (robot_t's), its samples so far, the window's next place */
+    int phase, sense_k, sense_ptr, pad;
 } motion_t;
 
 typedef struct {
-    int phase, carry, hops_f, hops_n, sig, sense_k, sense_ptr, hist_ptr, ticks;
+    int phase, carry, hops_f, hops_n, sig, hist_ptr, ticks;
     double dist_f, dist_n, avg_f, avg_n, avg_d;
     /* the kilobot clock (P_KILOTICK > 0): rate, offset, last send's local time, last
      * sample's and last tick's kilo tick counts, what is due this step (1 send, 2 sample) */
@@ -1287,7 +1289,9 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
     double v_cmd[4], w_cmd[4];
     ksim_arena *s = arena_new(P, n);
     robot_t *rob = calloc((size_t)n, sizeof(robot_t));
-    motion_t *mot = calloc((size_t)n, sizeof(motion_t));
+    /* motion_t is 64 bytes: one cache line each, from a 64-byte boundary */
+    char *mot_mem = calloc((size_t)n * sizeof(motion_t) + 64, 1);
+    motion_t *mot = mot_mem ? (motion_t *)(mot_mem + (64 - (uintptr_t)mot_mem % 64) % 64) : NULL;
     inbox_t *inbox = calloc((size_t)n, sizeof(inbox_t));
     int8_t *sense = malloc((size_t)n * mw);
     double *hist = malloc(sizeof(double) * (size_t)n * 3 * sw);
@@ -1346,6 +1350,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
             rb->offs = clock[2 * i + 1];
         }
         mt->sense_next = rb->phase;
+        mt->phase = rb->phase;
         mt->angle = heading[i];
         mt->cos_a = cos(heading[i]);
         mt->sin_a = sin(heading[i]);
@@ -1426,8 +1431,8 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
             for (i = 0; i < n; i++) {
                 robot_t *rb = rob + i;
                 if (rb->due & 2) {
-                    sense[i * mw + rb->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
-                    rb->sense_ptr = (rb->sense_ptr + 1) % mw;
+                    sense[i * mw + mot[i].sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
+                    mot[i].sense_ptr = (mot[i].sense_ptr + 1) % mw;
                 }
             }
             ticking = due_tick;
@@ -1436,11 +1441,11 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         /* Region samples due now (8 Hz on the 10 Hz clock: the latest state). */
         for (i = 0; i < n && !clock_mode; i++) {
             while (mot[i].sense_next == step) {
-                robot_t *rb = rob + i;
-                sense[i * mw + rb->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
-                rb->sense_ptr = (rb->sense_ptr + 1) % mw;
-                rb->sense_k++;
-                mot[i].sense_next = rb->phase + (int)floor(rb->sense_k * P[P_SENSE_RATIO] + 1e-9);
+                motion_t *mt = mot + i;
+                sense[i * mw + mt->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
+                mt->sense_ptr = (mt->sense_ptr + 1) % mw;
+                mt->sense_k++;
+                mt->sense_next = mt->phase + (int)floor(mt->sense_k * P[P_SENSE_RATIO] + 1e-9);
             }
         }
         /* The robots whose control phase is now: blackboard, tick, motors. */
@@ -1612,7 +1617,7 @@ done:
     free(sense);
     free(inbox);
     free(rob);
-    free(mot);
+    free(mot_mem);
     arena_free(s);
     return status;
 }
