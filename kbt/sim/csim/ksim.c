@@ -44,8 +44,15 @@ HOT double max_sd(double a, double b)
 {
     return _mm_cvtsd_f64(_mm_max_sd(_mm_set_sd(a), _mm_set_sd(b)));
 }
+/* sqrt without libm's errno test: SSE2's sqrtsd is IEEE's correctly rounded square root, as
+ * sqrt() is (and libm's is this instruction, for the nonnegative arguments it gets here). */
+HOT double sqrt_sd(double x)
+{
+    return _mm_cvtsd_f64(_mm_sqrt_sd(_mm_setzero_pd(), _mm_set_sd(x)));
+}
 #else
 #define max_sd MAX
+#define sqrt_sd sqrt
 #endif
 
 #define CACHE_SLOTS 12  /* remembered contacts per robot (partners above it, walls) */
@@ -482,7 +489,7 @@ static void collide(ksim_arena *s)
                     ddy = y[j] - yi;
                     d2 = ddx * ddx + ddy * ddy;
                     if (d2 < md2) {
-                        d = sqrt(d2);
+                        d = sqrt_sd(d2);
                         if (d != 0.0) {
                             nx = ddx * (1.0 / d);
                             ny = ddy * (1.0 / d);
@@ -1169,6 +1176,29 @@ static void recv_init(const double *P)
     g_recv.reach = (int)ceil(sqrt(P[P_RANGE2]) / P[P_CELL]);
 }
 
+/* An inbox's best offer so far, hd[0] hops at distance hd[1] (inbox_t's hops_f, dist_f or
+ * hops_n, dist_n): the offer of h hops at distance dist replaces it if it has fewer hops, or
+ * as many and a shorter distance (unless the first heard wins ties).  The choice is a bit
+ * mask, not a branch: which offer wins is data, not a pattern a predictor learns. */
+#ifdef KSIM_V2D
+typedef long long v2l __attribute__((vector_size(16), aligned(8)));
+HOT void take_offer(double *hd, double h, double dist, int ties_first)
+{
+    const v2d cur = *(const v2d *)hd, off = {h, dist};
+    const long long better = (h < cur[0]) | (!ties_first & (h == cur[0]) & (dist < cur[1]));
+    const v2l m = {-better, -better};
+    *(v2d *)hd = (v2d)(((v2l)off & m) | ((v2l)cur & ~m));
+}
+#else
+HOT void take_offer(double *hd, double h, double dist, int ties_first)
+{
+    const double bh = hd[0], bd = hd[1];
+    const int better = (h < bh) | (!ties_first & (h == bh) & (dist < bd));
+    hd[0] = better ? h : bh;
+    hd[1] = better ? dist : bd;
+}
+#endif
+
 /* Robot `me` broadcasts: each robot in range receives with probability P_RECEPT. */
 static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int step, uint64_t key,
                  const double *P, int dedup, int32_t *heard_id, double *heard_d, int cap)
@@ -1228,7 +1258,7 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
                 if (!((mix64(h0 + (uint64_t)(t + 1) * GOLDEN) >> 11) < thr)) {
                     continue;
                 }
-                d = sqrt(d2);
+                d = sqrt_sd(d2);
                 if (dist_res > 0.0) {
                     d = floor(d / dist_res) * dist_res;
                 }
@@ -1254,22 +1284,10 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
                     b->n_heard++;
                 }
                 b->any = 1;
-                if (sig) {
-                    b->sig = 1;
-                }
+                b->sig |= sig; /* sig is 0 or 1 */
                 /* the better offers, chosen without branches (which offer wins is data, not pattern) */
-                {
-                    const double bh = b->hops_f, bd = b->dist_f;
-                    const int better = (hf < bh) | (!ties_first & (hf == bh) & (dist_f + d < bd));
-                    b->hops_f = better ? hf : bh;
-                    b->dist_f = better ? dist_f + d : bd;
-                }
-                {
-                    const double bh = b->hops_n, bd = b->dist_n;
-                    const int better = (hn < bh) | (!ties_first & (hn == bh) & (dist_n + d < bd));
-                    b->hops_n = better ? hn : bh;
-                    b->dist_n = better ? dist_n + d : bd;
-                }
+                take_offer(&b->hops_f, hf, dist_f + d, ties_first);
+                take_offer(&b->hops_n, hn, dist_n + d, ties_first);
             }
         }
     }
