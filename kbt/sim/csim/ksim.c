@@ -128,7 +128,7 @@ typedef struct {
  * lane without a contact is all zeros on DUMMY_BODY, and stays so. */
 typedef struct {
     v2d nx, ny, nmass, tmass, bias, jbias, jn, jt, bounce, mu;
-    int a[2], br[2], bw[2], k[2]; /* k: the contact's place in s->contacts, -1 for none */
+    int a[2], br[2], bw[2], k[2]; /* bodies as byte offsets into s->v; k: the contact's place in s->contacts, -1 for none */
 } pair_t;
 #endif
 /* Bodies after the robots' (s->v has n + 3): always zero, written by walls, the empty lanes'. */
@@ -606,8 +606,10 @@ HOT v2d min_pd(v2d a, v2d b) { return (v2d){MIN(a[0], b[0]), MIN(a[1], b[1])}; }
 
 HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_)
 {
-    body_t *A0 = v + p->a[0], *A1 = v + p->a[1], *W0 = v + p->bw[0], *W1 = v + p->bw[1];
-    const body_t *B0 = v + p->br[0], *B1 = v + p->br[1];
+#define BODY_AT(off) ((body_t *)((char *)v + (off)))
+    body_t *A0 = BODY_AT(p->a[0]), *A1 = BODY_AT(p->a[1]), *W0 = BODY_AT(p->bw[0]), *W1 = BODY_AT(p->bw[1]);
+    const body_t *B0 = BODY_AT(p->br[0]), *B1 = BODY_AT(p->br[1]);
+#undef BODY_AT
     const v2d r = SPLAT(r_), i_inv = SPLAT(i_inv_), zero = SPLAT(0.0);
     const v2d nx = p->nx, ny = p->ny, jbn_old = p->jbias, jn_old = p->jn, jt_old = p->jt;
     const v2d r1x = nx * r, r1y = ny * r, r2x = -r1x, r2y = -r1y;
@@ -686,15 +688,15 @@ static void pairs_fill(ksim_arena *s)
                 p->jt[j] = c->jt;
                 p->bounce[j] = c->bounce;
                 p->mu[j] = c->b >= 0 ? s->mu_rr : s->mu_rw;
-                p->a[j] = c->a;
-                p->br[j] = c->b >= 0 ? c->b : ZERO_BODY(n);
-                p->bw[j] = c->b >= 0 ? c->b : SCRATCH_BODY(n);
+                p->a[j] = c->a * (int)sizeof(body_t);
+                p->br[j] = (c->b >= 0 ? c->b : ZERO_BODY(n)) * (int)sizeof(body_t);
+                p->bw[j] = (c->b >= 0 ? c->b : SCRATCH_BODY(n)) * (int)sizeof(body_t);
             } else {
                 p->nx[j] = p->ny[j] = p->nmass[j] = p->tmass[j] = p->bias[j] = 0.0;
                 p->jbias[j] = p->jn[j] = p->jt[j] = p->bounce[j] = p->mu[j] = 0.0;
-                p->a[j] = DUMMY_BODY(n);
-                p->br[j] = ZERO_BODY(n);
-                p->bw[j] = SCRATCH_BODY(n);
+                p->a[j] = DUMMY_BODY(n) * (int)sizeof(body_t);
+                p->br[j] = ZERO_BODY(n) * (int)sizeof(body_t);
+                p->bw[j] = SCRATCH_BODY(n) * (int)sizeof(body_t);
             }
         }
     }
@@ -823,11 +825,6 @@ static void reorder(ksim_arena *s)
         if (n_waves == k1 - k0) { /* one long chain: the order stays */
             memcpy(c2 + k0, c + k0, sizeof *c * (size_t)(k1 - k0));
             memcpy(x2 + k0, x + k0, sizeof *x * (size_t)(k1 - k0));
-#ifdef KSIM_PAIRS
-            for (k = k0; k < k1; k++) {
-                pair_lanes(s, k, -1);
-            }
-#endif
             continue;
         }
         memset(start, 0, sizeof(int) * ((size_t)n_waves + 2));
@@ -843,18 +840,20 @@ static void reorder(ksim_arena *s)
             c2[to] = c[k];
             x2[to] = x[k];
         }
-#ifdef KSIM_PAIRS
-        /* start[w] is now the end of wave w: its contacts two by two, an odd one alone */
-        for (w = 1, k = k0; w <= n_waves; w++) {
-            for (; k + 1 < start[w]; k += 2) {
-                pair_lanes(s, k, k + 1);
-            }
-            if (k < start[w]) {
-                pair_lanes(s, k++, -1);
-            }
-        }
-#endif
     }
+#ifdef KSIM_PAIRS
+    /* Consecutive contacts of the new order two by two where they share no robot (two of a
+     * wave never do; walls do not count, they do not move), else one alone. */
+    for (k = 0; k < m; k++) {
+        const contact_t *p = c2 + k, *q = c2 + k + 1;
+        if (k + 1 < m && p->a != q->a && p->a != q->b && p->b != q->a && (p->b < 0 || p->b != q->b)) {
+            pair_lanes(s, k, k + 1);
+            k++;
+        } else {
+            pair_lanes(s, k, -1);
+        }
+    }
+#endif
     s->contacts = c2;
     s->contacts2 = c;
     s->aux = x2;
