@@ -44,8 +44,15 @@ HOT double max_sd(double a, double b)
 {
     return _mm_cvtsd_f64(_mm_max_sd(_mm_set_sd(a), _mm_set_sd(b)));
 }
+/* sqrt without libm's errno test: SSE2's sqrtsd is IEEE's correctly rounded square root, as
+ * sqrt() is (and libm's is this instruction, for the nonnegative arguments it gets here). */
+HOT double sqrt_sd(double x)
+{
+    return _mm_cvtsd_f64(_mm_sqrt_sd(_mm_setzero_pd(), _mm_set_sd(x)));
+}
 #else
 #define max_sd MAX
+#define sqrt_sd sqrt
 #endif
 
 #define CACHE_SLOTS 12  /* remembered contacts per robot (partners above it, walls) */
@@ -71,6 +78,11 @@ typedef struct {
 #define KSIM_V2D 1
 typedef double v2d __attribute__((vector_size(16), aligned(8)));
 #define SPLAT(x) ((v2d){(x), (x)})
+#endif
+/* Two contacts of a wave solved together, one in each lane (solve2 below); -DKSIM_NO_PAIRS
+ * solves one contact at a time (tests/test_csim_layout.py compares the two). */
+#if defined(KSIM_V2D) && !defined(KSIM_NO_PAIRS) && !defined(KSIM_NO_WAVES)
+#define KSIM_PAIRS 1
 #endif
 
 /* A contact as the solver reads it.  The contact points are not kept: robot a's is n r (robot
@@ -109,6 +121,21 @@ typedef struct {
     double vx, vy, vbx, vby, w, wb; /* pairs for the solver: (vx, vy), (vbx, vby), (w, wb) */
 } body_t;
 
+#ifdef KSIM_PAIRS
+/* Two contacts of one wave (no robot in common) as solve2 reads them: each field a pair of
+ * lanes, contact 0's and contact 1's.  a, br, bw: the bodies of robot a, and the bodies robot
+ * b's velocities are read from and written to (a wall's: ZERO_BODY and SCRATCH_BODY); a
+ * lane without a contact is all zeros on DUMMY_BODY, and stays so. */
+typedef struct {
+    v2d nx, ny, nmass, tmass, bias, jbias, jn, jt, bounce, mu;
+    int a[2], br[2], bw[2], k[2]; /* bodies as byte offsets into s->v; k: the contact's place in s->contacts, -1 for none */
+} pair_t;
+#endif
+/* Bodies after the robots' (s->v has n + 3): always zero, written by walls, the empty lanes'. */
+#define ZERO_BODY(n) (n)
+#define SCRATCH_BODY(n) ((n) + 1)
+#define DUMMY_BODY(n) ((n) + 2)
+
 struct ksim_arena {
     int n, stamp, iters, n_contacts, cap_contacts;
     int64_t contact_steps; /* contacts solved, summed over steps */
@@ -127,6 +154,10 @@ struct ksim_arena {
     contact_t *contacts2;
     contact_aux_t *aux2;
     int *wave_of, *wave_start, *last_wave;
+#ifdef KSIM_PAIRS
+    pair_t *pairs; /* reorder(): each wave's contacts two by two */
+    int n_pairs;   /* 0: solve one by one in s->contacts' order */
+#endif
 };
 
 static void grid_free(grid_t *g)
@@ -204,6 +235,9 @@ static void arena_free(ksim_arena *s)
     free(s->wave_of);
     free(s->wave_start);
     free(s->last_wave);
+#ifdef KSIM_PAIRS
+    free(s->pairs);
+#endif
     free(s);
 }
 
@@ -238,7 +272,7 @@ static ksim_arena *arena_new(const double *P, int n)
     bad = grid_init(&s->touch, touch_cell, s->hw, s->hh, n);
     bad |= sgrid_init(&s->msg, P[P_CELL], s->hw, s->hh, n);
     s->x = calloc((size_t)6 * n + 1, sizeof(double));
-    s->v = calloc((size_t)n + 1, sizeof(body_t));
+    s->v = calloc((size_t)n + 3, sizeof(body_t));
     s->cache = malloc(sizeof(cache_t) * (size_t)CACHE_SLOTS * (n + 1));
     s->imp = calloc((size_t)CACHE_SLOTS * (n + 1), sizeof(impulse_t));
     s->cap_contacts = 4 * n + 16;
@@ -249,6 +283,10 @@ static ksim_arena *arena_new(const double *P, int n)
     s->wave_of = malloc(sizeof(int) * (size_t)s->cap_contacts);
     s->wave_start = malloc(sizeof(int) * ((size_t)s->cap_contacts + 2));
     s->last_wave = calloc((size_t)n + 1, sizeof(int));
+#ifdef KSIM_PAIRS
+    s->pairs = malloc(sizeof(pair_t) * (size_t)s->cap_contacts);
+    bad |= !s->pairs;
+#endif
     if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux || !s->contacts2 || !s->aux2 ||
         !s->wave_of || !s->wave_start || !s->last_wave) {
         arena_free(s);
@@ -451,7 +489,7 @@ static void collide(ksim_arena *s)
                     ddy = y[j] - yi;
                     d2 = ddx * ddx + ddy * ddy;
                     if (d2 < md2) {
-                        d = sqrt(d2);
+                        d = sqrt_sd(d2);
                         if (d != 0.0) {
                             nx = ddx * (1.0 / d);
                             ny = ddy * (1.0 / d);
@@ -548,6 +586,122 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
         *Bw = *Bw - cr; /* + i_inv (r2 x .) = + i_inv (-(r1 x .)) */
     }
 }
+
+#ifdef KSIM_PAIRS
+/* The scalar solve() below on two contacts at once, one in each lane: each lane's operations
+ * are that solve()'s, in its order, so each lane computes exactly its contact's bits (GCC's
+ * and Clang's lane-wise + - * are the scalar IEEE operations, max_pd / min_pd are maxsd /
+ * minsd lane by lane: see max_sd; a wall lane reads robot b's velocities from ZERO_BODY, which
+ * gives the scalar code's zeros, and writes them to SCRATCH_BODY).  The two contacts share no
+ * robot, so solving them together is solving one after the other. */
+HOT v2d lanes_lo(v2d p, v2d q) { return (v2d){p[0], q[0]}; }
+HOT v2d lanes_hi(v2d p, v2d q) { return (v2d){p[1], q[1]}; }
+#ifdef __SSE2__
+HOT v2d max_pd(v2d a, v2d b) { return (v2d)_mm_max_pd((__m128d)a, (__m128d)b); }
+HOT v2d min_pd(v2d a, v2d b) { return (v2d)_mm_min_pd((__m128d)a, (__m128d)b); }
+#else
+HOT v2d max_pd(v2d a, v2d b) { return (v2d){MAX(a[0], b[0]), MAX(a[1], b[1])}; }
+HOT v2d min_pd(v2d a, v2d b) { return (v2d){MIN(a[0], b[0]), MIN(a[1], b[1])}; }
+#endif
+
+HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_)
+{
+#define BODY_AT(off) ((body_t *)((char *)v + (off)))
+    body_t *A0 = BODY_AT(p->a[0]), *A1 = BODY_AT(p->a[1]), *W0 = BODY_AT(p->bw[0]), *W1 = BODY_AT(p->bw[1]);
+    const body_t *B0 = BODY_AT(p->br[0]), *B1 = BODY_AT(p->br[1]);
+#undef BODY_AT
+    const v2d r = SPLAT(r_), i_inv = SPLAT(i_inv_), zero = SPLAT(0.0);
+    const v2d nx = p->nx, ny = p->ny, jbn_old = p->jbias, jn_old = p->jn, jt_old = p->jt;
+    const v2d r1x = nx * r, r1y = ny * r, r2x = -r1x, r2y = -r1y;
+    v2d vbn, vrx, vry, vrn, vrt, jbn, jb_new, jn, jn_new, jt, jt_new, jt_max, db, bx, by, djn, djt, jx, jy;
+    {
+        /* the bodies' velocities, lane 0 from contact 0's bodies, lane 1 from contact 1's */
+        const v2d a01 = *(const v2d *)&A0->vx, a23 = *(const v2d *)&A0->vbx, a45 = *(const v2d *)&A0->w;
+        const v2d b01 = *(const v2d *)&A1->vx, b23 = *(const v2d *)&A1->vbx, b45 = *(const v2d *)&A1->w;
+        const v2d c01 = *(const v2d *)&B0->vx, c23 = *(const v2d *)&B0->vbx, c45 = *(const v2d *)&B0->w;
+        const v2d d01 = *(const v2d *)&B1->vx, d23 = *(const v2d *)&B1->vbx, d45 = *(const v2d *)&B1->w;
+        const v2d awb = lanes_hi(a45, b45), aw = lanes_lo(a45, b45), bwb = lanes_hi(c45, d45), bw = lanes_lo(c45, d45);
+        const v2d vb1x = lanes_lo(a23, b23) - r1y * awb, vb1y = lanes_hi(a23, b23) + r1x * awb;
+        const v2d vr1x = lanes_lo(a01, b01) - r1y * aw, vr1y = lanes_hi(a01, b01) + r1x * aw;
+        const v2d vb2x = lanes_lo(c23, d23) - r2y * bwb, vb2y = lanes_hi(c23, d23) + r2x * bwb;
+        const v2d vr2x = lanes_lo(c01, d01) - r2y * bw, vr2y = lanes_hi(c01, d01) + r2x * bw;
+        vbn = (vb2x - vb1x) * nx + (vb2y - vb1y) * ny;
+        vrx = vr2x - vr1x;
+        vry = vr2y - vr1y;
+    }
+    vrn = vrx * nx + vry * ny;
+    vrt = -vrx * ny + vry * nx;
+    jbn = (p->bias - vbn) * p->nmass;
+    jb_new = max_pd(jbn_old + jbn, zero);
+    jn = (p->bounce - vrn) * p->nmass;
+    jn_new = max_pd(jn_old + jn, zero);
+    jt_max = p->mu * jn_new;
+    jt = -vrt * p->tmass;
+    jt_new = min_pd(max_pd(jt_old + jt, -jt_max), jt_max);
+    p->jbias = jb_new;
+    p->jn = jn_new;
+    p->jt = jt_new;
+    db = jb_new - jbn_old;
+    bx = nx * db;
+    by = ny * db;
+    djn = jn_new - jn_old;
+    djt = jt_new - jt_old;
+    jx = nx * djn - ny * djt;
+    jy = nx * djt + ny * djn;
+    {
+        /* each body's fields and their changes, lane by lane: a -= (bx, by), (jx, jy) and
+         * i_inv (r1 x b, r1 x j); b (read from br, written to bw) += the same with r2 */
+        const v2d ca = i_inv * (r1x * jy - r1y * jx), cab = i_inv * (r1x * by - r1y * bx);
+        const v2d cb = i_inv * (r2x * jy - r2y * jx), cbb = i_inv * (r2x * by - r2y * bx);
+        *(v2d *)&A0->vx = *(const v2d *)&A0->vx - lanes_lo(jx, jy);
+        *(v2d *)&A0->vbx = *(const v2d *)&A0->vbx - lanes_lo(bx, by);
+        *(v2d *)&A0->w = *(const v2d *)&A0->w - lanes_lo(ca, cab);
+        *(v2d *)&A1->vx = *(const v2d *)&A1->vx - lanes_hi(jx, jy);
+        *(v2d *)&A1->vbx = *(const v2d *)&A1->vbx - lanes_hi(bx, by);
+        *(v2d *)&A1->w = *(const v2d *)&A1->w - lanes_hi(ca, cab);
+        *(v2d *)&W0->vx = *(const v2d *)&B0->vx + lanes_lo(jx, jy);
+        *(v2d *)&W0->vbx = *(const v2d *)&B0->vbx + lanes_lo(bx, by);
+        *(v2d *)&W0->w = *(const v2d *)&B0->w + lanes_lo(cb, cbb);
+        *(v2d *)&W1->vx = *(const v2d *)&B1->vx + lanes_hi(jx, jy);
+        *(v2d *)&W1->vbx = *(const v2d *)&B1->vbx + lanes_hi(bx, by);
+        *(v2d *)&W1->w = *(const v2d *)&B1->w + lanes_hi(cb, cbb);
+    }
+}
+
+/* s->pairs' fields from their contacts (after the warm start). */
+static void pairs_fill(ksim_arena *s)
+{
+    int q, j, n = s->n;
+    for (q = 0; q < s->n_pairs; q++) {
+        pair_t *p = s->pairs + q;
+        for (j = 0; j < 2; j++) {
+            int k = p->k[j];
+            if (k >= 0) {
+                const contact_t *c = s->contacts + k;
+                p->nx[j] = c->nx;
+                p->ny[j] = c->ny;
+                p->nmass[j] = c->nmass;
+                p->tmass[j] = c->tmass;
+                p->bias[j] = c->bias;
+                p->jbias[j] = c->jbias;
+                p->jn[j] = c->jn;
+                p->jt[j] = c->jt;
+                p->bounce[j] = c->bounce;
+                p->mu[j] = c->b >= 0 ? s->mu_rr : s->mu_rw;
+                p->a[j] = c->a * (int)sizeof(body_t);
+                p->br[j] = (c->b >= 0 ? c->b : ZERO_BODY(n)) * (int)sizeof(body_t);
+                p->bw[j] = (c->b >= 0 ? c->b : SCRATCH_BODY(n)) * (int)sizeof(body_t);
+            } else {
+                p->nx[j] = p->ny[j] = p->nmass[j] = p->tmass[j] = p->bias[j] = 0.0;
+                p->jbias[j] = p->jn[j] = p->jt[j] = p->bounce[j] = p->mu[j] = 0.0;
+                p->a[j] = DUMMY_BODY(n) * (int)sizeof(body_t);
+                p->br[j] = ZERO_BODY(n) * (int)sizeof(body_t);
+                p->bw[j] = SCRATCH_BODY(n) * (int)sizeof(body_t);
+            }
+        }
+    }
+}
+#endif
 #else
 /* One round of sequential impulses on contact c: the bias impulse (position correction), then the
  * normal and friction impulses, applied to both bodies.  Everything is read into locals first and
@@ -606,62 +760,100 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
 }
 #endif
 
-/* The contacts in waves, for the solver's sake: contact k's wave is one more than the latest
- * wave of an earlier contact sharing a robot with it, so no two contacts of a wave share a
- * robot, and the contacts are stably sorted by wave.  A robot's contacts keep their order
- * (each comes in a later wave than the one before it), and contacts of different robots
+/* The contacts in waves, for the solver's sake, chunk by chunk: collide()'s order is cut into
+ * chunks of WAVE_CHUNK consecutive contacts, and within a chunk contact k's wave is one more
+ * than the latest wave of an earlier contact of the chunk sharing a robot with it, so no two
+ * contacts of a wave share a robot; each chunk's contacts are stably sorted by wave.  A
+ * robot's contacts keep their order (a chunk's come after the earlier chunks', and within a
+ * chunk each comes in a later wave than the one before it), and contacts of different robots
  * commute (solve() reads and writes only its two bodies and itself), so every iteration
  * computes exactly what it computes in collide()'s order, bit for bit; but consecutive
  * solves no longer wait for each other's results, which lets the processor overlap them.
+ * Chunks keep the bodies a wave touches near each other: in a swarm a chunk's contacts are
+ * those of a hundred or so robots of neighbouring indices, whose bodies stay in cache through
+ * the chunk's waves, where waves over the whole list would visit every body in every wave.
  * The robots' wave counters are left at zero for the next step. */
+#define WAVE_CHUNK 64
+#ifdef KSIM_PAIRS
+/* The next pair: contacts k0 and k1 of the wave order (k1 < 0: none), fields filled later. */
+static void pair_lanes(ksim_arena *s, int k0, int k1)
+{
+    pair_t *p = s->pairs + s->n_pairs++;
+    p->k[0] = k0;
+    p->k[1] = k1;
+}
+#endif
 static void reorder(ksim_arena *s)
 {
-    int k, w, a, b, m = s->n_contacts, n_waves = 0;
+    int k, k0, k1, w, a, b, m = s->n_contacts, n_waves;
     int *wave_of = s->wave_of, *start = s->wave_start, *last = s->last_wave;
     contact_t *c = s->contacts, *c2 = s->contacts2;
     contact_aux_t *x = s->aux, *x2 = s->aux2;
 #ifdef KSIM_NO_WAVES
     m = 0; /* the reference build of tests/test_csim_layout.py: collide()'s order */
 #endif
+#ifdef KSIM_PAIRS
+    s->n_pairs = 0;
+#endif
     if (m < 2) {
         return;
     }
-    for (k = 0; k < m; k++) {
-        a = c[k].a;
-        b = c[k].b;
-        w = last[a];
-        if (b >= 0 && last[b] > w) {
-            w = last[b];
+    for (k0 = 0; k0 < m; k0 = k1) {
+        k1 = m - k0 > WAVE_CHUNK ? k0 + WAVE_CHUNK : m;
+        n_waves = 0;
+        for (k = k0; k < k1; k++) {
+            a = c[k].a;
+            b = c[k].b;
+            w = last[a];
+            if (b >= 0 && last[b] > w) {
+                w = last[b];
+            }
+            w++;
+            wave_of[k] = w;
+            last[a] = w;
+            if (b >= 0) {
+                last[b] = w;
+            }
+            n_waves = w > n_waves ? w : n_waves;
         }
-        w++;
-        wave_of[k] = w;
-        last[a] = w;
-        if (b >= 0) {
-            last[b] = w;
+        for (k = k0; k < k1; k++) {
+            last[c[k].a] = 0;
+            if (c[k].b >= 0) {
+                last[c[k].b] = 0;
+            }
         }
-        n_waves = w > n_waves ? w : n_waves;
-    }
-    for (k = 0; k < m; k++) {
-        last[c[k].a] = 0;
-        if (c[k].b >= 0) {
-            last[c[k].b] = 0;
+        if (n_waves == k1 - k0) { /* one long chain: the order stays */
+            memcpy(c2 + k0, c + k0, sizeof *c * (size_t)(k1 - k0));
+            memcpy(x2 + k0, x + k0, sizeof *x * (size_t)(k1 - k0));
+            continue;
+        }
+        memset(start, 0, sizeof(int) * ((size_t)n_waves + 2));
+        start[1] = k0;
+        for (k = k0; k < k1; k++) {
+            start[wave_of[k] + 1]++;
+        }
+        for (w = 1; w <= n_waves; w++) { /* start[w]: the first place of wave w */
+            start[w + 1] += start[w];
+        }
+        for (k = k0; k < k1; k++) {
+            int to = start[wave_of[k]]++;
+            c2[to] = c[k];
+            x2[to] = x[k];
         }
     }
-    if (n_waves == m) {
-        return; /* one long chain: the order stays */
-    }
-    memset(start, 0, sizeof(int) * ((size_t)n_waves + 2));
+#ifdef KSIM_PAIRS
+    /* Consecutive contacts of the new order two by two where they share no robot (two of a
+     * wave never do; walls do not count, they do not move), else one alone. */
     for (k = 0; k < m; k++) {
-        start[wave_of[k] + 1]++;
+        const contact_t *p = c2 + k, *q = c2 + k + 1;
+        if (k + 1 < m && p->a != q->a && p->a != q->b && p->b != q->a && (p->b < 0 || p->b != q->b)) {
+            pair_lanes(s, k, k + 1);
+            k++;
+        } else {
+            pair_lanes(s, k, -1);
+        }
     }
-    for (w = 1; w <= n_waves; w++) { /* start[w]: the first place of wave w */
-        start[w + 1] += start[w];
-    }
-    for (k = 0; k < m; k++) {
-        int to = start[wave_of[k]]++;
-        c2[to] = c[k];
-        x2[to] = x[k];
-    }
+#endif
     s->contacts = c2;
     s->contacts2 = c;
     s->aux = x2;
@@ -734,6 +926,28 @@ static void phys_step(ksim_arena *s)
         contact_t *cs = s->contacts;
         const int m = s->n_contacts, iters = s->iters;
         const double i_inv = s->i_inv, r = s->r, mu_rr = s->mu_rr, mu_rw = s->mu_rw;
+#ifdef KSIM_PAIRS
+        if (s->n_pairs > 0) {
+            pair_t *ps = s->pairs;
+            const int np = s->n_pairs;
+            int q, j;
+            pairs_fill(s);
+            for (i = 0; i < iters; i++) {
+                for (q = 0; q < np; q++) {
+                    solve2(v, ps + q, i_inv, r);
+                }
+            }
+            for (q = 0; q < np; q++) {
+                for (j = 0; j < 2; j++) {
+                    if (ps[q].k[j] >= 0) {
+                        s->aux[ps[q].k[j]].slot->jn = ps[q].jn[j];
+                        s->aux[ps[q].k[j]].slot->jt = ps[q].jt[j];
+                    }
+                }
+            }
+            return;
+        }
+#endif
         for (i = 0; i < iters; i++) {
             for (k = 0; k < m; k++) {
                 solve(v, cs + k, i_inv, r, mu_rr, mu_rw);
@@ -848,10 +1062,12 @@ typedef struct {
 typedef struct {
     double angle, cos_a, sin_a, bias_v, bias_w;
     int motor, sense_next;
+    /* the region sampler's: the robot's phase (robot_t's), its samples so far, the window's next place */
+    int phase, sense_k, sense_ptr, pad;
 } motion_t;
 
 typedef struct {
-    int phase, carry, hops_f, hops_n, sig, sense_k, sense_ptr, hist_ptr, ticks;
+    int phase, carry, hops_f, hops_n, sig, hist_ptr, ticks;
     double dist_f, dist_n, avg_f, avg_n, avg_d;
     /* the kilobot clock (P_KILOTICK > 0): rate, offset, last send's local time, last
      * sample's and last tick's kilo tick counts, what is due this step (1 send, 2 sample) */
@@ -959,6 +1175,29 @@ static void recv_init(const double *P)
     g_recv.reach = (int)ceil(sqrt(P[P_RANGE2]) / P[P_CELL]);
 }
 
+/* An inbox's best offer so far, hd[0] hops at distance hd[1] (inbox_t's hops_f, dist_f or
+ * hops_n, dist_n): the offer of h hops at distance dist replaces it if it has fewer hops, or
+ * as many and a shorter distance (unless the first heard wins ties).  The choice is a bit
+ * mask, not a branch: which offer wins is data, not a pattern a predictor learns. */
+#ifdef KSIM_V2D
+typedef long long v2l __attribute__((vector_size(16), aligned(8)));
+HOT void take_offer(double *hd, double h, double dist, int ties_first)
+{
+    const v2d cur = *(const v2d *)hd, off = {h, dist};
+    const long long better = (h < cur[0]) | (!ties_first & (h == cur[0]) & (dist < cur[1]));
+    const v2l m = {-better, -better};
+    *(v2d *)hd = (v2d)(((v2l)off & m) | ((v2l)cur & ~m));
+}
+#else
+HOT void take_offer(double *hd, double h, double dist, int ties_first)
+{
+    const double bh = hd[0], bd = hd[1];
+    const int better = (h < bh) | (!ties_first & (h == bh) & (dist < bd));
+    hd[0] = better ? h : bh;
+    hd[1] = better ? dist : bd;
+}
+#endif
+
 /* Robot `me` broadcasts: each robot in range receives with probability P_RECEPT. */
 static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int step, uint64_t key,
                  const double *P, int dedup, int32_t *heard_id, double *heard_d, int cap)
@@ -1018,7 +1257,7 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
                 if (!((mix64(h0 + (uint64_t)(t + 1) * GOLDEN) >> 11) < thr)) {
                     continue;
                 }
-                d = sqrt(d2);
+                d = sqrt_sd(d2);
                 if (dist_res > 0.0) {
                     d = floor(d / dist_res) * dist_res;
                 }
@@ -1044,22 +1283,10 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
                     b->n_heard++;
                 }
                 b->any = 1;
-                if (sig) {
-                    b->sig = 1;
-                }
+                b->sig |= sig; /* sig is 0 or 1 */
                 /* the better offers, chosen without branches (which offer wins is data, not pattern) */
-                {
-                    const double bh = b->hops_f, bd = b->dist_f;
-                    const int better = (hf < bh) | (!ties_first & (hf == bh) & (dist_f + d < bd));
-                    b->hops_f = better ? hf : bh;
-                    b->dist_f = better ? dist_f + d : bd;
-                }
-                {
-                    const double bh = b->hops_n, bd = b->dist_n;
-                    const int better = (hn < bh) | (!ties_first & (hn == bh) & (dist_n + d < bd));
-                    b->hops_n = better ? hn : bh;
-                    b->dist_n = better ? dist_n + d : bd;
-                }
+                take_offer(&b->hops_f, hf, dist_f + d, ties_first);
+                take_offer(&b->hops_n, hn, dist_n + d, ties_first);
             }
         }
     }
@@ -1079,7 +1306,9 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
     double v_cmd[4], w_cmd[4];
     ksim_arena *s = arena_new(P, n);
     robot_t *rob = calloc((size_t)n, sizeof(robot_t));
-    motion_t *mot = calloc((size_t)n, sizeof(motion_t));
+    /* motion_t is 64 bytes: one cache line each, from a 64-byte boundary */
+    char *mot_mem = calloc((size_t)n * sizeof(motion_t) + 64, 1);
+    motion_t *mot = mot_mem ? (motion_t *)(mot_mem + (64 - (uintptr_t)mot_mem % 64) % 64) : NULL;
     inbox_t *inbox = calloc((size_t)n, sizeof(inbox_t));
     int8_t *sense = malloc((size_t)n * mw);
     double *hist = malloc(sizeof(double) * (size_t)n * 3 * sw);
@@ -1138,6 +1367,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
             rb->offs = clock[2 * i + 1];
         }
         mt->sense_next = rb->phase;
+        mt->phase = rb->phase;
         mt->angle = heading[i];
         mt->cos_a = cos(heading[i]);
         mt->sin_a = sin(heading[i]);
@@ -1218,8 +1448,8 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
             for (i = 0; i < n; i++) {
                 robot_t *rb = rob + i;
                 if (rb->due & 2) {
-                    sense[i * mw + rb->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
-                    rb->sense_ptr = (rb->sense_ptr + 1) % mw;
+                    sense[i * mw + mot[i].sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
+                    mot[i].sense_ptr = (mot[i].sense_ptr + 1) % mw;
                 }
             }
             ticking = due_tick;
@@ -1228,11 +1458,11 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         /* Region samples due now (8 Hz on the 10 Hz clock: the latest state). */
         for (i = 0; i < n && !clock_mode; i++) {
             while (mot[i].sense_next == step) {
-                robot_t *rb = rob + i;
-                sense[i * mw + rb->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
-                rb->sense_ptr = (rb->sense_ptr + 1) % mw;
-                rb->sense_k++;
-                mot[i].sense_next = rb->phase + (int)floor(rb->sense_k * P[P_SENSE_RATIO] + 1e-9);
+                motion_t *mt = mot + i;
+                sense[i * mw + mt->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
+                mt->sense_ptr = (mt->sense_ptr + 1) % mw;
+                mt->sense_k++;
+                mt->sense_next = mt->phase + (int)floor(mt->sense_k * P[P_SENSE_RATIO] + 1e-9);
             }
         }
         /* The robots whose control phase is now: blackboard, tick, motors. */
@@ -1404,7 +1634,7 @@ done:
     free(sense);
     free(inbox);
     free(rob);
-    free(mot);
+    free(mot_mem);
     arena_free(s);
     return status;
 }
