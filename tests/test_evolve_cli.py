@@ -11,7 +11,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -205,16 +204,24 @@ def test_help_documents_exit_codes():
 # ---------------------------------------------------------------------- Dask
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def _scheduler_address(logs: Path, scheduler: subprocess.Popen) -> str:
+    """The address the scheduler chose (its --port 0), read from its --scheduler-file.
+
+    The kernel picks the port as the scheduler binds it, so no other process (a
+    parallel test worker's cluster) can take it in between, as it could a port
+    probed free beforehand."""
+    end = time.monotonic() + 60
+    while time.monotonic() < end:
+        assert scheduler.poll() is None, (logs / "scheduler.log").read_text()
+        with contextlib.suppress(FileNotFoundError, json.JSONDecodeError, KeyError):  # not yet (fully) written
+            return json.loads((logs / "scheduler.json").read_text())["address"]
+        time.sleep(0.1)
+    raise AssertionError("the Dask scheduler did not start")
 
 
 @contextlib.contextmanager
 def _cluster(logs: Path, workers: int, env: dict):
     """A real Dask cluster on 127.0.0.1: a scheduler and single-thread workers without nannies."""
-    address = f"tcp://127.0.0.1:{_free_port()}"
     logs.mkdir()
     procs: dict[str, subprocess.Popen] = {}
 
@@ -223,21 +230,18 @@ def _cluster(logs: Path, workers: int, env: dict):
             procs[name] = subprocess.Popen(["dask", *args], stdout=log, stderr=subprocess.STDOUT, env=env,
                                            cwd=logs)
 
-    start("scheduler", "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1],
-          "--no-dashboard")
-    for i in range(1, workers + 1):
-        start(f"worker{i}", "worker", address, "--name", f"worker{i}", "--nthreads", "1", "--no-nanny",
-              "--no-dashboard",
-              "--local-directory", str(logs))
-    end = time.monotonic() + 60
-    while time.monotonic() < end:
-        joined = (logs / "scheduler.log").read_text().count("Register worker")
-        if joined >= workers:
-            break
-        time.sleep(0.1)
-    else:
-        raise AssertionError("the Dask workers did not join")
-    try:
+    try:  # (whatever was started is stopped, also when the cluster fails to come up)
+        start("scheduler", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+              "--scheduler-file", str(logs / "scheduler.json"))
+        address = _scheduler_address(logs, procs["scheduler"])
+        assert address.startswith("tcp://127.0.0.1:"), address
+        for i in range(1, workers + 1):
+            start(f"worker{i}", "worker", address, "--name", f"worker{i}", "--nthreads", "1", "--no-nanny",
+                  "--no-dashboard", "--local-directory", str(logs))
+        end = time.monotonic() + 60
+        while (logs / "scheduler.log").read_text().count("Register worker") < workers:
+            assert time.monotonic() < end, "the Dask workers did not join"
+            time.sleep(0.1)
         yield address, procs, logs
     finally:
         # Workers first, so none waits to reconnect to a scheduler that is gone.

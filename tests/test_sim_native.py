@@ -6,6 +6,7 @@ import dataclasses
 import random
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -191,3 +192,64 @@ def test_kbt_engine_imports_neither_numba_nor_pymunk():
     r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]"
+
+
+COPYING_CC = r"""#!/bin/sh
+# A C compiler for kbt's simulator core that "builds" by copying the real core into
+# its -o, slowly (half, a pause, the rest), once every build started has begun (or
+# after 30 s), and notes any file under the cache's final name that is incomplete.
+out=""
+while [ $# -gt 0 ]; do
+    [ "$1" = "-o" ] && out="$2"
+    shift
+done
+echo "$out" > "$LOG/cc.$$"
+i=0
+while [ "$(ls "$LOG" | grep -c '^cc\.')" -lt 2 ] && [ $i -lt 300 ]; do
+    i=$((i + 1))
+    sleep 0.1
+done
+size=$(wc -c < "$REAL")
+head -c $((size / 2)) "$REAL" > "$out"
+sleep 0.3
+for f in "$KBT_CACHE_DIR"/ksim-*.so; do
+    [ -e "$f" ] && [ "$(wc -c < "$f")" -ne "$size" ] && echo "$f" >> "$LOG/partial"
+done
+cat "$REAL" > "$out"
+"""
+
+
+def test_two_processes_building_the_core_at_once_never_expose_a_partial_one(tmp_path):
+    """Two kbt processes that find no simulator core both build it at once (as two test
+    workers, or two `kbt sim`s, do on a fresh machine): each writes its own temporary file
+    in the cache folder and moves it into place, so a partly written core is never under
+    the cache's name, both run, and one core is left, no temporaries."""
+    import os
+
+    from kbt.sim import native
+
+    real = native._library_path()  # this process's core (built by now or here)
+    cc = tmp_path / "cc"
+    cc.write_text(COPYING_CC)
+    cc.chmod(0o755)
+    (log := tmp_path / "log").mkdir()
+    cache = tmp_path / "cache"
+    probe = ("from kbt.sim import World, simulate; from kbt.io import read_tree; "
+             "print([r.fitness for r in simulate(read_tree('trees/paper_fig5.bt'), "
+             "World(physics='kbt', test_length=5.0), 0, [0, 1])])")
+    env = {**os.environ, "KBT_CACHE_DIR": str(cache), "CC": str(cc), "LOG": str(log), "REAL": str(real),
+           "PYTHONPATH": os.pathsep.join(sys.path)}
+    procs = [subprocess.Popen([sys.executable, "-c", probe], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True, env=env) for _ in range(2)]
+    outs = [p.communicate(timeout=180) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [err for _, err in outs]
+    want = [r.fitness for r in simulate(FIG5, World(physics="kbt", test_length=5.0), 0, [0, 1])]
+    assert [out.strip() for out, _ in outs] == [str(want)] * 2
+    temps = [Path((log / f).read_text().strip()) for f in os.listdir(log) if f.startswith("cc.")]
+    assert len(temps) == 2 and temps[0] != temps[1], temps  # both built (at once, but for the 30 s bound)
+    assert all(t.parent == cache for t in temps), temps  # beside the entry: the move is a rename
+    assert not (log / "partial").exists(), (log / "partial").read_text()
+    names = sorted(f.name for f in cache.iterdir())
+    assert not [n for n in names if n.startswith(".")], names  # no temporary left
+    (entry,) = [n for n in names if "ksim" in n]  # (beside the parser's tables)
+    assert entry.startswith("ksim-") and (cache / entry).read_bytes() == real.read_bytes()
