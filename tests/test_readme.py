@@ -41,7 +41,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pip install . && kbt evolve -o runs/quick --generations 10 --workers 2": (
         SKIP, "pip install is the suite's precondition; the same kbt evolve runs from 'Evolving'"),
     "apt-get update -qq && apt-get install -y -qq gcc make gcc-avr avr-libc binutils-avr >/dev/null && "
-    "python -m pip install -q '.[test]' && python -m pytest": (
+    "python -m pip install -q '.[test]' && python -m pytest -n 2": (
         SKIP, "installs system packages and runs this very suite"),
     "kbt sim TREE|- [--runs 200] [--seed 0] [--workers 1] [--world FILE.toml|PRESET ...] [--json] "
     "[--trails FILE.png|.svg] [--record FILE.npz] [--controller model|firmware]": (SKIP, "a synopsis"),
@@ -225,3 +225,18 @@ def test_readme_world_example_loads(tmp_path):
     path.write_text("\n".join(toml) + "\n")
     w = World.load(path)
     assert w.test_length == 60 and w.reception_prob == 1.0
+
+
+def test_ci_runs_exactly_the_readmes_test_command():
+    """.ci/run's command is the README's second block (the install and the parallel suite), character for
+    character: what CI times is what the README tells a contributor to run."""
+    (ci,) = [line for line in (ROOT / ".ci" / "run").read_text().splitlines()
+             if line.strip() and not line.startswith(("#", "set ", "cd ", "export "))]
+    _, second = [body for lang, body in code_blocks(README) if lang == "sh"][:2]
+    assert [ci] == second
+    assert ci.endswith("python -m pytest -n 2")  # in parallel here, never in addopts (mutmut runs pytest itself)
+    import shlex
+    import tomllib
+
+    addopts = shlex.split(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]["addopts"])
+    assert not [a for a in addopts if a.startswith(("-n", "--numprocesses", "--dist"))], addopts
