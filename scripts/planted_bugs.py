@@ -5,7 +5,7 @@ tests catch each.
 
     python scripts/planted_bugs.py            # every bug, against the tests listed for it
     python scripts/planted_bugs.py 3 8        # only these
-    python scripts/planted_bugs.py --suite 4  # against the whole default suite (slow)
+    python scripts/planted_bugs.py --suite 4  # against the whole default suite (-n 2; slow)
     python scripts/planted_bugs.py --list
 
 The checkout itself is never modified: each bug is planted in a copy under a
@@ -169,20 +169,25 @@ def check(bug: Bug, suite: bool, verbose: bool) -> tuple[bool, float, str]:
         env = {**os.environ, "PYTHONPATH": str(dest), "NUMBA_CACHE_DIR": str(dest / ".numba"),
                "KBT_CACHE_DIR": str(dest / ".kbt-cache")}  # compiled engines: built from the planted source
         args = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "--no-header"]
-        args += [] if suite else list(bug.tests)
+        # the whole suite as the README runs it, on 2 workers (-x stops both at the first failure);
+        # a bug's few listed tests in this process, where starting two workers would cost more
+        args += ["-n", "2"] if suite else list(bug.tests)
         t0 = time.perf_counter()
         proc = subprocess.run(args, cwd=dest, env=env, capture_output=True, text=True, check=False)
         took = time.perf_counter() - t0
         failed = [line for line in proc.stdout.splitlines() if line.startswith(("FAILED", "ERROR"))]
         if verbose:
             print(proc.stdout[-3000:])
-        return proc.returncode == 1 and bool(failed), took, failed[0] if failed else proc.stdout[-300:]
+        # (pytest-xdist ends a -x run at its first failure with exit code 2, "Interrupted: stopping after")
+        stopped = suite and proc.returncode == 2 and "stopping after 1 failures" in proc.stdout
+        caught = (proc.returncode == 1 or stopped) and bool(failed)
+        return caught, took, failed[0] if failed else proc.stdout[-300:]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("keys", nargs="*", help="bugs to plant (default: all)")
-    ap.add_argument("--suite", action="store_true", help="run the whole default suite, not the listed tests")
+    ap.add_argument("--suite", action="store_true", help="run the whole default suite (-n 2), not the listed tests")
     ap.add_argument("--tests", nargs="+", help="run these tests instead of the listed ones")
     ap.add_argument("--list", action="store_true")
     ap.add_argument("-v", "--verbose", action="store_true")
