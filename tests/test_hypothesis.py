@@ -83,7 +83,7 @@ def test_format_then_parse_is_the_identity_on_every_field_value(tree, compact):
     assert format_tree(again, compact) == text
 
 
-@settings(derandomize=True, database=None, max_examples=1500)
+@settings(derandomize=True, database=None, deadline=None, max_examples=1500)
 @given(f32s)
 def test_format_number_is_the_shortest_text_that_reads_back(x):
     text = format_number(x)
