@@ -20,6 +20,15 @@ print("HEAVY", sorted(m for m in {heavy!r} if m in sys.modules))
 """
 
 
+def _heavy_imports(args, heavy, tmp_path):
+    """Run `kbt ARGS` under PROBE: its last line (which of `heavy` it imported) and its stderr's tail."""
+    if args[0] == "compile":
+        args = [*args, "-o", str(tmp_path / "bt_tree.h")]
+    r = subprocess.run([sys.executable, "-c", PROBE.format(heavy=heavy), *args], capture_output=True, text=True,
+                       timeout=120, check=False)
+    return r.stdout.strip().splitlines()[-1], r.stderr[-500:]
+
+
 @pytest.mark.parametrize("args", [
     ["fmt", "trees/paper_fig5.bt"],
     ["size", "trees/paper_fig5.bt"],
@@ -28,12 +37,8 @@ print("HEAVY", sorted(m for m in {heavy!r} if m in sys.modules))
     ["show", "trees/paper_fig5.bt"],
 ], ids=lambda a: a[0])
 def test_non_simulating_commands_import_no_heavy_dependency(args, tmp_path):
-    if args[0] == "compile":
-        args = [*args, "-o", str(tmp_path / "bt_tree.h")]
-    r = subprocess.run([sys.executable, "-c", PROBE.format(heavy=HEAVY), *args], capture_output=True, text=True,
-                       timeout=120, check=False)
-    last = r.stdout.strip().splitlines()[-1]
-    assert last == "HEAVY []", (last, r.stderr[-500:])
+    last, err = _heavy_imports(args, HEAVY, tmp_path)
+    assert last == "HEAVY []", (last, err)
 
 
 @pytest.mark.parametrize("args", [
@@ -44,12 +49,8 @@ def test_non_simulating_commands_import_no_heavy_dependency(args, tmp_path):
 ], ids=lambda a: a[0])
 def test_commands_that_only_read_and_write_trees_do_not_import_numpy(args, tmp_path):
     # numpy's import is the largest part of a kbt process's start-up; `kbt size` runs in CI loops
-    if args[0] == "compile":
-        args = [*args, "-o", str(tmp_path / "bt_tree.h")]
-    r = subprocess.run([sys.executable, "-c", PROBE.format(heavy=("numpy",)), *args], capture_output=True,
-                       text=True, timeout=120, check=False)
-    last = r.stdout.strip().splitlines()[-1]
-    assert last == "HEAVY []", (last, r.stderr[-500:])
+    last, err = _heavy_imports(args, ("numpy",), tmp_path)
+    assert last == "HEAVY []", (last, err)
 
 
 @pytest.mark.parametrize("preset", [None, "3"])
