@@ -12,8 +12,12 @@ same bit for bit wherever it runs on the same platform.
 
 A run is one C call (`run`): run i of (tree, world, seed) draws its start
 headings, control phases, motion biases, per-step motion noise and event key
-from `kbt.sim.engine.run_rng(seed, i)` exactly as the pymunk engine does, so
-the two engines start every run alike and differ only in their physics.
+as the pymunk engine draws them from `kbt.sim.engine.run_rng(seed, i)`, so the
+two engines start every run alike and differ only in their physics.  The core
+draws them itself (kbt/sim/csim/krng.c: numpy's SeedSequence, PCG64 and
+ziggurat, bit for bit), each step's noise as the step comes, so a run without
+records needs no numpy at all; `run_fed` passes numpy's draws in instead (the
+same results: the tests hold the two paths together).
 
 `Arena` steps the physics of one arena alone, for controllers that are not
 kbt trees (a robot's firmware, say).
@@ -31,16 +35,14 @@ import sys
 import threading
 from pathlib import Path
 
-import numpy as np
-
 from ..cache import cache_dir
 from ..errors import UsageError
 from ..nodes import N_ENTRIES, Node
 from .world import World
 
 HERE = Path(__file__).resolve().parent
-SOURCES = [HERE / "csim" / "ksim.c", HERE.parent / "runtime" / "bt.c"]
-HEADERS = [HERE / "csim" / "ksim.h", HERE.parent / "runtime" / "bt.h"]
+SOURCES = [HERE / "csim" / "ksim.c", HERE / "csim" / "krng.c", HERE.parent / "runtime" / "bt.c"]
+HEADERS = [HERE / "csim" / "ksim.h", HERE / "csim" / "krng.h", HERE / "csim" / "kzig.h", HERE.parent / "runtime" / "bt.h"]
 FLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fno-strict-aliasing", "-fPIC", "-shared"]
 
 # ksim.h's parameter indices
@@ -50,11 +52,12 @@ FLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fno-strict-aliasing", "-fPIC"
  P_FWD, P_TURN, P_TURN_FWD, P_OFFSET, P_SIG_V, P_SIG_W,
  P_TICK_STEPS, P_MSG_STEPS, P_MEDIAN, P_SMOOTH, P_N_STEPS,
  P_KILOTICK, P_CTRL_KT, P_SENSE_KT, P_MSG_PERIOD, P_MAJORITY, P_INIT_DENS, P_DIST_RES, P_TIES_FIRST,
- P_KEEP_HOPS, P_RESTITUTION, P_REST_THRESHOLD, P_COUNT) = range(42)
+ P_KEEP_HOPS, P_RESTITUTION, P_REST_THRESHOLD, P_LIN_BIAS, P_ANG_BIAS, P_CLOCK_SD, P_CLOCK_OFFSET,
+ P_COUNT) = range(46)
 
 # pymunk's default Space.collision_bias: Chipmunk's cpfpow(1.0f - 0.1f, 60.0f), the
 # fraction of overlap left after one second (the single-precision 0.1f is Chipmunk's).
-COLLISION_BIAS = (1.0 - float(np.float32(0.1))) ** 60
+COLLISION_BIAS = (1.0 - ctypes.c_float(0.1).value) ** 60
 
 # kilobox's Box2D applies restitution only above this approach speed (its b2Settings.h
 # b2_velocityThreshold, 0.01 m/s; stock Box2D's is 1 m/s).
@@ -130,6 +133,12 @@ def library() -> ctypes.CDLL:
                              ctypes.c_int,
                              i32, ctypes.c_int, P(ctypes.c_int64), P(_Records)]
     lib.ksim_run.restype = ctypes.c_int
+    lib.ksim_run_seeded.argtypes = [d, ctypes.c_int, d, d, P(ctypes.c_uint32), ctypes.c_int, ctypes.c_char_p,
+                                    ctypes.c_int, i32, ctypes.c_int, P(ctypes.c_int64), P(_Records)]
+    lib.ksim_run_seeded.restype = ctypes.c_int
+    lib.ksim_rng_fill.argtypes = [P(ctypes.c_uint32), ctypes.c_int, P(ctypes.c_int64), ctypes.c_int, d,
+                                  P(ctypes.c_uint64), P(ctypes.c_int64)]
+    lib.ksim_rng_fill.restype = ctypes.c_int
     lib.ksim_arena_new.argtypes = [d, ctypes.c_int, d, d]
     lib.ksim_arena_new.restype = ctypes.c_void_p
     lib.ksim_arena_step.argtypes = [ctypes.c_void_p, d]
@@ -140,15 +149,15 @@ def library() -> ctypes.CDLL:
     return lib
 
 
-def _ptr(a: np.ndarray, t):
+def _ptr(a, t):
     return a.ctypes.data_as(ctypes.POINTER(t))
 
 
-def params(w: World) -> np.ndarray:
-    """The world's constants as ksim.h's P_* array."""
+def params(w: World) -> ctypes.Array:
+    """The world's constants as ksim.h's P_* array (a ctypes array of doubles)."""
     from .engine import robot_moment, shape_frictions
 
-    P = np.zeros(P_COUNT, dtype=np.float64)
+    P = (ctypes.c_double * P_COUNT)()
     robot_f, wall_f = shape_frictions(w)
     # Walls of radius wall_radius touch a disc exactly where bare walls that much further in would.
     P[P_HALF_W], P[P_HALF_H] = w.arena_width / 2 - w.wall_radius, w.arena_height / 2 - w.wall_radius
@@ -188,12 +197,14 @@ def params(w: World) -> np.ndarray:
     P[P_KEEP_HOPS] = 1.0 if w.hops_without_messages == "keep" else 0.0
     P[P_RESTITUTION] = w.restitution
     P[P_REST_THRESHOLD] = REST_THRESHOLD
+    P[P_LIN_BIAS], P[P_ANG_BIAS] = w.linear_bias, w.angular_bias
+    P[P_CLOCK_SD], P[P_CLOCK_OFFSET] = w.clock_rate_sd, w.clock_offset
     return P
 
 
 @functools.lru_cache(maxsize=64)
-def _tree_image(tree: Node) -> tuple[bytes, np.ndarray, int, float]:
-    """The tree's memory image, the draw stream of each byte offset, the stream count, and k."""
+def _tree_image(tree: Node) -> tuple[bytes, ctypes.Array, int, float]:
+    """The tree's memory image, the draw stream of each byte offset (int32s), the stream count, and k."""
     from ..encode import ImageError, encode, probm_offsets
     from ..resources import resources
 
@@ -201,16 +212,125 @@ def _tree_image(tree: Node) -> tuple[bytes, np.ndarray, int, float]:
         image = encode(tree)
     except ImageError as err:
         raise UsageError(f"the tree has no C memory image, which physics = \"kbt\" ticks: {err}") from None
-    key_of = np.full(len(image), -1, dtype=np.int32)
+    key_of = (ctypes.c_int32 * max(len(image), 1))(*([-1] * len(image)))
     offs = probm_offsets(tree)
     for off, k in offs.items():
         key_of[off] = k
     return image, key_of, (max(offs.values()) + 1 if offs else 0), resources(tree).k
 
 
+def seed_words(seed: int, run_index: int) -> list[int]:
+    """SeedSequence([seed, run_index])'s entropy words: each integer in 32-bit words, lowest first."""
+    out = []
+    for v in (int(seed), int(run_index)):
+        if v < 0:
+            raise ValueError("expected non-negative integer")
+        out.append(v & 0xFFFFFFFF)
+        v >>= 32
+        while v:
+            out.append(v & 0xFFFFFFFF)
+            v >>= 32
+    return out
+
+
+def rng_fill(seed: int, run_index: int, ops) -> tuple[list[int], list[int]]:
+    """The core's stream of run `run_index` under `seed` (tests): `ops` is a list of (kind, count,
+    arg) or (kind, count, arg, low, range) (ksim.h's ksim_rng_fill); the draws (as 64-bit
+    patterns: doubles' and floats' bits) and the ziggurat branch counts of the call."""
+    words = seed_words(seed, run_index)
+    ent = (ctypes.c_uint32 * len(words))(*words)
+    flat, args = [], []
+    for op in ops:
+        flat += [int(op[0]), int(op[1]), int(op[2]) if int(op[2]) < 2**63 else int(op[2]) - 2**64]
+        args += [float(op[3]), float(op[4])] if len(op) > 3 else [0.0, 0.0]
+    total = sum(int(op[1]) for op in ops)
+    o = (ctypes.c_int64 * max(len(flat), 1))(*flat)
+    a = (ctypes.c_double * max(len(args), 1))(*args)
+    out = (ctypes.c_uint64 * max(total, 1))()
+    br = (ctypes.c_int64 * 4)()
+    with _lock:
+        k = library().ksim_rng_fill(ent, len(words), o, len(ops), a, out, br)
+    if k != total:
+        raise ValueError("bad ops")
+    return list(out)[:total], list(br)
+
+
+def _doubles(values) -> ctypes.Array:
+    values = list(values)
+    return (ctypes.c_double * max(len(values), 1))(*values)
+
+
+def _check(status: int) -> None:
+    if status == 1:
+        raise UsageError("the tree's memory image failed bt_init")
+    if status != 0:
+        raise MemoryError("kbt's simulator core ran out of memory")
+
+
+def _records(w: World, n_keys: int):
+    import numpy as np
+
+    n_ticks = -(-w.n_steps // w.tick_steps)
+    n = w.n_robots
+    arrays = (np.zeros((n_ticks, n, 4)), np.zeros((n_ticks, n, 2), dtype=np.int8),
+              np.zeros((n_ticks, n, N_ENTRIES), dtype=np.float32), np.zeros((n_ticks, n, n_keys), dtype=np.float32))
+    recs = _Records(arrays[0].ctypes.data, arrays[1].ctypes.data, arrays[2].ctypes.data,
+                    arrays[3].ctypes.data if n_keys else None)
+    return arrays, recs
+
+
+def _result(tree: Node, w: World, run_index: int, counts, k: float, arrays):
+    from .engine import RunResult, Trajectory
+
+    traj = None
+    if arrays is not None:
+        rec_f, rec_i, rec_bb, rec_draws = arrays
+        traj = Trajectory(rec_f[..., 0].copy(), rec_f[..., 1].copy(), rec_f[..., 2].copy(), rec_f[..., 3].copy(),
+                          rec_i[..., 0].copy(), rec_i[..., 1].copy(), rec_bb, rec_draws)
+    food, pickups = int(counts[0]), int(counts[1])
+    global last_contacts
+    last_contacts = int(counts[2])
+    return RunResult(run_index, food, pickups, k * food / w.food_max, traj)
+
+
 def run(tree: Node, world: World, seed: int, run_index: int, record: bool = False):
-    """Simulate run `run_index` of `tree` in `world` under `seed`: its `RunResult`."""
-    from .engine import RunResult, Trajectory, run_rng, start_positions
+    """Simulate run `run_index` of `tree` in `world` under `seed`: its `RunResult`.
+
+    Every draw is made in the core (numpy is imported only to hold the records)."""
+    from .engine import start_positions
+
+    w = world
+    n = w.n_robots
+    if record and w.kilotick > 0:
+        raise UsageError("recording (--record, --trails) is not supported with kilotick > 0 yet: robots "
+                         "tick at their own clocks")
+    words = seed_words(seed, run_index)
+    ent = (ctypes.c_uint32 * len(words))(*words)
+    heading = None
+    if w.start_poses:
+        xy = _doubles(c for pose in w.start_poses for c in (float(pose[0]), float(pose[1])))
+        heading = _doubles(float(pose[2]) for pose in w.start_poses)
+    else:
+        xy = _doubles(c for pos in start_positions(w) for c in pos)
+    image, key_of, n_keys, k = _tree_image(tree)
+    counts = (ctypes.c_int64 * 3)()
+    P = params(w)
+    arrays, recs = _records(w, n_keys) if record else (None, None)
+    lib = library()
+    with _lock:
+        status = lib.ksim_run_seeded(P, n, xy, heading, ent, len(words), image, len(image), key_of, n_keys, counts,
+                                     ctypes.byref(recs) if recs is not None else None)
+    _check(status)
+    return _result(tree, w, run_index, counts, k, arrays)
+
+
+def run_fed(tree: Node, world: World, seed: int, run_index: int, record: bool = False):
+    """`run` with every draw made by numpy (`kbt.sim.engine.run_rng`) and passed to the core
+    (the noise as one (n_steps, n, 2) float32 array): the same result as `run`, the reference
+    the tests hold it to."""
+    import numpy as np
+
+    from .engine import run_rng, start_positions
 
     w = world
     n, ts = w.n_robots, w.tick_steps
@@ -238,36 +358,18 @@ def run(tree: Node, world: World, seed: int, run_index: int, record: bool = Fals
         heading = np.ascontiguousarray(poses[:, 2])
     image, key_of, n_keys, k = _tree_image(tree)
     img = np.frombuffer(image, dtype=np.uint8)
-    counts = np.zeros(3, dtype=np.int64)
+    counts = (ctypes.c_int64 * 3)()
     P = params(w)
-    recs = None
-    if record:
-        n_ticks = -(-w.n_steps // ts)
-        rec_f = np.zeros((n_ticks, n, 4))
-        rec_i = np.zeros((n_ticks, n, 2), dtype=np.int8)
-        rec_bb = np.zeros((n_ticks, n, N_ENTRIES), dtype=np.float32)
-        rec_draws = np.zeros((n_ticks, n, n_keys), dtype=np.float32)
-        recs = _Records(rec_f.ctypes.data, rec_i.ctypes.data, rec_bb.ctypes.data,
-                        rec_draws.ctypes.data if n_keys else None)
+    arrays, recs = _records(w, n_keys) if record else (None, None)
     lib = library()
     with _lock:
-        status = lib.ksim_run(_ptr(P, ctypes.c_double), n, _ptr(xy, ctypes.c_double), _ptr(heading, ctypes.c_double),
+        status = lib.ksim_run(P, n, _ptr(xy, ctypes.c_double), _ptr(heading, ctypes.c_double),
                               _ptr(phase, ctypes.c_int32), _ptr(bias, ctypes.c_double),
                               _ptr(clock, ctypes.c_double), _ptr(noise, ctypes.c_float),
-                              key, _ptr(img, ctypes.c_uint8), len(image), _ptr(key_of, ctypes.c_int32), n_keys,
-                              _ptr(counts, ctypes.c_int64), ctypes.byref(recs) if recs is not None else None)
-    if status == 1:
-        raise UsageError("the tree's memory image failed bt_init")
-    if status != 0:
-        raise MemoryError("kbt's simulator core ran out of memory")
-    traj = None
-    if record:
-        traj = Trajectory(rec_f[..., 0].copy(), rec_f[..., 1].copy(), rec_f[..., 2].copy(), rec_f[..., 3].copy(),
-                          rec_i[..., 0].copy(), rec_i[..., 1].copy(), rec_bb, rec_draws)
-    food, pickups = int(counts[0]), int(counts[1])
-    global last_contacts
-    last_contacts = int(counts[2])
-    return RunResult(run_index, food, pickups, k * food / w.food_max, traj)
+                              key, _ptr(img, ctypes.c_uint8), len(image), key_of, n_keys,
+                              counts, ctypes.byref(recs) if recs is not None else None)
+    _check(status)
+    return _result(tree, w, run_index, counts, k, arrays)
 
 
 class Arena:
@@ -284,6 +386,8 @@ class Arena:
     """
 
     def __init__(self, world: World, xy, angles):
+        import numpy as np
+
         xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
         angles = np.ascontiguousarray(angles, dtype=np.float64).reshape(-1)
         if len(angles) != len(xy):
@@ -291,18 +395,22 @@ class Arena:
         self.n = len(xy)
         self._lib = library()
         self._p = params(world)
-        self._h = self._lib.ksim_arena_new(_ptr(self._p, ctypes.c_double), self.n, _ptr(xy, ctypes.c_double),
+        self._h = self._lib.ksim_arena_new(self._p, self.n, _ptr(xy, ctypes.c_double),
                                            _ptr(angles, ctypes.c_double))
         if not self._h:
             raise MemoryError("kbt's simulator core ran out of memory")
 
     def step(self, goal) -> None:
+        import numpy as np
+
         goal = np.ascontiguousarray(goal, dtype=np.float64)
         if goal.shape != (self.n, 3):
             raise ValueError(f"goal must have shape ({self.n}, 3)")
         self._lib.ksim_arena_step(self._h, _ptr(goal, ctypes.c_double))
 
-    def state(self) -> np.ndarray:
+    def state(self):
+        import numpy as np
+
         out = np.empty((self.n, 6))
         self._lib.ksim_arena_get(self._h, _ptr(out, ctypes.c_double))
         return out

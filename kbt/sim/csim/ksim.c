@@ -13,6 +13,7 @@
 #include <string.h>
 
 #include "bt.h"
+#include "krng.h"
 
 #if defined(__FAST_MATH__)
 #error "ksim.c must be built without -ffast-math (results must be IEEE-deterministic)"
@@ -1292,9 +1293,12 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
     }
 }
 
-int ksim_run(const double *P, int n, const double *xy, const double *heading, const int32_t *phase,
-             const double *bias, const double *clock, const float *noise, uint64_t key, const uint8_t *image, int image_len,
-             const int32_t *key_of, int n_keys, int64_t *counts, const ksim_records *rec)
+/* A run; its motion noise from `noise` (ksim_run's array) or, when that is NULL, drawn step by
+ * step from `noise_rng` (ksim_run_seeded), 2n float normals a step in the array's order. */
+static int run_core(const double *P, int n, const double *xy, const double *heading, const int32_t *phase,
+                    const double *bias, const double *clock, const float *noise, krng_t *noise_rng, uint64_t key,
+                    const uint8_t *image, int image_len, const int32_t *key_of, int n_keys, int64_t *counts,
+                    const ksim_records *rec)
 {
     int n_steps = (int)P[P_N_STEPS], ts = (int)P[P_TICK_STEPS], ms = (int)P[P_MSG_STEPS];
     int mw = (int)P[P_MEDIAN], sw = (int)P[P_SMOOTH], hop_limit = (int)P[P_HOP_LIMIT];
@@ -1319,6 +1323,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
     int32_t *sorder = malloc(sizeof(int32_t) * ((size_t)n + 1));
     int32_t *sstart = malloc(sizeof(int32_t) * ((size_t)ms + 1));
     int32_t *due_tick = malloc(sizeof(int32_t) * ((size_t)n + 1)); /* clock mode: who ticks this step */
+    float *zbuf = noise ? NULL : malloc(sizeof(float) * 2 * ((size_t)n + 1)); /* this step's noise */
     int32_t *heard_id = NULL;
     double *heard_d = NULL;
     int i, j, r, step, p, q;
@@ -1342,7 +1347,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         heard_d = malloc(sizeof(double) * (size_t)n * cap);
     }
     if (!s || !rob || !mot || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
-        !due_tick ||
+        !due_tick || (!noise && !zbuf) ||
         (dedup && (!heard_id || !heard_d))) {
         status = 2;
         goto done;
@@ -1605,11 +1610,16 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
         }
         /* Drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),
          * turning about a point P_OFFSET behind the centre; noise and bias only while moving. */
+        if (!noise) {
+            for (i = 0; i < 2 * n; i++) {
+                zbuf[i] = krng_normal_f(noise_rng);
+            }
+        }
         for (i = 0; i < n; i++) {
             motion_t *mt = mot + i;
             double v = 0.0, w = 0.0, c, sn, side;
             if (mt->motor != M_OFF) {
-                const float *z = noise + ((size_t)step * n + i) * 2;
+                const float *z = noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i;
                 v = v_cmd[mt->motor] + sig_v * (double)z[0] + mt->bias_v;
                 w = w_cmd[mt->motor] + sig_w * (double)z[1] + mt->bias_w;
             }
@@ -1621,6 +1631,7 @@ int ksim_run(const double *P, int n, const double *xy, const double *heading, co
     }
     counts[2] = s->contact_steps;
 done:
+    free(zbuf);
     free(heard_id);
     free(heard_d);
     free(order);
@@ -1637,4 +1648,104 @@ done:
     free(mot_mem);
     arena_free(s);
     return status;
+}
+
+int ksim_run(const double *P, int n, const double *xy, const double *heading, const int32_t *phase,
+             const double *bias, const double *clock, const float *noise, uint64_t key, const uint8_t *image, int image_len,
+             const int32_t *key_of, int n_keys, int64_t *counts, const ksim_records *rec)
+{
+    return run_core(P, n, xy, heading, phase, bias, clock, noise, NULL, key, image, image_len, key_of, n_keys, counts,
+                    rec);
+}
+
+int ksim_run_seeded(const double *P, int n, const double *xy, const double *pose_heading, const uint32_t *entropy,
+                    int n_entropy, const uint8_t *image, int image_len, const int32_t *key_of, int n_keys,
+                    int64_t *counts, const ksim_records *rec)
+{
+    const double pi = 3.141592653589793;
+    int ts = (int)P[P_TICK_STEPS], n_steps = (int)P[P_N_STEPS], i, status;
+    double *heading = malloc(sizeof(double) * ((size_t)n + 1));
+    double *bias = malloc(sizeof(double) * 2 * ((size_t)n + 1));
+    double *clock = calloc(2 * ((size_t)n + 1), sizeof(double));
+    int32_t *phase = malloc(sizeof(int32_t) * ((size_t)n + 1));
+    uint64_t key;
+    krng_t g;
+    if (!heading || !bias || !clock || !phase) {
+        status = 2;
+        goto done;
+    }
+    krng_seed(&g, entropy, n_entropy);
+    for (i = 0; i < n; i++) {
+        heading[i] = krng_uniform(&g, -pi, pi - -pi);
+    }
+    for (i = 0; i < n; i++) {
+        phase[i] = (int32_t)krng_bounded(&g, (uint64_t)(ts - 1));
+    }
+    for (i = 0; i < n; i++) {
+        bias[2 * i] = krng_normal(&g) * P[P_LIN_BIAS];
+    }
+    for (i = 0; i < n; i++) {
+        bias[2 * i + 1] = krng_normal(&g) * P[P_ANG_BIAS];
+    }
+    key = krng_next64(&g);
+    if (P[P_KILOTICK] > 0.0) {
+        /* The clocks are drawn after all of the run's noise: a copy of the stream draws past it. */
+        krng_t ahead = g;
+        long k, total = 2L * n * n_steps;
+        for (k = 0; k < total; k++) {
+            (void)krng_normal_f(&ahead);
+        }
+        for (i = 0; i < n; i++) {
+            clock[2 * i] = 1.0 + krng_normal(&ahead) * P[P_CLOCK_SD];
+        }
+        for (i = 0; i < n; i++) {
+            clock[2 * i + 1] = krng_uniform(&ahead, 0.0, P[P_CLOCK_OFFSET] - 0.0);
+        }
+    }
+    status = run_core(P, n, xy, pose_heading ? pose_heading : heading, phase, bias, clock, NULL, &g, key, image,
+                      image_len, key_of, n_keys, counts, rec);
+done:
+    free(heading);
+    free(bias);
+    free(clock);
+    free(phase);
+    return status;
+}
+
+int ksim_rng_fill(const uint32_t *entropy, int n_entropy, const int64_t *ops, int n_ops, const double *args,
+                  uint64_t *out, int64_t *branches)
+{
+    krng_t g;
+    int o, k = 0;
+    long j;
+    int64_t before[4];
+    for (j = 0; j < 4; j++) {
+        before[j] = krng_branches[j];
+    }
+    krng_seed(&g, entropy, n_entropy);
+    for (o = 0; o < n_ops; o++) {
+        int64_t kind = ops[3 * o], count = ops[3 * o + 1];
+        uint64_t arg = (uint64_t)ops[3 * o + 2];
+        for (j = 0; j < count; j++) {
+            uint64_t v = 0;
+            double d;
+            float f;
+            switch (kind) {
+            case 0: v = krng_next64(&g); break;
+            case 1: v = krng_next32(&g); break;
+            case 2: d = krng_double(&g); memcpy(&v, &d, sizeof d); break;
+            case 3: d = krng_uniform(&g, args[2 * o], args[2 * o + 1]); memcpy(&v, &d, sizeof d); break;
+            case 4: v = krng_bounded(&g, arg); break;
+            case 5: d = krng_normal(&g); memcpy(&v, &d, sizeof d); break;
+            case 6: f = krng_normal_f(&g); { uint32_t u; memcpy(&u, &f, sizeof f); v = u; } break;
+            case 7: f = krng_float(&g); { uint32_t u; memcpy(&u, &f, sizeof f); v = u; } break;
+            default: return -1;
+            }
+            out[k++] = v;
+        }
+    }
+    for (j = 0; j < 4; j++) {
+        branches[j] = krng_branches[j] - before[j];
+    }
+    return k;
 }

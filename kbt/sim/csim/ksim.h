@@ -48,6 +48,8 @@ enum {
     P_KEEP_HOPS,
     /* restitution of contacts, applied as Box2D does: only to approach speeds above the threshold */
     P_RESTITUTION, P_REST_THRESHOLD,
+    /* ksim_run_seeded's draws: motor bias scales, the kilobox clock's rate sd and offset bound (s) */
+    P_LIN_BIAS, P_ANG_BIAS, P_CLOCK_SD, P_CLOCK_OFFSET,
     P_COUNT
 };
 
@@ -80,6 +82,24 @@ typedef struct {
 int ksim_run(const double *P, int n, const double *xy, const double *heading, const int32_t *phase,
              const double *bias, const double *clock, const float *noise, uint64_t key, const uint8_t *image, int image_len,
              const int32_t *key_of, int n_keys, int64_t *counts, const ksim_records *rec);
+
+/* ksim_run with its randomness drawn in the core, as kbt.sim.native.run drew it from
+ * numpy.random.Generator(PCG64(SeedSequence(entropy))) (krng.h, bit for bit): start
+ * headings uniform in [-pi, pi), phases integers in [0, tick_steps), linear then angular
+ * biases (normals x P_LIN_BIAS, x P_ANG_BIAS), the event key (a 64-bit draw), then each
+ * step's 2n float normals as the step comes, and, when P_KILOTICK > 0, after all of those,
+ * the clock rates (1 + normal x P_CLOCK_SD) and offsets (uniform in [0, P_CLOCK_OFFSET)).
+ * pose_heading: start headings that replace the drawn ones (NULL: the drawn). */
+int ksim_run_seeded(const double *P, int n, const double *xy, const double *pose_heading, const uint32_t *entropy,
+                    int n_entropy, const uint8_t *image, int image_len, const int32_t *key_of, int n_keys,
+                    int64_t *counts, const ksim_records *rec);
+
+/* The stream alone, for tests: seeded from entropy, ops[3o..3o+2] = (kind, count, arg)
+ * writes count draws to out: 0 next64, 1 next32, 2 double, 3 uniform(args[2o], range
+ * args[2o+1]), 4 bounded(arg), 5 normal, 6 float normal, 7 float (doubles and floats as
+ * their bits).  branches: krng_branches' increments.  Returns the draws written (-1: bad op). */
+int ksim_rng_fill(const uint32_t *entropy, int n_entropy, const int64_t *ops, int n_ops, const double *args,
+                  uint64_t *out, int64_t *branches);
 
 /* Physics only.  new: n discs at xy with angles a, at rest (NULL: no memory).
  * step: pull each body toward goal[3r..3r+2] = (vx, vy, w) (world frame) by a

@@ -1,0 +1,210 @@
+"""kbt's C random stream (kbt/sim/csim/krng.c) against numpy, draw for draw, and the runs it feeds.
+
+The core draws each run's randomness itself, as numpy's
+Generator(PCG64(SeedSequence([seed, run]))) would; `native.run_fed` passes
+numpy's own draws in instead.  Oracles: numpy (the stream), run_fed (the
+runs), and a subprocess's sys.modules (no numpy on the plain simulation path).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import struct
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from kbt.io import read_tree
+from kbt.sim import World, native
+from kbt.sim.presets import PRESETS
+
+FIG5 = read_tree("trees/paper_fig5.bt")
+
+
+def fill(seed: int, run: int, ops):
+    """native.rng_fill of ops whose uniforms are (3, count, 0, low, high), as numpy takes them."""
+    return native.rng_fill(seed, run, [op if op[0] != 3 else (*op[:4], op[4] - op[3]) for op in ops])
+
+
+def numpy_draws(seed: int, run: int, ops) -> list[int]:
+    """What numpy draws for `fill`'s ops, as 64-bit patterns."""
+    g = np.random.default_rng(np.random.SeedSequence([seed, run]))
+    out: list[int] = []
+    for op in ops:
+        kind, count, arg = op[:3]
+        if kind == 0:
+            a = g.bit_generator.random_raw(count)
+        elif kind == 1:
+            a = g.integers(0, 2**32, count, dtype=np.uint32)
+        elif kind == 2:
+            a = g.random(count).view(np.uint64)
+        elif kind == 3:
+            a = g.uniform(op[3], op[4], count).view(np.uint64)
+        elif kind == 4:
+            a = g.integers(0, arg + 1, count, dtype=np.uint64 if arg + 1 >= 2**63 else np.int64)
+        elif kind == 5:
+            a = g.standard_normal(count).view(np.uint64)
+        elif kind == 6:
+            a = g.standard_normal(count, dtype=np.float32).view(np.uint32)
+        else:
+            a = g.random(count, dtype=np.float32).view(np.uint32)
+        out += [int(v) for v in a]
+    return out
+
+
+SEEDS = st.one_of(st.integers(0, 2**32 + 2), st.integers(2**32 - 3, 2**32 + 3), st.integers(0, 2**130))
+OP = st.one_of(
+    st.tuples(st.integers(0, 2), st.integers(0, 9), st.just(0)),
+    st.tuples(st.sampled_from([5, 6, 7]), st.integers(0, 40), st.just(0)),
+    st.tuples(st.just(4), st.integers(0, 9), st.one_of(st.integers(0, 40), st.sampled_from(
+        [0, 1, 2**31, 2**32 - 2, 2**32 - 1, 2**32, 2**40 + 7, 2**63, 2**64 - 2, 2**64 - 1]))),
+    st.builds(lambda c, lo, d: (3, c, 0, lo, lo + d), st.integers(0, 5), st.floats(-1e3, 1e3),
+              st.floats(0.0, 1e3)),
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=SEEDS, run=st.one_of(st.integers(0, 300), st.integers(0, 2**70)), ops=st.lists(OP, max_size=12))
+def test_the_core_stream_is_numpys_draw_for_draw(seed, run, ops):
+    # next32 buffers the upper half across any op (next64 and doubles leave the buffer alone)
+    got, _ = fill(seed, run, ops)
+    assert got == numpy_draws(seed, run, ops)
+
+
+def test_float_normals_cover_the_tail_and_the_wedges():
+    # 2 million float32 normals: about 0.25 % land in the tail strip (~270 % of which retry) or a wedge
+    ops = [(6, 2_000_000, 0)]
+    got, branches = fill(12345, 6, ops)
+    ref = np.random.default_rng(np.random.SeedSequence([12345, 6])).standard_normal(2_000_000, dtype=np.float32)
+    assert got == [int(v) for v in ref.view(np.uint32)]
+    assert branches[2] > 100 and branches[3] > 10_000, branches  # float tail, float wedge
+    assert np.abs(ref).max() > 3.6541528853610088  # values beyond r: the tail's results were compared
+
+
+def test_double_normals_cover_the_tail_and_the_wedges():
+    got, branches = fill(2**32 - 1, 2**40, [(5, 400_000, 0)])
+    ref = np.random.default_rng(np.random.SeedSequence([2**32 - 1, 2**40])).standard_normal(400_000)
+    assert got == [int(v) for v in ref.view(np.uint64)]
+    assert branches[0] > 10 and branches[1] > 1000, branches
+
+
+def run_draws(seed, run, w: World):
+    """native.run's draws in order, as ops (the noise for n_steps x n x 2, the clocks last)."""
+    n = w.n_robots
+    ops = [(3, n, 0, -np.pi, np.pi), (4, n, w.tick_steps - 1), (5, 2 * n, 0), (0, 1, 0),
+           (6, w.n_steps * n * 2, 0)]
+    if w.kilotick > 0:
+        ops += [(5, n, 0), (3, n, 0, 0.0, w.clock_offset)]
+    return ops
+
+
+@pytest.mark.parametrize("n,seed,run", [(1, 0, 0), (4, 7, 1), (25, 2**32, 3), (36, 2**64 + 1, 2**33)])
+def test_a_runs_whole_stream_including_the_kilobox_clocks(n, seed, run):
+    side = int(n**0.5)
+    kw = {**PRESETS["kilobox"].overrides, "start_poses": ()}
+    w = World(physics="kbt", grid_cols=side, grid_rows=side, test_length=20.0, **kw)
+    assert w.kilotick > 0
+    ops = run_draws(seed, run, w)
+    got, _ = fill(seed, run, ops)
+    assert got == numpy_draws(seed, run, ops)
+
+
+def test_the_ziggurat_header_is_what_its_script_writes():
+    r = subprocess.run([sys.executable, "scripts/ziggurat_tables.py", "--check"], check=False)
+    assert r.returncode == 0, "kbt/sim/csim/kzig.h differs from scripts/ziggurat_tables.py's output"
+
+
+def test_seed_words_are_seedsequences():
+    from numpy.random.bit_generator import _coerce_to_uint32_array
+
+    for seed, run in [(0, 0), (2**32 - 1, 2**32), (2**100 + 3, 0), (5, 2**64)]:
+        assert native.seed_words(seed, run) == [int(v) for v in _coerce_to_uint32_array([seed, run])]
+
+
+def result_key(res):
+    t = res.trajectory
+    arrays = () if t is None else tuple(np.ascontiguousarray(getattr(t, f)).tobytes() for f in
+                                        ("time", "x", "y", "heading", "motor", "carrying", "blackboard", "draws"))
+    return res.run, res.food, res.pickups, struct.pack("<d", res.fitness), native.last_contacts, arrays
+
+
+TREES = ["trees/paper_fig5.bt", "trees/forward.bt", "trees/evolved/paper25_lineage03.bt"]
+WORLDS = {
+    "paper60": World(physics="kbt", test_length=60.0),
+    "9robots-rest": World(physics="kbt", grid_cols=3, grid_rows=3, test_length=40.0, restitution=0.2,
+                          linear_bias=0.01, angular_bias=0.05),
+    "kilobox": World(physics="kbt", test_length=40.0, **PRESETS["kilobox"].overrides),
+    "poses": World(physics="kbt", grid_cols=2, grid_rows=1, test_length=30.0,
+                   start_poses=((0.3, 0.2, 1.0), (-0.4, 0.1, -2.0))),
+}
+
+
+@pytest.mark.parametrize("world", sorted(WORLDS))
+@pytest.mark.parametrize("path", TREES)
+def test_runs_drawn_in_the_core_equal_runs_fed_numpys_draws(path, world):
+    tree, w = read_tree(path), WORLDS[world]
+    for seed, run in [(7, 0), (2**32 + 5, 3)]:
+        rec = w.kilotick == 0
+        a = native.run(tree, w, seed, run, record=rec)
+        ka = result_key(a)
+        b = native.run_fed(tree, w, seed, run, record=rec)
+        assert ka == result_key(b)
+        if rec:
+            assert result_key(native.run(tree, w, seed, run))[:5] == ka[:5]
+
+
+PROBE = """
+import sys
+import kbt.sim
+from kbt.sim import World, simulate, evaluate
+from kbt.io import read_tree
+w = World(physics="kbt", test_length=5.0, runs=2)
+res = simulate(read_tree("trees/paper_fig5.bt"), w, seed=3)
+f = evaluate(read_tree("trees/paper_fig5.bt"), w, seed=3)
+print(len(res), f, "numpy" in sys.modules, sorted(m for m in sys.modules if m.startswith("numpy"))[:3])
+"""
+
+
+def test_a_plain_kbt_physics_simulation_imports_no_numpy():
+    r = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, check=True, timeout=120)
+    n, _, imported, _ = r.stdout.split(" ", 3)
+    assert n == "2" and imported == "False", r.stdout + r.stderr
+
+
+def test_recording_kilobox_runs_is_still_refused():
+    from kbt.errors import UsageError
+
+    with pytest.raises(UsageError, match="kilotick"):
+        native.run(FIG5, WORLDS["kilobox"], 0, 0, record=True)
+
+
+def test_the_portable_128_bit_arithmetic_draws_the_same(tmp_path):
+    # krng.c without __int128 (-DKRNG_NO_INT128): the 64-bit-halves LCG and Lemire multiply
+    out = tmp_path / "ksim-portable.so"
+    cmd = [native._compiler(), *native.FLAGS, "-DKRNG_NO_INT128", "-I", str(native.HERE.parent / "runtime"),
+           *map(str, native.SOURCES), "-o", str(out), "-lm"]
+    subprocess.run(cmd, check=True, capture_output=True)
+    mp = pytest.MonkeyPatch()
+    mp.setattr(native, "_library_path", lambda: out)
+    lib = native.library.__wrapped__()
+    mp.setattr(native, "library", lambda: lib)
+    try:
+        ops = [(0, 50, 0), (1, 9, 0), (4, 30, 2**40 + 7), (4, 30, 2**63 + 11), (6, 5000, 0), (5, 500, 0)]
+        for seed, run in [(0, 0), (2**32 + 1, 9), (2**90, 2**40)]:
+            got, _ = fill(seed, run, ops)
+            assert got == numpy_draws(seed, run, ops)
+    finally:
+        mp.undo()
+
+
+def test_worlds_differing_only_in_clock_parameters_share_all_other_draws():
+    # the clocks draw after the noise: the kilobox world with another clock spread moves no other draw
+    w = dataclasses.replace(WORLDS["kilobox"], test_length=10.0)
+    ops_a = run_draws(5, 1, w)
+    a, _ = fill(5, 1, ops_a)
+    b, _ = fill(5, 1, ops_a[:-2])
+    assert a[:len(b)] == b
