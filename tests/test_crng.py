@@ -208,3 +208,15 @@ def test_worlds_differing_only_in_clock_parameters_share_all_other_draws():
     a, _ = fill(5, 1, ops_a)
     b, _ = fill(5, 1, ops_a[:-2])
     assert a[:len(b)] == b
+
+
+@settings(max_examples=300, deadline=None)
+@given(xs=st.one_of(
+    st.lists(st.floats(0.0, 1.0), min_size=1, max_size=300),
+    st.lists(st.floats(-1e6, 1e6, allow_subnormal=True), min_size=1, max_size=40),
+    st.integers(1, 5000).map(lambda n: [((i * 2654435761) % 1000003) / 997.0 for i in range(n)]),
+))
+def test_evaluates_mean_is_np_means_float(xs):
+    from kbt.sim.engine import mean
+
+    assert struct.pack("<d", mean(xs)) == struct.pack("<d", float(np.mean(xs)))
