@@ -220,3 +220,35 @@ def test_evaluates_mean_is_np_means_float(xs):
     from kbt.sim.engine import mean
 
     assert struct.pack("<d", mean(xs)) == struct.pack("<d", float(np.mean(xs)))
+
+
+def first_uint32(seed: int) -> int:
+    return int(np.random.default_rng(np.random.SeedSequence([seed, 0])).integers(0, 2**32, dtype=np.uint32))
+
+
+def lemire_boundaries():
+    """(seed, range) pairs whose first 32-bit draw u lands exactly on Lemire's rejection threshold
+    t = 2^32 mod range (the low word u x range mod 2^32 equals t: accepted) or one below it
+    (rejected, drawn again): found by number theory, since a random test meets them once in 2^32."""
+    out = []
+    # range 3 x 2^30 (> 2^31, so t = 2^32 - range): u x range = t (mod 2^32) iff 4 | u + 1
+    s = next(s for s in range(10_000) if (first_uint32(s) + 1) % 4 == 0)
+    out.append((s, 3 * 2**30, 0))
+    # t - 1: (u + 1) x range = -1 (mod 2^32), solvable for even u; the range must exceed 2^31
+    for s in range(10_000):
+        u = first_uint32(s)
+        if u % 2 == 0:
+            e = -pow(u + 1, -1, 2**32) % 2**32
+            if 2**31 < e < 2**32 - 1:
+                out.append((s, e, -1))
+                break
+    return out
+
+
+@pytest.mark.parametrize("seed,excl,offset", lemire_boundaries())
+def test_lemire_at_its_rejection_threshold(seed, excl, offset):
+    u = first_uint32(seed)
+    assert (u * excl) % 2**32 - 2**32 % excl == offset  # the case is what it claims to be
+    ops = [(4, 3, excl - 1)]
+    got, _ = fill(seed, 0, ops)
+    assert got == numpy_draws(seed, 0, ops)

@@ -2,6 +2,7 @@
 #include "krng.h"
 
 #include <math.h>
+#include <string.h>
 
 #include "kzig.h"
 
@@ -66,7 +67,7 @@ uint64_t krng_next64(krng_t *g)
     return (x >> rot) | (x << ((64u - rot) & 63u));
 }
 
-uint32_t krng_next32(krng_t *g)
+static inline uint32_t next32(krng_t *g)
 {
     uint64_t v;
     if (g->has32) {
@@ -79,6 +80,11 @@ uint32_t krng_next32(krng_t *g)
     return (uint32_t)v;
 }
 
+uint32_t krng_next32(krng_t *g)
+{
+    return next32(g);
+}
+
 double krng_double(krng_t *g)
 {
     return (double)(krng_next64(g) >> 11) * (1.0 / 9007199254740992.0);
@@ -86,7 +92,7 @@ double krng_double(krng_t *g)
 
 float krng_float(krng_t *g)
 {
-    return (float)(krng_next32(g) >> 8) * (1.0f / 16777216.0f);
+    return (float)(next32(g) >> 8) * (1.0f / 16777216.0f);
 }
 
 double krng_uniform(krng_t *g, double low, double range)
@@ -194,6 +200,26 @@ uint64_t krng_bounded(krng_t *g, uint64_t rng)
 
 /* ---- normals: the ziggurat ---- */
 
+/* -x when sign is 1: the sign bit flipped, which is IEEE negation exactly, without a branch
+ * (the sign is a coin toss: a branch on it mispredicts half the time) */
+static double flip_d(double x, uint64_t sign)
+{
+    uint64_t b;
+    memcpy(&b, &x, sizeof b);
+    b ^= sign << 63;
+    memcpy(&x, &b, sizeof b);
+    return x;
+}
+
+static float flip_f(float x, uint32_t sign)
+{
+    uint32_t b;
+    memcpy(&b, &x, sizeof b);
+    b ^= sign << 31;
+    memcpy(&x, &b, sizeof b);
+    return x;
+}
+
 static const double ZIG_R = 3.6541528853610087963519472518;
 static const double ZIG_INV_R = 0.27366123732975827203338247596;
 static const float ZIG_R_F = 3.6541528853610087963519472518f;
@@ -207,10 +233,7 @@ double krng_normal(krng_t *g)
         double x;
         r >>= 8;
         mag = (r >> 1) & 0x000FFFFFFFFFFFFFu;
-        x = (double)mag * kz_wi_d[strip];
-        if (r & 1u) {
-            x = -x;
-        }
+        x = flip_d((double)mag * kz_wi_d[strip], r & 1u);
         if (mag < kz_ki_d[strip]) {
             return x;
         }
@@ -231,15 +254,12 @@ double krng_normal(krng_t *g)
     }
 }
 
-float krng_normal_f(krng_t *g)
+static inline float normal_f(krng_t *g)
 {
     for (;;) {
-        uint32_t r = krng_next32(g), mag = (r >> 9) & 0x7FFFFFu;
+        uint32_t r = next32(g), mag = (r >> 9) & 0x7FFFFFu;
         int strip = (int)(r & 0xFF);
-        float x = (float)mag * kz_wi_f[strip];
-        if ((r >> 8) & 1u) {
-            x = -x;
-        }
+        float x = flip_f((float)mag * kz_wi_f[strip], (r >> 8) & 1u);
         if (mag < kz_ki_f[strip]) {
             return x;
         }
@@ -257,5 +277,18 @@ float krng_normal_f(krng_t *g)
         if ((kz_fi_f[strip - 1] - kz_fi_f[strip]) * krng_float(g) + kz_fi_f[strip] < exp(-0.5 * x * x)) {
             return x;
         }
+    }
+}
+
+float krng_normal_f(krng_t *g)
+{
+    return normal_f(g);
+}
+
+void krng_normal_f_fill(krng_t *g, float *out, long n)
+{
+    long i;
+    for (i = 0; i < n; i++) {
+        out[i] = normal_f(g);
     }
 }

@@ -37,6 +37,7 @@ double krng_uniform(krng_t *g, double low, double range);
 uint64_t krng_bounded(krng_t *g, uint64_t rng);
 double krng_normal(krng_t *g);
 float krng_normal_f(krng_t *g);
+void krng_normal_f_fill(krng_t *g, float *out, long n); /* n krng_normal_f draws */
 
 /* How often the ziggurats left their fast path since the library loaded:
  * [0] double tail, [1] double wedge, [2] float tail, [3] float wedge

@@ -1611,9 +1611,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         /* Drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),
          * turning about a point P_OFFSET behind the centre; noise and bias only while moving. */
         if (!noise) {
-            for (i = 0; i < 2 * n; i++) {
-                zbuf[i] = krng_normal_f(noise_rng);
-            }
+            krng_normal_f_fill(noise_rng, zbuf, 2L * n);
         }
         for (i = 0; i < n; i++) {
             motion_t *mt = mot + i;
