@@ -252,3 +252,66 @@ def test_lemire_at_its_rejection_threshold(seed, excl, offset):
     ops = [(4, 3, excl - 1)]
     got, _ = fill(seed, 0, ops)
     assert got == numpy_draws(seed, 0, ops)
+
+
+# ---- every table entry's fast-path boundary, on crafted generator states ----
+
+PCG_MUL = 0x2360ED051FC65DA44385DF649FCCF645
+PCG_INC = (0x9E3779B97F4A7C15F39CC0605CEDC835 << 1 | 1) % 2**128
+
+
+def state_before(v: int, hi: int = 0x0123456789ABCDEF) -> int:
+    """A PCG64 state whose next 64-bit output (with PCG_INC) is v: the stepped state's
+    XSL-RR output inverted for a chosen high word, then the step undone."""
+    rot = hi >> 58
+    x = ((v << rot) | (v >> (64 - rot))) & (2**64 - 1) if rot else v
+    stepped = (hi << 64) | (x ^ hi)
+    return (stepped - PCG_INC) * pow(PCG_MUL, -1, 2**128) % 2**128
+
+
+def numpy_from_state(s: int) -> np.random.Generator:
+    bg = np.random.PCG64()
+    bg.state = {"bit_generator": "PCG64", "state": {"state": s, "inc": PCG_INC}, "has_uint32": 0, "uinteger": 0}
+    return np.random.Generator(bg)
+
+
+def test_crafted_states_give_the_wanted_output():
+    for v in (0, 1, 2**63, 2**64 - 1, 0xDEADBEEFCAFEF00D):
+        assert int(numpy_from_state(state_before(v)).bit_generator.random_raw()) == v
+
+
+def fill_state(s: int, ops):
+    return native.rng_fill(0, 0, ops, state=(s >> 64, s % 2**64, PCG_INC >> 64, PCG_INC % 2**64))
+
+
+def boundary_draws(bits: int):
+    """For each strip, the draws whose magnitude sits just below, on and just above its ki
+    (read back from the core's tables), for both signs: (strip, raw draw)."""
+    ki = native.zig_table("ki_d" if bits == 52 else "ki_f")
+    out = []
+    for strip in range(256):
+        for mag in {max(ki[strip] - 1, 0), ki[strip], min(ki[strip] + 1, 2**bits - 1), 2**bits - 1}:
+            for sign in (0, 1):
+                if bits == 52:
+                    out.append((strip, (mag << 9) | (sign << 8) | strip))  # r = e3 n52 s1 b8
+                else:
+                    out.append((strip, (mag << 9) | (sign << 8) | strip))  # r = n23 s1 b8
+    return out
+
+
+def test_double_normals_at_every_strips_boundary_equal_numpys():
+    # a magnitude just below ki returns mag x wi at once; at ki it goes to the wedge (or the
+    # tail): so each strip's ki and wi are compared with numpy's exactly, not in distribution
+    for strip, raw in boundary_draws(52):
+        s = state_before(raw)
+        want = numpy_from_state(s).standard_normal(3)
+        got, _ = fill_state(s, [(5, 3, 0)])
+        assert got == [int(v) for v in want.view(np.uint64)], (strip, hex(raw))
+
+
+def test_float_normals_at_every_strips_boundary_equal_numpys():
+    for strip, raw in boundary_draws(23):
+        s = state_before(raw)  # the low half is the first 32-bit draw
+        want = numpy_from_state(s).standard_normal(3, dtype=np.float32)
+        got, _ = fill_state(s, [(6, 3, 0)])
+        assert got == [int(v) for v in want.view(np.uint32)], (strip, hex(raw))

@@ -136,9 +136,11 @@ def library() -> ctypes.CDLL:
     lib.ksim_run_seeded.argtypes = [d, ctypes.c_int, d, d, P(ctypes.c_uint32), ctypes.c_int, ctypes.c_char_p,
                                     ctypes.c_int, i32, ctypes.c_int, P(ctypes.c_int64), P(_Records)]
     lib.ksim_run_seeded.restype = ctypes.c_int
-    lib.ksim_rng_fill.argtypes = [P(ctypes.c_uint32), ctypes.c_int, P(ctypes.c_int64), ctypes.c_int, d,
-                                  P(ctypes.c_uint64), P(ctypes.c_int64)]
+    lib.ksim_rng_fill.argtypes = [P(ctypes.c_uint32), ctypes.c_int, P(ctypes.c_uint64), P(ctypes.c_int64),
+                                  ctypes.c_int, d, P(ctypes.c_uint64), P(ctypes.c_int64)]
     lib.ksim_rng_fill.restype = ctypes.c_int
+    lib.ksim_zig_table.argtypes = [ctypes.c_int, P(ctypes.c_uint64)]
+    lib.ksim_zig_table.restype = ctypes.c_int
     lib.ksim_arena_new.argtypes = [d, ctypes.c_int, d, d]
     lib.ksim_arena_new.restype = ctypes.c_void_p
     lib.ksim_arena_step.argtypes = [ctypes.c_void_p, d]
@@ -233,10 +235,11 @@ def seed_words(seed: int, run_index: int) -> list[int]:
     return out
 
 
-def rng_fill(seed: int, run_index: int, ops) -> tuple[list[int], list[int]]:
+def rng_fill(seed: int, run_index: int, ops, state=None) -> tuple[list[int], list[int]]:
     """The core's stream of run `run_index` under `seed` (tests): `ops` is a list of (kind, count,
     arg) or (kind, count, arg, low, range) (ksim.h's ksim_rng_fill); the draws (as 64-bit
-    patterns: doubles' and floats' bits) and the ziggurat branch counts of the call."""
+    patterns: doubles' and floats' bits) and the ziggurat branch counts of the call.  state:
+    (state high, state low, increment high, increment low) to start from instead."""
     words = seed_words(seed, run_index)
     ent = (ctypes.c_uint32 * len(words))(*words)
     flat, args = [], []
@@ -249,10 +252,19 @@ def rng_fill(seed: int, run_index: int, ops) -> tuple[list[int], list[int]]:
     out = (ctypes.c_uint64 * max(total, 1))()
     br = (ctypes.c_int64 * 4)()
     with _lock:
-        k = library().ksim_rng_fill(ent, len(words), o, len(ops), a, out, br)
+        st = (ctypes.c_uint64 * 4)(*state) if state is not None else None
+        k = library().ksim_rng_fill(ent, len(words), st, o, len(ops), a, out, br)
     if k != total:
         raise ValueError("bad ops")
     return list(out)[:total], list(br)
+
+
+def zig_table(name: str) -> list[int]:
+    """The core's ziggurat table `name` ("ki_d" or "ki_f"), read back (tests)."""
+    out = (ctypes.c_uint64 * 256)()
+    if library().ksim_zig_table({"ki_d": 0, "ki_f": 1}[name], out) != 256:
+        raise ValueError(name)
+    return list(out)
 
 
 def _doubles(values) -> ctypes.Array:

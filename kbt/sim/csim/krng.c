@@ -292,3 +292,13 @@ void krng_normal_f_fill(krng_t *g, float *out, long n)
         out[i] = normal_f(g);
     }
 }
+
+uint64_t krng_table_ki_d(int strip)
+{
+    return kz_ki_d[strip & 0xFF];
+}
+
+uint32_t krng_table_ki_f(int strip)
+{
+    return kz_ki_f[strip & 0xFF];
+}

@@ -39,6 +39,10 @@ double krng_normal(krng_t *g);
 float krng_normal_f(krng_t *g);
 void krng_normal_f_fill(krng_t *g, float *out, long n); /* n krng_normal_f draws */
 
+/* The ziggurats' ki tables (tests read them back). */
+uint64_t krng_table_ki_d(int strip);
+uint32_t krng_table_ki_f(int strip);
+
 /* How often the ziggurats left their fast path since the library loaded:
  * [0] double tail, [1] double wedge, [2] float tail, [3] float wedge
  * (each counts the entries into the branch, not its retries). */

@@ -1710,8 +1710,8 @@ done:
     return status;
 }
 
-int ksim_rng_fill(const uint32_t *entropy, int n_entropy, const int64_t *ops, int n_ops, const double *args,
-                  uint64_t *out, int64_t *branches)
+int ksim_rng_fill(const uint32_t *entropy, int n_entropy, const uint64_t *state, const int64_t *ops, int n_ops,
+                  const double *args, uint64_t *out, int64_t *branches)
 {
     krng_t g;
     int o, k = 0;
@@ -1721,6 +1721,12 @@ int ksim_rng_fill(const uint32_t *entropy, int n_entropy, const int64_t *ops, in
         before[j] = krng_branches[j];
     }
     krng_seed(&g, entropy, n_entropy);
+    if (state) {
+        g.hi = state[0];
+        g.lo = state[1];
+        g.inc_hi = state[2];
+        g.inc_lo = state[3];
+    }
     for (o = 0; o < n_ops; o++) {
         int64_t kind = ops[3 * o], count = ops[3 * o + 1];
         uint64_t arg = (uint64_t)ops[3 * o + 2];
@@ -1746,4 +1752,17 @@ int ksim_rng_fill(const uint32_t *entropy, int n_entropy, const int64_t *ops, in
         branches[j] = krng_branches[j] - before[j];
     }
     return k;
+}
+
+int ksim_zig_table(int which, uint64_t *out)
+{
+    int i;
+    for (i = 0; i < 256; i++) {
+        switch (which) {
+        case 0: out[i] = krng_table_ki_d(i); break;
+        case 1: out[i] = krng_table_ki_f(i); break;
+        default: return -1;
+        }
+    }
+    return 256;
 }

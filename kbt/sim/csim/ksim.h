@@ -94,12 +94,16 @@ int ksim_run_seeded(const double *P, int n, const double *xy, const double *pose
                     int n_entropy, const uint8_t *image, int image_len, const int32_t *key_of, int n_keys,
                     int64_t *counts, const ksim_records *rec);
 
-/* The stream alone, for tests: seeded from entropy, ops[3o..3o+2] = (kind, count, arg)
+/* The stream alone, for tests: seeded from entropy (or started at state), ops[3o..3o+2] = (kind, count, arg)
  * writes count draws to out: 0 next64, 1 next32, 2 double, 3 uniform(args[2o], range
  * args[2o+1]), 4 bounded(arg), 5 normal, 6 float normal, 7 float (doubles and floats as
  * their bits).  branches: krng_branches' increments.  Returns the draws written (-1: bad op). */
-int ksim_rng_fill(const uint32_t *entropy, int n_entropy, const int64_t *ops, int n_ops, const double *args,
-                  uint64_t *out, int64_t *branches);
+int ksim_rng_fill(const uint32_t *entropy, int n_entropy, const uint64_t *state, const int64_t *ops, int n_ops,
+                  const double *args, uint64_t *out, int64_t *branches);
+/* state: NULL, or the PCG64 state to start from instead of the seeded one (high and low words
+ * of the LCG state, then of the increment).  ksim_zig_table: out[0..255] = the ziggurat's ki
+ * for doubles (which 0) or floats (1). */
+int ksim_zig_table(int which, uint64_t *out);
 
 /* Physics only.  new: n discs at xy with angles a, at rest (NULL: no memory).
  * step: pull each body toward goal[3r..3r+2] = (vx, vy, w) (world frame) by a
