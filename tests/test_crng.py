@@ -315,3 +315,83 @@ def test_float_normals_at_every_strips_boundary_equal_numpys():
         want = numpy_from_state(s).standard_normal(3, dtype=np.float32)
         got, _ = fill_state(s, [(6, 3, 0)])
         assert got == [int(v) for v in want.view(np.uint32)], (strip, hex(raw))
+
+
+def states_for(v1: int, v2: int):
+    """A (state, increment) whose next two 64-bit outputs are v1 then v2 (the increment is free,
+    so the second stepped state can be chosen too)."""
+    def stepped_for(v, hi):
+        rot = hi >> 58
+        x = ((v << rot) | (v >> (64 - rot))) & (2**64 - 1) if rot else v
+        return (hi << 64) | (x ^ hi)
+
+    s1 = stepped_for(v1, 0x0123456789ABCDEF)
+    for hi in range(0x5555555555555555, 0x5555555555555555 + 64):
+        s2 = stepped_for(v2, hi)
+        inc = (s2 - s1 * PCG_MUL) % 2**128
+        if inc % 2:
+            break
+    s0 = (s1 - inc) * pow(PCG_MUL, -1, 2**128) % 2**128
+    return s0, inc
+
+
+def numpy_at(s: int, inc: int) -> np.random.Generator:
+    bg = np.random.PCG64()
+    bg.state = {"bit_generator": "PCG64", "state": {"state": s, "inc": inc}, "has_uint32": 0, "uinteger": 0}
+    return np.random.Generator(bg)
+
+
+def wedge_cases(bits: int):
+    """Per wedge strip, the uniform draws on either side of the accept/reject edge
+    (fi[i-1] - fi[i]) u + fi[i] < f(x) for x just outside the fast path, computed from the
+    core's own tables: a fi entry an ulp away from numpy's moves that edge."""
+    import math
+
+    ki = native.zig_table("ki_d" if bits == 52 else "ki_f")
+    wi = [float.fromhex(t) for t in _table_text("kz_wi_d" if bits == 52 else "kz_wi_f")]
+    fi = [float.fromhex(t) for t in _table_text("kz_fi_d" if bits == 52 else "kz_fi_f")]
+    f32 = (lambda v: v) if bits == 52 else (lambda v: struct.unpack("<f", struct.pack("<f", v))[0])
+    ubits = 53 if bits == 52 else 24
+    out = []
+    for strip in range(1, 256):
+        top = 2**bits - 1
+        for mag in sorted({ki[strip], ki[strip] + 1, (ki[strip] + top) // 2, (ki[strip] + 3 * top) // 4, top}):
+            x = f32(mag * wi[strip])
+            target = math.exp(-0.5 * x * x)
+            lo, hi = 0, 2**ubits - 1  # smallest k whose left side is >= target
+            while lo < hi:
+                mid = (lo + hi) // 2
+                lhs = f32(f32(f32(fi[strip - 1] - fi[strip]) * f32(mid / 2**ubits)) + fi[strip])
+                if lhs >= target:
+                    hi = mid
+                else:
+                    lo = mid + 1
+            for k in (lo - 1, lo):
+                if 0 <= k < 2**ubits:
+                    out.append((strip, (mag << 9) | strip, k))
+    return out
+
+
+def _table_text(name: str) -> list[str]:
+    from pathlib import Path
+
+    text = (Path(native.HERE) / "csim" / "kzig.h").read_text()
+    body = text.split(f"{name}[256] = {{")[1].split("};")[0]
+    return [t.strip().rstrip("f") for t in body.replace("\n", " ").split(",") if t.strip()]
+
+
+def test_double_wedges_at_their_accept_edge_equal_numpys():
+    for strip, raw, k in wedge_cases(52):
+        s, inc = states_for(raw, k << 11)
+        want = numpy_at(s, inc).standard_normal(2)
+        got, _ = native.rng_fill(0, 0, [(5, 2, 0)], state=(s >> 64, s % 2**64, inc >> 64, inc % 2**64))
+        assert got == [int(v) for v in want.view(np.uint64)], (strip, k)
+
+
+def test_float_wedges_at_their_accept_edge_equal_numpys():
+    for strip, raw, k in wedge_cases(23):
+        v = ((k << 8) << 32) | raw  # low half the strip draw, high half (buffered) the uniform
+        s = state_before(v)
+        want = numpy_from_state(s).standard_normal(2, dtype=np.float32)
+        got, _ = fill_state(s, [(6, 2, 0)])
+        assert got == [int(v) for v in want.view(np.uint32)], (strip, k)
