@@ -147,7 +147,7 @@ WORLDS = {
 @pytest.mark.parametrize("path", TREES)
 def test_runs_drawn_in_the_core_equal_runs_fed_numpys_draws(path, world):
     tree, w = read_tree(path), WORLDS[world]
-    for seed, run in [(7, 0), (2**32 + 5, 3)]:
+    for seed, run in [(7, 0), (2**32 + 5, 13)]:
         rec = w.kilotick == 0
         a = native.run(tree, w, seed, run, record=rec)
         ka = result_key(a)
