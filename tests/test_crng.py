@@ -395,3 +395,22 @@ def test_float_wedges_at_their_accept_edge_equal_numpys():
         want = numpy_from_state(s).standard_normal(2, dtype=np.float32)
         got, _ = fill_state(s, [(6, 2, 0)])
         assert got == [int(v) for v in want.view(np.uint32)], (strip, k)
+
+
+@pytest.mark.parametrize("bits", [52, 23])
+def test_the_tails_on_crafted_states_equal_numpys(bits):
+    # 3000 draws in the base strip beyond its ki (the tail), each followed by another stream
+    # (another high word of the crafted state): the tail's log1p arithmetic, value for value
+    ki0 = native.zig_table("ki_d" if bits == 52 else "ki_f")[0]
+    rnd = np.random.default_rng(99)
+    tails = 0
+    for case in range(3000):
+        mag = int(rnd.integers(ki0, 2**bits))
+        raw = (mag << 9) | (int(rnd.integers(0, 2)) << 8)
+        s = state_before(raw, hi=int(rnd.integers(0, 2**63)) * 2 + 1)
+        g = numpy_from_state(s)
+        want = g.standard_normal(2) if bits == 52 else g.standard_normal(2, dtype=np.float32)
+        got, branches = fill_state(s, [(5 if bits == 52 else 6, 2, 0)])
+        assert got == [int(v) for v in want.view(np.uint64 if bits == 52 else np.uint32)], case
+        tails += branches[0 if bits == 52 else 2]
+    assert tails >= 3000
