@@ -173,17 +173,31 @@ def sim(file: str, runs: int, seed: int, workers: int, world_specs: tuple[str, .
 
 
 def _print_table(report: dict) -> None:
-    from rich.table import Table
-
     from kbt.sim.report import STATS
 
-    table = Table(title=f"{report['tree']}: {report['runs']} runs, seed {report['seed']}",
-                  caption=f"food = items delivered to the nest; fitness = k x food / food_max, k = {report['k']:.3g} (r_usage "
-                          f"{report['r_usage']:.3f}), food_max = {report['food_max']:g}")
+    from .table import console_width, plain_stdout, render
+
+    title = f"{report['tree']}: {report['runs']} runs, seed {report['seed']}"
+    caption = (f"food = items delivered to the nest; fitness = k x food / food_max, k = {report['k']:.3g} (r_usage "
+               f"{report['r_usage']:.3f}), food_max = {report['food_max']:g}")
+    rows = [["fitness", *(f"{report['fitness'][s]:.4f}" for s in STATS)],
+            ["food", *(f"{report['food'][s]:.1f}" for s in STATS)],
+            ["pickups", *(f"{report['pickups'][s]:.1f}" for s in STATS)]]
+    # rich's own lines without importing rich, whenever it would print plain text (pipes, files, scripts)
+    text = render(title, caption, ["", *STATS], [False, *(True for _ in STATS)], rows, console_width()) \
+        if plain_stdout() else None
+    if text is not None:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return
+    from rich.table import Table
+    from rich.text import Text
+
+    # (Text: a file name is printed as it is, not read as markup: `[x].bt` lost its brackets, `a[/]b.bt` crashed)
+    table = Table(title=Text(title, style="table.title"), caption=Text(caption, style="table.caption"))
     table.add_column("")
     for s in STATS:
         table.add_column(s, justify="right")
-    table.add_row("fitness", *(f"{report['fitness'][s]:.4f}" for s in STATS))
-    table.add_row("food", *(f"{report['food'][s]:.1f}" for s in STATS))
-    table.add_row("pickups", *(f"{report['pickups'][s]:.1f}" for s in STATS))
+    for r in rows:
+        table.add_row(*r)
     stdout_console().print(table)
