@@ -30,6 +30,7 @@ from .errors import KbtError
 from .nodes import (
     CHILD_BYTES,
     MAX_ARITY,
+    MAX_DEPTH,
     MOTOR_FORWARD,
     MOTOR_LEFT,
     MOTOR_RIGHT,
@@ -54,7 +55,6 @@ from .nodes import (
     tag_probms,
     walk,
 )
-from .parse import MAX_DEPTH
 
 STATUS_IDLE = 3  # status byte of a node not ticked since reset (bt.h BT_IDLE)
 NO_CHILD = 0xFF  # probm memory byte: no child running

@@ -9,7 +9,6 @@ from pathlib import Path
 
 from .errors import Problem, TreeError, UsageError
 from .nodes import Node
-from .parse import parse_tree
 
 
 def read_text(path: str) -> tuple[str, str]:
@@ -59,9 +58,20 @@ def read_file(path: str | os.PathLike, missing: str | None = None) -> str:
 
 
 def read_tree(path: str) -> Node:
-    """Parse and validate the tree in `path` ('-' for stdin)."""
+    """Parse and validate the tree in `path` ('-' for stdin).
+
+    A text read before comes from kbt's tree cache (kbt.treecache), without importing the parser.
+    """
+    from . import treecache
+
     source, text = read_text(path)
-    return parse_tree(text, source)
+    node = treecache.load(text)
+    if node is None:
+        from .parse import parse_tree
+
+        node = parse_tree(text, source)
+        treecache.store(text, node)
+    return node
 
 
 def _target(path: str | os.PathLike) -> Path:

@@ -220,6 +220,9 @@ class Arg(enum.Enum):
     PROB = "probability"
 
 
+# Deeper trees are refused rather than risk Python's recursion limit; the
+# kilobot's own stack budget allows about 31 levels.
+MAX_DEPTH = 200
 MAX_ARITY = 63  # composites: the C encoding keeps N in 6 bits of the type byte
 MAX_REPEAT = 255
 ENTRY_BYTES, CONST_BYTES, CHILD_BYTES = 1, 4, 2  # AVR: indices, floats, pointers

@@ -13,7 +13,6 @@ import functools
 import math
 import re
 import sys
-from importlib import resources
 from pathlib import Path
 
 # lark imports the third-party `regex` module when it is installed, only to measure terminals that
@@ -36,6 +35,7 @@ from .nodes import (
     ENTRIES,
     ENTRY_BY_NAME,
     MAX_ARITY,
+    MAX_DEPTH,
     MAX_REPEAT,
     SPEC_BY_NAME,
     WRITABLE,
@@ -59,23 +59,7 @@ from .nodes import (
     walk,
 )
 from .nodes import depth as tree_depth
-
-# Deeper trees are refused rather than risk Python's recursion limit; the
-# kilobot's own stack budget allows about 31 levels.
-MAX_DEPTH = 200
-
-
-def grammar_path() -> Path:
-    """Where the grammar is: inside an installed wheel, else in the source tree.
-
-    The one place that resolves it.  Wheels map `grammars/kbt.lark` to
-    `kbt/grammars/kbt.lark` at build time (pyproject.toml).
-    """
-    installed = resources.files("kbt") / "grammars" / "kbt.lark"
-    if installed.is_file():
-        return Path(str(installed))
-    return Path(__file__).resolve().parent.parent / "grammars" / "kbt.lark"
-
+from .treecache import grammar_path
 
 _LARK_OPTIONS = {"parser": "lalr", "propagate_positions": True, "maybe_placeholders": False}
 

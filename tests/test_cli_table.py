@@ -83,8 +83,8 @@ def test_random_tables_are_rich_s_lines():
 
 
 @pytest.mark.parametrize("width", [74, 75, 76, 80, 100, 133, 200])
-@pytest.mark.parametrize("name", ["trees/paper_fig5.bt", "a b.bt", "x" * 90 + ".bt", "-", "runs/islands25/lineage00/"
-                                  "generation_0200/best.bt", "  lead  and  trail  .bt   "])
+@pytest.mark.parametrize("name", ["trees/paper_fig5.bt", "a b.bt", "x" * 90 + ".bt", "-",
+                                  "runs/islands25/lineage00/generation_0200/best.bt", "  lead  and  trail  .bt   "])
 def test_kbt_sims_table_is_rich_s_for_ordinary_names(name, width):
     from kbt.sim.report import STATS
 
@@ -188,6 +188,6 @@ def test_a_file_name_is_printed_as_it_is_not_read_as_markup(tmp_path, short_worl
     if force_color:
         env["FORCE_COLOR"] = force_color
     r = subprocess.run([sys.executable, "-m", "kbt", "sim", "x[/]y :smile: [b].bt", "--runs", "2", "--world",
-                        short_world], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+                        short_world], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-500:]
     assert "x[/]y :smile: [b].bt: 2 runs, seed 0" in r.stdout

@@ -444,11 +444,11 @@ def test_expected_tokens_unknown_to_the_table_are_shown_by_their_grammar_name():
 def test_the_grammar_comes_from_the_package_when_installed_else_from_the_source_tree(tmp_path, monkeypatch):
     from pathlib import Path
 
-    from kbt import parse
+    from kbt import parse, treecache
 
     source = Path(parse.__file__).resolve().parent.parent / "grammars" / "kbt.lark"
     packaged = tmp_path / "grammars" / "kbt.lark"
-    monkeypatch.setattr(parse.resources, "files", lambda pkg: tmp_path if pkg == "kbt" else None)
+    monkeypatch.setattr(treecache.resources, "files", lambda pkg: tmp_path if pkg == "kbt" else None)
     assert parse.grammar_path() == source  # not packaged here
     packaged.parent.mkdir()
     packaged.write_text("start: call\n")

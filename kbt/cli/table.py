@@ -12,6 +12,7 @@ the two on many tables and widths.
 from __future__ import annotations
 
 import builtins
+import itertools
 import os
 import re
 import sys
@@ -74,7 +75,7 @@ def _wrap(text: str, width: int) -> list[str]:
             breaks.append(start)
             used = len(word)
     bounds = [0, *breaks, len(text)]
-    return [text[a:b] for a, b in zip(bounds, bounds[1:])]
+    return [text[a:b] for a, b in itertools.pairwise(bounds)]
 
 
 def _centred(text: str, width: int) -> list[str]:

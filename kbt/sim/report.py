@@ -57,7 +57,7 @@ def _std(values: Sequence[float], mean: float) -> float:
 
 def _extreme(values: Sequence[float], pick) -> float:
     """np.min/np.max: a nan anywhere is the answer."""
-    if any(v != v for v in values):
+    if any(math.isnan(v) for v in values):
         return math.nan
     return pick(values)
 

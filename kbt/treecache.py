@@ -1,0 +1,164 @@
+"""Parsed trees, cached by their text: re-reading an unchanged tree file needs neither lark nor a parse.
+
+`kbt sim tree.bt` run again and again (scripts, evolution drivers, a user's edit-run loop) read the
+same text each time; importing lark and loading its parser is most of what reading a tree costs.
+An entry holds the tree `kbt.parse.parse_tree` returned for a text, and is used only for exactly
+that text: its name is a hash of the text and of everything the parse depends on (the grammar,
+the sources of kbt's parser and node modules, lark's version, Python's version).  So an entry is
+never stale: any change to those makes a new name, and old entries are pruned.  Only trees that
+parsed are cached; an error always comes from the real parser, with its file:line:col.
+
+Entries are written to a temporary file and moved into place (concurrent processes see a whole
+entry or none); an entry that cannot be read, or holds anything but kbt's nodes, is a miss and is
+parsed again; an unwritable cache only costs the time.  Set KBT_TREE_CACHE=0 to bypass it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import hashlib
+import os
+import sys
+from importlib import resources
+from pathlib import Path
+
+from .cache import cache_dir
+from .nodes import Node
+
+FORMAT = 1  # of the entries: bump on any change to what they hold
+KEEP = 256  # entries left after pruning...
+PRUNE_AT = 512  # ...which happens when a new entry makes this many
+# What a parse's result depends on, besides the grammar and lark (kbt/parse.py imports these).
+_SOURCES = ("parse.py", "nodes.py", "lines.py", "format.py", "errors.py", "treecache.py")
+
+
+def grammar_path() -> Path:
+    """Where the grammar is: inside an installed wheel, else in the source tree.
+
+    The one place that resolves it.  Wheels map `grammars/kbt.lark` to
+    `kbt/grammars/kbt.lark` at build time (pyproject.toml).
+    """
+    installed = resources.files("kbt") / "grammars" / "kbt.lark"
+    if installed.is_file():
+        return Path(str(installed))
+    return Path(__file__).resolve().parent.parent / "grammars" / "kbt.lark"
+
+
+def _lark_init() -> bytes:
+    """lark's __init__.py (it holds lark's version), found without importing lark."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("lark")
+    if spec is None or not spec.origin:
+        raise OSError("lark is not installed")
+    return Path(spec.origin).read_bytes()
+
+
+@functools.cache
+def _salt() -> bytes | None:
+    """A hash of everything but the text that a parse depends on; None if some of it cannot be read."""
+    h = hashlib.sha256(f"kbt tree cache {FORMAT}\0{sys.version}\0{sys.implementation.cache_tag}\0".encode())
+    here = Path(__file__).resolve().parent
+    try:
+        for name in _SOURCES:
+            h.update(f"{name}\0".encode() + (here / name).read_bytes() + b"\0")
+        h.update(grammar_path().read_bytes() + b"\0")
+        h.update(_lark_init())
+    except OSError:
+        return None
+    return h.digest()
+
+
+def _folder() -> Path:
+    return cache_dir() / "trees"
+
+
+def entry_path(text: str) -> Path | None:
+    """Where the entry for `text` is (or would be); None when the cache is off or cannot be keyed."""
+    if os.environ.get("KBT_TREE_CACHE", "1") == "0":
+        return None
+    salt = _salt()
+    if salt is None:
+        return None
+    key = hashlib.sha256(salt + text.encode("utf-8", "surrogatepass")).hexdigest()
+    return _folder() / f"{key[:32]}.pickle"
+
+
+def _unpickle(data: bytes) -> object:
+    import pickle
+
+    from . import nodes
+
+    class _NodesOnly(pickle.Unpickler):
+        def find_class(self, module: str, name: str):
+            obj = getattr(nodes, name, None) if module == "kbt.nodes" else None
+            if not isinstance(obj, type):
+                raise pickle.UnpicklingError(f"not a kbt node: {module}.{name}")
+            return obj
+
+    import io
+
+    return _NodesOnly(io.BytesIO(data)).load()
+
+
+def load(text: str) -> Node | None:
+    """The cached tree of `text`, or None (no entry, an unreadable or foreign one, or the cache off)."""
+    path = entry_path(text)
+    if path is None:
+        return None
+    try:
+        data = path.read_bytes()
+        node = _unpickle(data)
+    except Exception:  # noqa: BLE001 (missing, truncated, garbage: parse again)
+        return None
+    if not isinstance(node, Node):
+        return None
+    with contextlib.suppress(OSError):
+        os.utime(path)  # recently used: pruned last
+    return node
+
+
+def store(text: str, node: Node) -> None:
+    """Keep `node` as the tree of `text` (atomically; errors are ignored: the cache is only a saving)."""
+    path = entry_path(text)
+    if path is None:
+        return
+    import pickle
+    import tempfile
+
+    try:
+        data = pickle.dumps(node, protocol=pickle.HIGHEST_PROTOCOL)
+    except RecursionError:
+        return
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=path.parent)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+        tmp = None
+        _prune(path.parent)
+    except OSError:
+        pass
+    finally:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+
+
+def _prune(folder: Path) -> None:
+    """Past PRUNE_AT entries, remove all but the KEEP most recently used."""
+    with os.scandir(folder) as it:
+        found = [e for e in it if e.name.endswith(".pickle")]
+    if len(found) < PRUNE_AT:
+        return
+    dated = []
+    for e in found:
+        with contextlib.suppress(OSError):
+            dated.append((e.stat().st_mtime, e.path))
+    dated.sort(reverse=True)
+    for _, p in dated[KEEP:]:
+        with contextlib.suppress(OSError):  # (another process may have removed it)
+            os.unlink(p)

@@ -1,0 +1,238 @@
+"""kbt's cache of parsed trees (kbt.treecache, used by kbt.io.read_tree).
+
+The oracle is the parser itself: a tree from the cache is the tree parse_tree returns for the same
+text, probm tags included; errors always come from the parser; any change to what a parse depends
+on (the grammar, kbt's parser and node sources, lark) means a new entry, never a stale one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import pickle
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from kbt import parse, treecache
+from kbt.errors import TreeError
+from kbt.format import format_tree
+from kbt.io import read_tree
+from kbt.nodes import Node, Prob
+from kbt.randtree import random_tree
+
+ROOT = Path(__file__).resolve().parents[1]
+TREES = sorted((ROOT / "trees").rglob("*.bt"))
+
+
+def dump(node) -> object:
+    """Everything about a tree, the probm tags (left out of ==) included."""
+    if isinstance(node, (list, tuple)):
+        return [dump(n) for n in node]
+    if not dataclasses.is_dataclass(node):
+        return (type(node).__name__, repr(node))
+    fields = [(f.name, dump(getattr(node, f.name))) for f in dataclasses.fields(node)]
+    return (type(node).__name__, fields, getattr(node, "tag", None) if isinstance(node, Prob) else None)
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("KBT_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("KBT_TREE_CACHE", raising=False)
+    treecache._salt.cache_clear()
+    yield tmp_path / "cache" / "trees"
+    treecache._salt.cache_clear()
+
+
+def entries(folder: Path) -> list[Path]:
+    return sorted(folder.glob("*.pickle")) if folder.exists() else []
+
+
+def _no_parser(*args, **kwargs):
+    raise AssertionError("the parser was used")
+
+
+def _texts() -> list[str]:
+    rng = random.Random(3)
+    texts = [p.read_text() for p in TREES]
+    texts += [format_tree(random_tree(rng, max_depth=rng.randint(1, 6))) for _ in range(40)]
+    texts.append("# a comment\nprobm3(0.5, 0.25, mf(), probm2(1, mr(), ml()), ml())  # tagged 0 and 1\n")
+    return texts
+
+
+def test_a_cached_tree_is_the_parsers_tree(cache, tmp_path, monkeypatch):
+    texts = _texts()
+    paths = []
+    for i, text in enumerate(texts):
+        p = tmp_path / f"t{i}.bt"
+        p.write_text(text)
+        paths.append(p)
+    fresh = [dump(parse.parse_tree(t)) for t in texts]
+    assert [dump(read_tree(str(p))) for p in paths] == fresh  # misses: parsed and stored
+    assert len(entries(cache)) == len(set(texts))
+    monkeypatch.setattr(parse, "parse_tree", _no_parser)
+    monkeypatch.setattr(parse, "_parser", _no_parser)
+    assert [dump(read_tree(str(p))) for p in paths] == fresh  # hits
+    assert any(isinstance(n, Prob) and n.tag == 1 for n in [read_tree(str(paths[-1])).children[1]])
+
+
+def test_errors_come_from_the_parser_every_time(cache, tmp_path):
+    bad = tmp_path / "bad.bt"
+    good_then_bad = tmp_path / "edit.bt"
+    bad.write_text("seqm2(mf(),\n  frob())\n")
+    good_then_bad.write_text("seqm2(mf(), ml())\n")
+    read_tree(str(good_then_bad))
+    good_then_bad.write_text("seqm2(mf(), ml(3))\n")  # an edit: a new text, not the cached tree
+    for path, where in ((bad, "bad.bt:2:3: unknown node 'frob'"), (good_then_bad, "edit.bt:1:13: ml takes")):
+        for _ in range(2):
+            with pytest.raises(TreeError) as err:
+                read_tree(str(path))
+            assert str(err.value).startswith(str(path.parent / where)), str(err.value)
+    assert len(entries(cache)) == 1  # only the tree that parsed
+
+
+def test_a_changed_grammar_is_not_answered_from_the_cache(cache, tmp_path, monkeypatch):
+    tree = tmp_path / "comma.bt"
+    tree.write_text("seqm2(mf(), ml(),)\n")  # a trailing comma: allowed by kbt's grammar
+    read_tree(str(tree))
+    strict = tmp_path / "kbt.lark"
+    text = parse.grammar_path().read_text()
+    assert '[arg ("," arg)* [","]]' in text
+    strict.write_text(text.replace('[arg ("," arg)* [","]]', '[arg ("," arg)*]'))
+    try:
+        for module in (parse, treecache):
+            monkeypatch.setattr(module, "grammar_path", lambda: strict)
+        treecache._salt.cache_clear()
+        parse._parser.cache_clear()
+        with pytest.raises(TreeError, match=r"comma\.bt:1:18: unexpected '\)'"):
+            read_tree(str(tree))
+    finally:  # the real grammar's parser again, for the tests that follow
+        monkeypatch.undo()
+        parse._parser.cache_clear()
+
+
+@pytest.mark.parametrize("changed", [*treecache._SOURCES, "grammar", "lark", "python"])
+def test_the_key_covers_everything_a_parse_depends_on(cache, tmp_path, monkeypatch, changed):
+    before = treecache.entry_path("mf()")
+    package = Path(treecache.__file__).resolve().parent
+    if changed in treecache._SOURCES:
+        copy = tmp_path / "kbt"
+        copy.mkdir()
+        for name in treecache._SOURCES:
+            data = (package / name).read_bytes()
+            (copy / name).write_bytes(data + b"\n# changed\n" if name == changed else data)
+        (tmp_path / "grammars").mkdir()  # (where the source tree's grammar is, from the copy)
+        (tmp_path / "grammars" / "kbt.lark").write_bytes(treecache.grammar_path().read_bytes())
+        monkeypatch.setattr(treecache, "__file__", str(copy / "treecache.py"))
+    elif changed == "grammar":
+        g = tmp_path / "kbt.lark"
+        g.write_bytes(treecache.grammar_path().read_bytes() + b"\n// changed\n")
+        monkeypatch.setattr(treecache, "grammar_path", lambda: g)
+    elif changed == "lark":
+        real = treecache._lark_init()
+        monkeypatch.setattr(treecache, "_lark_init", lambda: real.replace(b"__version__", b"__version__ = '0'; _x"))
+    else:
+        monkeypatch.setattr(sys, "version", sys.version + " (another build)")
+    treecache._salt.cache_clear()
+    assert treecache.entry_path("mf()") not in (before, None)
+    assert treecache.entry_path("mf() ") != treecache.entry_path("mf()")
+
+
+@pytest.mark.parametrize("content", [
+    b"", b"garbage", b"\x80\x05\x95",  # empty, not a pickle, truncated
+    pickle.dumps({"a": 1}), pickle.dumps("mf()"),  # a pickle, but not a tree
+    pickle.dumps(os.system),  # a pickle naming a function outside kbt.nodes: refused, never called
+    b"cos\nsystem\n(S'echo owned > owned.txt'\ntR.",
+], ids=["empty", "garbage", "truncated", "dict", "str", "function", "call"])
+def test_a_bad_entry_is_parsed_again_and_rewritten(cache, tmp_path, monkeypatch, content):
+    monkeypatch.chdir(tmp_path)
+    tree = tmp_path / "t.bt"
+    tree.write_text("probm2(0.5, mf(), ml())\n")
+    want = dump(read_tree(str(tree)))
+    (entry,) = entries(cache)
+    entry.write_bytes(content)
+    assert dump(read_tree(str(tree))) == want
+    assert not (tmp_path / "owned.txt").exists()
+    assert entry.read_bytes() != content  # rewritten by the parse
+    assert dump(treecache.load(tree.read_text())) == want
+
+
+def test_an_unwritable_cache_still_reads_trees(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    monkeypatch.setenv("KBT_CACHE_DIR", str(blocker / "cache"))  # under a file: cannot be created
+    treecache._salt.cache_clear()
+    tree = tmp_path / "t.bt"
+    tree.write_text("seqm2(mf(), ml())\n")
+    assert dump(read_tree(str(tree))) == dump(parse.parse_tree("seqm2(mf(), ml())"))
+    assert treecache.load(tree.read_text()) is None
+
+
+def test_the_cache_can_be_turned_off(cache, tmp_path, monkeypatch):
+    monkeypatch.setenv("KBT_TREE_CACHE", "0")
+    tree = tmp_path / "t.bt"
+    tree.write_text("mf()\n")
+    read_tree(str(tree))
+    assert entries(cache) == []
+
+
+def test_pruning_keeps_the_most_recently_used(cache, monkeypatch):
+    monkeypatch.setattr(treecache, "PRUNE_AT", 6)
+    monkeypatch.setattr(treecache, "KEEP", 3)
+    texts = [f"repeat({n}, mf())" for n in range(1, 12)]
+    for i, t in enumerate(texts):
+        treecache.store(t, parse.parse_tree(t))
+        path = treecache.entry_path(t)
+        os.utime(path, (1000 + i, 1000 + i))  # distinct ages, oldest first
+        assert len(entries(cache)) < 6
+    used = texts[-3]
+    assert treecache.load(used) is not None  # a hit counts as a use
+    treecache.store("mf()", parse.parse_tree("mf()"))
+    kept = [t for t in texts if treecache.entry_path(t).exists()]
+    assert used in kept and texts[0] not in kept
+    assert not [p for p in cache.iterdir() if p.suffix == ".tmp"]
+
+
+PROBE = """
+import sys
+from kbt.io import read_tree
+print(repr(read_tree(sys.argv[1])), "lark" in sys.modules)
+"""
+
+
+def test_concurrent_processes_share_entries_safely(cache, tmp_path):
+    tree = tmp_path / "t.bt"
+    tree.write_text(TREES[0].read_text())
+    env = {**os.environ, "KBT_CACHE_DIR": str(cache.parent)}
+    procs = [subprocess.Popen([sys.executable, "-c", PROBE, str(tree)], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(4)]
+    outs = [p.communicate(timeout=120) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [e for _, e in outs]
+    trees = {o.rsplit(" ", 1)[0] for o, _ in outs}
+    assert trees == {repr(parse.parse_tree(tree.read_text()))}
+    assert len(entries(cache)) == 1 and not [p for p in cache.iterdir() if p.suffix == ".tmp"]
+    again = subprocess.run([sys.executable, "-c", PROBE, str(tree)], env=env, capture_output=True, text=True,
+                           timeout=120, check=True)
+    assert again.stdout.split()[-1] == "False"  # a hit: lark not imported
+    assert isinstance(treecache.load(tree.read_text()), Node)
+
+
+def test_the_key_names_every_kbt_module_the_parser_imports():
+    # the parse's result can change with any of them: kbt.parse and what it imports, transitively
+    import ast
+
+    package = Path(treecache.__file__).resolve().parent
+    seen, todo = set(), ["parse.py"]
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        for node in ast.walk(ast.parse((package / name).read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+                todo.append(node.module.replace(".", "/") + ".py")
+    assert seen >= {"parse.py", "nodes.py", "treecache.py"}
+    assert seen - {"cache.py"} <= set(treecache._SOURCES)  # (cache.py: where the cache is, not what it holds)
