@@ -35,6 +35,7 @@ def _heavy_imports(args, heavy, tmp_path):
     ["simplify", "trees/paper_fig5.bt"],
     ["compile", "trees/paper_fig5.bt"],
     ["show", "trees/paper_fig5.bt"],
+    ["--help"],
 ], ids=lambda a: a[0])
 def test_non_simulating_commands_import_no_heavy_dependency(args, tmp_path):
     last, err = _heavy_imports(args, HEAVY, tmp_path)
@@ -46,6 +47,7 @@ def test_non_simulating_commands_import_no_heavy_dependency(args, tmp_path):
     ["size", "trees/paper_fig5.bt"],
     ["compile", "trees/paper_fig5.bt"],
     ["show", "trees/paper_fig5.bt"],
+    ["--help"],
 ], ids=lambda a: a[0])
 def test_commands_that_only_read_and_write_trees_do_not_import_numpy(args, tmp_path):
     # numpy's import is the largest part of a kbt process's start-up; `kbt size` runs in CI loops
@@ -64,3 +66,42 @@ def test_the_command_line_limits_openblas_to_one_thread_unless_the_user_chose(pr
     probe = "import os, kbt.cli, numpy; print(os.environ['OPENBLAS_NUM_THREADS'])"
     r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=120, check=True)
     assert r.stdout.strip() == (preset or "1")
+
+
+def test_kbt_help_lists_each_command_as_click_would_with_the_command_loaded():
+    # `kbt --help` lists stand-ins made from kbt.cli.SUMMARIES (importing `sim` loads the simulator)
+    import click
+
+    from kbt.cli import COMMANDS, SUMMARIES, main
+
+    ctx = click.Context(main)
+    assert list(SUMMARIES) == list(COMMANDS)
+    for name in COMMANDS:
+        cmd = main.get_command(ctx, name)
+        assert SUMMARIES[name] == cmd.help.partition("\n\n")[0], name
+        assert not cmd.hidden and not cmd.deprecated and cmd.short_help is None  # (a stand-in has neither)
+    for width in (30, 60, 80, 100, 200):
+        ours, stock = click.HelpFormatter(width=width), click.HelpFormatter(width=width)
+        main.format_commands(ctx, ours)
+        click.Group.format_commands(main, ctx, stock)  # with the real commands (get_command, not listing)
+        assert ours.getvalue() == stock.getvalue() and "sim " in ours.getvalue()
+
+
+@pytest.fixture(scope="module")
+def short_world(tmp_path_factory):
+    p = tmp_path_factory.mktemp("world") / "short.toml"
+    p.write_text("test_length = 10\n")
+    return str(p)
+
+
+def test_kbt_sim_of_a_tree_read_before_imports_neither_rich_nor_lark(short_world, tmp_path):
+    # The table is kbt's own when stdout is not a terminal; the second read of a tree comes from
+    # kbt's tree cache (kbt.treecache).  numpy is checked too once the simulator itself goes without it.
+    r = subprocess.run([sys.executable, "-c", "import sys, kbt.sim.native; print('numpy' in sys.modules)"],
+                       capture_output=True, text=True, timeout=120, check=True)
+    heavy = ("rich", "lark", "kbt.parse", *(("numpy",) if r.stdout.split()[-1] == "False" else ()))
+    args = ["sim", "trees/paper_fig5.bt", "--runs", "2", "--world", short_world]
+    _heavy_imports(args, heavy, tmp_path)  # the first time: parsed, and cached
+    for extra in ([], ["--json"]):
+        last, err = _heavy_imports([*args, *extra], heavy, tmp_path)
+        assert last == "HEAVY []", (extra, last, err)

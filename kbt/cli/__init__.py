@@ -49,18 +49,47 @@ COMMANDS = {
 }
 
 
+# name -> the first paragraph of its help: what `kbt --help` lists, without importing every command
+# (`kbt sim` alone loads the simulator).  tests/test_startup.py checks them against the commands.
+SUMMARIES = {
+    "fmt": "Print a tree in canonical form (exit 1 with --check if not canonical).",
+    "show": "Draw a tree in the terminal, or as Graphviz with --dot.",
+    "sim": "Simulate a tree over many runs and print its fitness.",
+    "evolve": "Evolve behaviour trees for the foraging task (the paper's strongly typed GP).",
+    "plot": "Draw Fig 3: max fitness per generation across lineages, and the final re-evaluation.",
+    "report": "Table 4 of the paper for evolution runs: one row per lineage, best first.",
+    "simplify": "Prune a tree without changing what the robot does; print it in canonical form.",
+    "size": "Report each tree's bytes, depth, stack and r_usage; exit 1 if any is over --max-usage.",
+    "compile": "Emit a tree as a C header (uint8_t image for the kbt runtime); --runtime DIR writes the runtime.",
+    "firmware": "Write a kilobot program for a tree: the paper's controller in C around it, and a Makefile.",
+    "convert": "Convert a tree (.bt, BT.CPP .xml or kbt .json) to another form.",
+    "trace": "Show which nodes a tree ticked each tick, what each returned, the blackboard and motors.",
+}
+
+
 def _available(target: str) -> bool:
     return importlib.util.find_spec(target.split(":")[0]) is not None
 
 
 class _Group(click.Group):
+    _listing = False  # formatting `kbt --help`'s list of commands
+
     def list_commands(self, ctx: click.Context) -> list[str]:
         return [name for name, target in COMMANDS.items() if _available(target)]
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        self._listing = True
+        try:
+            super().format_commands(ctx, formatter)
+        finally:
+            self._listing = False
 
     def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
         target = COMMANDS.get(name)
         if target is None or not _available(target):
             return None
+        if self._listing and name in SUMMARIES:  # a stand-in with the command's summary, for the list
+            return click.Command(name, help=SUMMARIES[name])
         module, attr = target.split(":")
         return getattr(importlib.import_module(module), attr)
 
