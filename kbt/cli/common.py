@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from typing import Any
@@ -41,6 +40,8 @@ def json_safe(data: Any) -> Any:
 
 def print_json(data: Any) -> None:
     """`data` as strict JSON on stdout (a non-finite number is printed as null, never NaN/Infinity)."""
+    import json
+
     json.dump(json_safe(data), sys.stdout, indent=2, sort_keys=False, allow_nan=False)
     sys.stdout.write("\n")
 
