@@ -68,6 +68,14 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
     # test_evolve_evaluators.py drives real worker processes and an in-process Dask cluster)
     "evolve_evaluate": (["kbt/evolve/evaluate.py"], ["tests/test_evolve_evaluators.py",
                                                      "tests/test_evolve_fast.py"]),
+    # start-up: kbt's own table (rich is the oracle), the tree cache, kbt sim's statistics (numpy the oracle);
+    # in-process tests only (the subprocess ones cannot be seen reaching a function)
+    "table": (["kbt/cli/table.py"], ["tests/test_cli_table.py",
+                                     "--deselect", "tests/test_cli_table.py::test_kbt_sim_prints_rich_s_table",
+                                     "--deselect", "tests/test_cli_table.py::test_a_file_name_is_printed_as_it_is_not_read_as_markup"]),
+    "treecache": (["kbt/treecache.py"], ["tests/test_tree_cache.py", "--deselect",
+                                         "tests/test_tree_cache.py::test_concurrent_processes_share_entries_safely"]),
+    "sim_report": (["kbt/sim/report.py"], ["tests/test_sim_summary.py"]),
 }
 
 
