@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -102,6 +103,11 @@ def test_kbt_sim_of_a_tree_read_before_imports_neither_rich_nor_lark(short_world
     heavy = ("rich", "lark", "kbt.parse", *(("numpy",) if r.stdout.split()[-1] == "False" else ()))
     args = ["sim", "trees/paper_fig5.bt", "--runs", "2", "--world", short_world]
     _heavy_imports(args, heavy, tmp_path)  # the first time: parsed, and cached
+    from kbt import treecache
+
+    entry = treecache.entry_path(Path("trees/paper_fig5.bt").read_text(encoding="utf-8"))
+    if entry is None or not entry.exists():
+        pytest.skip("kbt's cache directory is not writable here")
     for extra in ([], ["--json"]):
         last, err = _heavy_imports([*args, *extra], heavy, tmp_path)
         assert last == "HEAVY []", (extra, last, err)
