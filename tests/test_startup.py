@@ -105,7 +105,7 @@ def test_kbt_sim_of_a_tree_read_before_imports_neither_rich_nor_lark(short_world
     _heavy_imports(args, heavy, tmp_path)  # the first time: parsed, and cached
     from kbt import treecache
 
-    entry = treecache.entry_path(Path("trees/paper_fig5.bt").read_text(encoding="utf-8"))
+    entry = treecache.entry_path(Path("trees/paper_fig5.bt").read_bytes().decode("utf-8"))  # as kbt.io reads it
     if entry is None or not entry.exists():
         pytest.skip("kbt's cache directory is not writable here")
     for extra in ([], ["--json"]):
