@@ -105,9 +105,30 @@ def test_text_rich_would_measure_or_restyle_is_left_to_rich():
     assert kt.render("ünïcode.bt", "c", ["", "mean"], [False, True], row, 80) is None
     assert kt.render("tab\there.bt", "c", ["", "mean"], [False, True], row, 80) is None
     assert kt.render("t", "c", ["", "mean"], [False, True], [["[bold]x", "1"]], 80) is None  # markup in a cell
+    assert kt.render("t", "c", ["", "mean"], [False, True], [["a:smile:b", "1"]], 80) is None  # an emoji code
+    assert "a:smile:b" not in _rich("t", "c", ["", "mean"], [False, True], [["a:smile:b", "1"]], 80)
     assert kt.render("t", "c", ["", "mean"], [False, True], [["x", "1", "2"]], 80) is None  # a row too long
     assert kt.render("t", "c", ["", "mean"], [False, True], row, None) is None
     assert kt.render("t", "c", ["", "mean"], [False, True], row, 80) is not None
+
+
+@pytest.mark.parametrize(("title", "caption"), [("", ""), ("", "a caption"), ("a title", "")])
+def test_no_title_or_no_caption_is_no_line(title, caption):
+    args = (title, caption, ["", "mean"], [False, True], [["fitness", "0.5"]])
+    assert kt.render(*args, 40) == _rich(*args, 40)
+
+
+def test_notebooks_and_windows_are_left_to_rich(monkeypatch):
+    import builtins
+
+    monkeypatch.setattr(sys, "stdout", _Stream(False, "utf-8"))
+    assert kt.plain_stdout()
+    monkeypatch.setattr(sys, "platform", "win32")
+    assert not kt.plain_stdout()
+    monkeypatch.undo()
+    monkeypatch.setattr(sys, "stdout", _Stream(False, "utf-8"))
+    monkeypatch.setattr(builtins, "get_ipython", lambda: None, raising=False)
+    assert not kt.plain_stdout()
 
 
 class _Stream(io.StringIO):
@@ -141,8 +162,41 @@ def test_plain_stdout_is_rich_s_judgement(monkeypatch, tty, encoding, env):
     assert kt.plain_stdout() == rich_plain
 
 
-@pytest.mark.parametrize("columns", [None, "0", "1", "57", "80", "250", "abc", "-3", ""])
-def test_console_width_is_rich_s(monkeypatch, columns):
+class _Bare:  # a stream with neither isatty nor encoding
+    def write(self, s):
+        return len(s)
+
+    def flush(self):
+        pass
+
+
+class _Closed(_Stream):
+    def isatty(self):
+        raise ValueError("I/O operation on closed file")
+
+
+@pytest.mark.parametrize("stream", [_Bare(), _Closed(False, "utf-8")], ids=["bare", "closed"])
+def test_a_stream_without_isatty_is_plain_as_for_rich(monkeypatch, stream):
+    for k in ("FORCE_COLOR", "TTY_COMPATIBLE"):
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setattr(sys, "stdout", stream)
+    console = Console(force_jupyter=False)
+    assert kt.plain_stdout() == (not console.is_terminal and console.encoding.startswith("utf")) == True  # noqa: E712
+
+
+# terminal sizes per fd (None: not a terminal); rich asks stdin, stdout, stderr in turn
+_TERMINALS = [{}, {0: (120, 40)}, {1: (57, 20)}, {2: (200, 50)}, {1: (90, 30), 2: (70, 30)}, {0: (0, 0), 1: (99, 9)}]
+
+
+@pytest.mark.parametrize("terminals", _TERMINALS, ids=str)
+@pytest.mark.parametrize("columns", [None, "0", "1", "57", "80", "250", "abc", "-3", "", "\u0663"])
+def test_console_width_is_rich_s(monkeypatch, columns, terminals):
+    def get_terminal_size(fd=1):
+        if fd not in terminals:
+            raise OSError(25, "Inappropriate ioctl for device")
+        return os.terminal_size(terminals[fd])
+
+    monkeypatch.setattr(os, "get_terminal_size", get_terminal_size)
     monkeypatch.delenv("LINES", raising=False)
     if columns is None:
         monkeypatch.delenv("COLUMNS", raising=False)

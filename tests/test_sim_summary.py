@@ -74,8 +74,14 @@ def test_summary_has_the_three_quantities_and_every_run():
         def __init__(self, run, food, pickups, fitness):
             self.run, self.food, self.pickups, self.fitness = run, food, pickups, fitness
 
-    rs = [R(i, f, p, f / 300) for i, (f, p) in enumerate([(3, 5), (0, 2), (7, 7)])]
+    runs = [(0, 3, 5), (1, 0, 2), (2, 7, 9)]
+    rs = [R(i, f, p, f / 300) for i, f, p in runs]
     s = summary(rs)
-    assert s["food"]["total"] == 10 and s["food"]["max"] == 7.0
-    assert s["fitness"] == describe([0.01, 0.0, 7 / 300])
-    assert [r["run"] for r in s["per_run"]] == [0, 1, 2]
+    assert s == {
+        "fitness": describe([f / 300 for _, f, _ in runs]),
+        "food": {**describe([3, 0, 7]), "total": 10},
+        "pickups": describe([5, 2, 9]),
+        "per_run": [{"run": i, "food": f, "pickups": p, "fitness": f / 300} for i, f, p in runs],
+    }
+    assert list(s) == ["fitness", "food", "pickups", "per_run"]  # the order --json prints
+    assert s["pickups"]["max"] == 9.0 and s["food"]["max"] == 7.0  # (not the same numbers twice)

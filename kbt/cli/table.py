@@ -44,7 +44,10 @@ def console_width() -> int | None:
     """The width rich gives a console on stdout (COLUMNS, else the first terminal of stdin/stdout/stderr, else 80)."""
     columns = os.environ.get("COLUMNS")
     if columns is not None and columns.isdigit():
-        return int(columns) if columns.isascii() else None
+        try:
+            return int(columns)
+        except ValueError:  # a digit int() does not read ('²'): rich fails there, let it say so
+            return None
     width = None
     for fd in (0, 1, 2):
         try:
