@@ -181,7 +181,8 @@ def test_a_stream_without_isatty_is_plain_as_for_rich(monkeypatch, stream):
         monkeypatch.delenv(k, raising=False)
     monkeypatch.setattr(sys, "stdout", stream)
     console = Console(force_jupyter=False)
-    assert kt.plain_stdout() == (not console.is_terminal and console.encoding.startswith("utf")) == True  # noqa: E712
+    assert not console.is_terminal and console.encoding.startswith("utf")  # rich: plain text
+    assert kt.plain_stdout() is True
 
 
 # terminal sizes per fd (None: not a terminal); rich asks stdin, stdout, stderr in turn
