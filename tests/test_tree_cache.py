@@ -236,3 +236,71 @@ def test_the_key_names_every_kbt_module_the_parser_imports():
                 todo.append(node.module.replace(".", "/") + ".py")
     assert seen >= {"parse.py", "nodes.py", "treecache.py"}
     assert seen - {"cache.py"} <= set(treecache._SOURCES)  # (cache.py: where the cache is, not what it holds)
+
+
+def test_an_entry_naming_another_module_is_refused(cache, tmp_path):
+    # a pickle of another tree whose classes claim another module than kbt.nodes: not loaded
+    tree = tmp_path / "t.bt"
+    tree.write_text("mf()\n")
+    read_tree(str(tree))
+    (entry,) = entries(cache)
+    other = pickle.dumps(parse.parse_tree("seqm2(ml(), mr())"), protocol=pickle.HIGHEST_PROTOCOL)
+    assert b"kbt.nodes" in other
+    entry.write_bytes(other.replace(b"kbt.nodes", b"kbt.nodez"))
+    assert dump(read_tree(str(tree))) == dump(parse.parse_tree("mf()"))
+
+
+def test_a_cache_where_times_cannot_be_set_still_answers(cache, tmp_path, monkeypatch):
+    tree = tmp_path / "t.bt"
+    tree.write_text("mf()\n")
+    want = dump(read_tree(str(tree)))
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(treecache.os, "utime", refuse)
+    monkeypatch.setattr(parse, "parse_tree", _no_parser)
+    assert dump(read_tree(str(tree))) == want  # from the cache, though it could not be marked as used
+
+
+def test_a_failed_move_into_place_leaves_no_temporary(cache, monkeypatch):
+    moved = []
+
+    def fail(src, dst):
+        moved.append((Path(src), Path(dst)))
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(treecache.os, "replace", fail)
+    treecache.store("mf()", parse.parse_tree("mf()"))
+    ((src, dst),) = moved
+    assert src.parent == dst.parent == cache  # (a rename within one folder: atomic)
+    assert not src.exists() and list(cache.iterdir()) == []
+
+
+def test_pruning_goes_on_past_an_entry_another_process_removed(cache, monkeypatch):
+    monkeypatch.setattr(treecache, "PRUNE_AT", 6)
+    monkeypatch.setattr(treecache, "KEEP", 2)
+    real_unlink, failed = os.unlink, []
+
+    def racing_unlink(path):
+        if not failed:
+            failed.append(path)
+            real_unlink(path)  # the other process was first
+            raise FileNotFoundError(2, "No such file or directory", path)
+        real_unlink(path)
+
+    texts = [f"repeat({n}, mf())" for n in range(1, 7)]
+    for i, t in enumerate(texts[:-1]):
+        treecache.store(t, parse.parse_tree(t))
+        os.utime(treecache.entry_path(t), (1000 + i, 1000 + i))
+    monkeypatch.setattr(treecache.os, "unlink", racing_unlink)
+    treecache.store(texts[-1], parse.parse_tree(texts[-1]))
+    assert failed and len(entries(cache)) == 2
+
+
+def test_no_lark_to_be_found_turns_the_cache_off(cache, monkeypatch):
+    import importlib.util
+
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None)
+    treecache._salt.cache_clear()
+    assert treecache.entry_path("mf()") is None
