@@ -73,8 +73,9 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
     "table": (["kbt/cli/table.py"], ["tests/test_cli_table.py",
                                      "--deselect", "tests/test_cli_table.py::test_kbt_sim_prints_rich_s_table",
                                      "--deselect", "tests/test_cli_table.py::test_a_file_name_is_printed_as_it_is_not_read_as_markup"]),
-    "treecache": (["kbt/treecache.py"], ["tests/test_tree_cache.py", "--deselect",
-                                         "tests/test_tree_cache.py::test_concurrent_processes_share_entries_safely"]),
+    "treecache": (["kbt/treecache.py"], [
+        "tests/test_tree_cache.py", "--deselect", "tests/test_tree_cache.py::test_concurrent_processes_share_entries_safely",
+        "tests/test_parse_messages.py::test_the_grammar_comes_from_the_package_when_installed_else_from_the_source_tree"]),
     "sim_report": (["kbt/sim/report.py"], ["tests/test_sim_summary.py"]),
 }
 
