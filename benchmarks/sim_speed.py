@@ -16,7 +16,13 @@ hits both alike; ratios are against the pymunk engine measured here.
    (linear cost keeps it at 1).
 3. Whole processes (unless --no-process): `python -m kbt sim TREE --runs 10`
    and `--runs 1` per engine, start-up included, against the in-process time
-   of the same simulations.
+   of the same simulations.  Children run as an installed kbt does: with
+   bytecode caching (PYTHONDONTWRITEBYTECODE, which some sandboxes set, is
+   dropped for them) and after one untimed run that fills kbt's caches (the
+   core, the parsed tree); that first run is printed too.  The bare
+   interpreter (`python -c pass`, site and .pth files included) is timed the
+   same way: whole / in-process cannot go below (bare + in-process) /
+   in-process, printed as the floor.
 """
 
 from __future__ import annotations
@@ -63,11 +69,11 @@ def grid_world(physics: str, robots: int, length: float, runs: int) -> World:
     return World(physics=physics, grid_cols=side, grid_rows=side, test_length=length, batch=runs)
 
 
-def process_time(args: list[str], env: dict) -> tuple[float, float]:
-    """(wall, cpu) seconds of a child process."""
+def process_time(args: list[str], env: dict, module: bool = True) -> tuple[float, float]:
+    """(wall, cpu) seconds of a child process: `python -m kbt ARGS` (or `python ARGS`)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "kbt", *args], check=True, capture_output=True, env=env, cwd=ROOT)
+    subprocess.run([sys.executable, *(["-m", "kbt"] if module else []), *args], check=True, capture_output=True, env=env, cwd=ROOT)
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -121,6 +127,7 @@ def main() -> None:
         return
     # 3. Whole processes, start-up included.
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     print(f"3. whole process `python -m kbt sim {Path(args.tree).name} --runs N --world physics.toml` "
           f"(wall / CPU s, best of {args.repeat}) against in-process CPU")
     with tempfile.TemporaryDirectory() as tmp:
@@ -131,6 +138,9 @@ def main() -> None:
                       for n in (1, 10)}
             whole = {}
             for n in (1, 10):
+                first = process_time(["sim", args.tree, "--runs", str(n), "--world", str(toml), "--json"], env)
+                print(f"   {e:7} --runs {n:2d}: first run {first[0]:6.2f} s wall, {first[1]:6.2f} s CPU (untimed "
+                      "warm-up)", flush=True)
                 samples = [process_time(["sim", args.tree, "--runs", str(n), "--world", str(toml), "--json"], env)
                            for _ in range(args.repeat)]
                 whole[n] = (min(s[0] for s in samples), min(s[1] for s in samples))
@@ -139,9 +149,11 @@ def main() -> None:
                       f"{inproc[n]:6.3f} s; whole/in-process {whole[n][1] / inproc[n]:5.2f} (CPU)")
             print(f"   {e:7} --runs 1 / --runs 10 whole process: {whole[1][1] / whole[10][1]:.2f} (CPU), "
                   f"{whole[1][0] / whole[10][0]:.2f} (wall)")
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "pass"], check=True)
-    print(f"   (bare `python -c pass`: {time.perf_counter() - t0:.2f} s wall)")
+            bare = [process_time(["-c", "pass"], env, module=False) for _ in range(args.repeat)]
+            bare_cpu = min(s[1] for s in bare)
+            print(f"   {e:7} bare `python -c pass`: {min(s[0] for s in bare):.2f} s wall, {bare_cpu:.2f} s CPU; "
+                  f"floor of whole/in-process at --runs 10: {(bare_cpu + inproc[10]) / inproc[10]:.2f}; "
+                  f"kbt's own start-up: {whole[10][1] - inproc[10] - bare_cpu:.2f} s CPU", flush=True)
 
 
 if __name__ == "__main__":
