@@ -479,7 +479,7 @@ class Evolution:
         hit = self._texts.get(id(ind))
         if hit is not None and hit[0] is ind:
             return hit[1]
-        text = format_tree(node if node is not None else to_node(ind), compact=True).rstrip("\n")
+        text = text_of(ind) if node is None else format_tree(node, compact=True).rstrip("\n")
         self._texts[id(ind)] = (ind, text)
         return text
 
