@@ -29,10 +29,17 @@ Strategies (`EvolveConfig.strategy`):
   - `islands`: as `paper`, and every `migration_interval` generations the
     `migrants` best of lineage L replace the worst of lineage L+1 (a ring).
 
-Every generation ends with the outputs rewritten atomically and, last, the
+Every generation's outputs are rewritten atomically and, last, the
 checkpoint: JSON with the configuration, each lineage's population (DSL text
 and fitness), its `random` state and history, the hall of fame and the
-generation number.  A resumed run reloads exactly that state, so it finishes
+generation number.  They are written while the next generation's first
+evaluations run (its breeding only reads the committed state), always before
+the generation is reported to `Progress.generation` and before anything of
+the next one can fail or be interrupted; a file whose content has not
+changed is not rewritten.  With several workers each evaluation goes out as
+two tasks of half its runs, cut where the simulator's units of work allow
+(kbt.sim.engine.units_of), so a generation's last evaluation does not run
+alone; the fitness is the mean of the same per-run list either way.  A resumed run reloads exactly that state, so it finishes
 exactly as the uninterrupted run would have.  The final re-evaluation is
 checkpointed lineage by lineage.
 """
