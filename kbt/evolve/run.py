@@ -39,8 +39,9 @@ the next one can fail or be interrupted; a file whose content has not
 changed is not rewritten.  With several workers each evaluation goes out as
 two tasks of half its runs, cut where the simulator's units of work allow
 (kbt.sim.engine.units_of), so a generation's last evaluation does not run
-alone; the fitness is the mean of the same per-run list either way.  A resumed run reloads exactly that state, so it finishes
-exactly as the uninterrupted run would have.  The final re-evaluation is
+alone; the fitness is the mean of the same per-run list either way.  A
+resumed run reloads exactly the checkpoint's state, so it finishes exactly
+as the uninterrupted run would have.  The final re-evaluation is
 checkpointed lineage by lineage.
 """
 
