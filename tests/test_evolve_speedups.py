@@ -127,8 +127,14 @@ class Snapshots(Progress):
         self.out = out
         self.seen: list[dict] = []
 
+        self.evaluated_events: list[list[tuple[int, int]]] = [[]]
+
+    def evaluated(self, done, total):
+        self.evaluated_events[-1].append((done, total))
+
     def generation(self, generation, best, mean, evaluations):
         self.seen.append(files(self.out))
+        self.evaluated_events.append([])
 
 
 @pytest.fixture
@@ -150,6 +156,12 @@ def cfg_of(**change) -> EvolveConfig:
 def run(cfg, out, evaluator, stop=None):
     snaps = Snapshots(out)
     Evolution(cfg, out, evaluator, snaps, stop).run()
+    # Progress counts whole evaluations, however many tasks they were split into.
+    rows = files(out)["history.csv"]
+    for g, events in enumerate(snaps.evaluated_events[:cfg.generations]):
+        n = sum(int(r["evaluations"]) for r in rows if int(r["generation"]) == g)
+        assert events == sorted(events) and {t for _, t in events} <= {n}
+        assert events[-1] == (n, n) if events else n == 0
     return snaps.seen, files(out)
 
 

@@ -382,7 +382,8 @@ class Evolution:
         except BaseException:
             started.cancel()
             raise
-        done = self._wait(started, self.progress.evaluated, len(plan.parts))
+        n, parts = len(plan.tasks), max(len(plan.parts), 1)  # progress in whole evaluations
+        done = self._wait(started, lambda d, _: self.progress.evaluated(d * n // parts, n), n)
         _check_finite(plan.parts, done)
         runs: dict[tuple, list[float]] = {key: [] for key in plan.tasks}
         for key, part in zip(plan.part_keys, done):
