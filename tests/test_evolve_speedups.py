@@ -19,14 +19,12 @@ import csv
 import functools
 import io
 import json
-import os
 import random
-import shutil
-import tempfile
 import zlib
 from pathlib import Path
 
 import pytest
+import test_evolve_fast
 
 import kbt.evolve.run as run_module
 import kbt.evolve.savings as savings_module
@@ -137,13 +135,7 @@ class Snapshots(Progress):
         self.evaluated_events.append([])
 
 
-@pytest.fixture
-def out():
-    base = "/dev/shm" if os.access("/dev/shm", os.W_OK) else None
-    d = Path(tempfile.mkdtemp(prefix="kbt-evolve-speedups-", dir=base))
-    yield d
-    shutil.rmtree(d, ignore_errors=True)
-
+out = test_evolve_fast.out  # the fixture: a fresh output folder, in memory where possible
 
 CFG = EvolveConfig(generations=7, population=12, lineages=2, final_runs=6, seed=3, hof_size=4,
                    world={"runs": 4}, command="test", migration_interval=2)
