@@ -13,7 +13,9 @@ hits both alike; ratios are against the pymunk engine measured here.
    engine (the C core, numba's kernels): the marginal cost of simulating.
 2. Swarm size (--robots, square start grids, --runs arenas x --sweep-length s):
    r_acc per engine, and kbt's figure against its own at the first size
-   (linear cost keeps it at 1).
+   (linear cost keeps it at 1), with the work each robot-step holds in kbt's
+   runs: contacts solved and messages received (in a small square grid most
+   robots are at its edge, with fewer neighbours to touch and hear).
 3. Whole processes (unless --no-process): `python -m kbt sim TREE --runs 10`
    and `--runs 1` per engine, start-up included, against the in-process time
    of the same simulations.  Children run as an installed kbt does: with
@@ -41,7 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from kbt.io import read_tree
-from kbt.sim import World, simulate
+from kbt.sim import World, native, simulate
 
 ENGINES = ("kbt", "pymunk")
 SWEEP_CPU = 1.0  # seconds of kbt's CPU time each swarm size's best is taken over, at least
@@ -108,7 +110,8 @@ def main() -> None:
     sizes = [int(s) for s in args.robots.split(",")]
     print(f"2. swarm size: {args.runs} arenas x {args.sweep_length:g} s, r_acc (CPU), best of "
           f"{max(1, args.repeat - 1)} (kbt: of as many as fill {SWEEP_CPU:g} s, at least that)")
-    print(f"   {'robots':>6} {'kbt':>9} {'pymunk':>9} {'kbt/pymunk':>10} {'kbt vs first':>12}")
+    print(f"   {'robots':>6} {'kbt':>9} {'pymunk':>9} {'kbt/pymunk':>10} {'kbt vs first':>12} "
+          f"{'contacts':>9} {'heard':>7}  (per robot-step)")
     first = None
     for n in sizes:
         ws = {e: grid_world(e, n, args.sweep_length, args.runs) for e in ENGINES}
@@ -120,8 +123,14 @@ def main() -> None:
             ts["kbt"] = min(ts["kbt"], best({"kbt": lambda w=ws["kbt"]: simulate(tree, w, 0, runs)}, extra)["kbt"])
         r = {e: args.runs * n * args.sweep_length / ts[e] for e in ENGINES}
         first = first or r["kbt"]
+        contacts = heard = 0
+        for i in runs:
+            native.run(tree, ws["kbt"], 0, i)
+            contacts += native.last_contacts
+            heard += native.last_receptions
+        robot_steps = args.runs * n * ws["kbt"].n_steps
         print(f"   {n:6d} {r['kbt']:9.3g} {r['pymunk']:9.3g} {r['kbt'] / r['pymunk']:10.2f} "
-              f"{r['kbt'] / first:12.2f}", flush=True)
+              f"{r['kbt'] / first:12.2f} {contacts / robot_steps:9.3f} {heard / robot_steps:7.3f}", flush=True)
 
     if args.no_process:
         return

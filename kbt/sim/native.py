@@ -64,7 +64,8 @@ COLLISION_BIAS = (1.0 - ctypes.c_float(0.1).value) ** 60
 REST_THRESHOLD = 0.01
 
 _lock = threading.Lock()
-last_contacts = 0  # contacts solved, summed over the steps, in the last `run` (benchmarks)  # bt.c keeps the tick in progress in file-scope variables
+last_contacts = 0  # contacts solved, summed over the steps, in the last `run` (benchmarks)
+last_receptions = 0  # messages received (a send heard by one robot), in the last `run` (benchmarks)  # bt.c keeps the tick in progress in file-scope variables
 
 
 class _Records(ctypes.Structure):
@@ -300,8 +301,8 @@ def _result(tree: Node, w: World, run_index: int, counts, k: float, arrays):
         traj = Trajectory(rec_f[..., 0].copy(), rec_f[..., 1].copy(), rec_f[..., 2].copy(), rec_f[..., 3].copy(),
                           rec_i[..., 0].copy(), rec_i[..., 1].copy(), rec_bb, rec_draws)
     food, pickups = int(counts[0]), int(counts[1])
-    global last_contacts
-    last_contacts = int(counts[2])
+    global last_contacts, last_receptions
+    last_contacts, last_receptions = int(counts[2]), int(counts[3])
     return RunResult(run_index, food, pickups, k * food / w.food_max, traj)
 
 
@@ -325,7 +326,7 @@ def run(tree: Node, world: World, seed: int, run_index: int, record: bool = Fals
     else:
         xy = _doubles(c for pos in start_positions(w) for c in pos)
     image, key_of, n_keys, k = _tree_image(tree)
-    counts = (ctypes.c_int64 * 3)()
+    counts = (ctypes.c_int64 * 4)()
     P = params(w)
     arrays, recs = _records(w, n_keys) if record else (None, None)
     lib = library()
@@ -370,7 +371,7 @@ def run_fed(tree: Node, world: World, seed: int, run_index: int, record: bool = 
         heading = np.ascontiguousarray(poses[:, 2])
     image, key_of, n_keys, k = _tree_image(tree)
     img = np.frombuffer(image, dtype=np.uint8)
-    counts = (ctypes.c_int64 * 3)()
+    counts = (ctypes.c_int64 * 4)()
     P = params(w)
     arrays, recs = _records(w, n_keys) if record else (None, None)
     lib = library()

@@ -1199,8 +1199,9 @@ HOT void take_offer(double *hd, double h, double dist, int ties_first)
 }
 #endif
 
-/* Robot `me` broadcasts: each robot in range receives with probability P_RECEPT. */
-static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int step, uint64_t key,
+/* Robot `me` broadcasts: each robot in range receives with probability P_RECEPT.  Returns how
+ * many received it. */
+static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int step, uint64_t key,
                  const double *P, int dedup, int32_t *heard_id, double *heard_d, int cap)
 {
     const robot_t *sr = rob + me;
@@ -1216,7 +1217,7 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
     const int *idx = g->idx, *start = g->start;
     int *sel = g->sel;
     double *sd2 = g->sd2;
-    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, t, k, kk, k0, k1, m, q, reach;
+    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, t, k, kk, k0, k1, m, q, reach, heard = 0;
     inbox_t *b;
     /* Which robots of a row of cells hear does not depend on the order they are visited in:
      * each receiver's inbox takes the senders in the order they send. */
@@ -1283,6 +1284,7 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
                     b->dens += 1.0 / (KSIM_PI * dd * dd);
                     b->n_heard++;
                 }
+                heard++;
                 b->any = 1;
                 b->sig |= sig; /* sig is 0 or 1 */
                 /* the better offers, chosen without branches (which offer wins is data, not pattern) */
@@ -1291,6 +1293,7 @@ static void send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int 
             }
         }
     }
+    return heard;
 }
 
 /* A run; its motion noise from `noise` (ksim_run's array) or, when that is NULL, drawn step by
@@ -1352,7 +1355,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         status = 2;
         goto done;
     }
-    counts[0] = counts[1] = counts[2] = 0;
+    counts[0] = counts[1] = counts[2] = counts[3] = 0;
     for (i = 0; i < n; i++) {
         robot_t *rb = rob + i;
         motion_t *mt = mot + i;
@@ -1447,7 +1450,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             }
             for (i = 0; i < n; i++) {
                 if (rob[i].due & 1) {
-                    send(s, rob, inbox, i, step, key, P, dedup, heard_id, heard_d, cap);
+                    counts[3] += send(s, rob, inbox, i, step, key, P, dedup, heard_id, heard_d, cap);
                 }
             }
             for (i = 0; i < n; i++) {
@@ -1605,7 +1608,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         for (q = clock_mode ? 0 : sstart[p]; q < (clock_mode ? 0 : sstart[p + 1]); q++) {
             r = sorder[q];
             if (step >= rob[r].phase) {
-                send(s, rob, inbox, r, step, key, P, dedup, heard_id, heard_d, cap);
+                counts[3] += send(s, rob, inbox, r, step, key, P, dedup, heard_id, heard_d, cap);
             }
         }
         /* Drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),

@@ -78,7 +78,8 @@ typedef struct {
  * 64-bit event key.  image: the tree's memory image (kbt.encode), image_len
  * bytes; key_of[off] the draw stream of the probm at byte offset off (-1
  * elsewhere), n_keys the number of streams.  counts[0] = food delivered,
- * counts[1] = pickups, counts[2] = contacts solved summed over the steps.  Returns 0, 1 for a bad image, 2 for no memory. */
+ * counts[1] = pickups, counts[2] = contacts solved summed over the steps, counts[3] = messages
+ * received (sends heard, summed over the run).  Returns 0, 1 for a bad image, 2 for no memory. */
 int ksim_run(const double *P, int n, const double *xy, const double *heading, const int32_t *phase,
              const double *bias, const double *clock, const float *noise, uint64_t key, const uint8_t *image, int image_len,
              const int32_t *key_of, int n_keys, int64_t *counts, const ksim_records *rec);
