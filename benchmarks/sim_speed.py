@@ -24,7 +24,8 @@ hits both alike; ratios are against the pymunk engine measured here.
    core, the parsed tree); that first run is printed too.  The bare
    interpreter (`python -c pass`, site and .pth files included) is timed the
    same way: whole / in-process cannot go below (bare + in-process) /
-   in-process, printed as the floor.
+   in-process, printed as the floor; and `python -S -c pass`, to show how much
+   of the bare figure is `site` (site-packages' .pth files run at start-up).
 """
 
 from __future__ import annotations
@@ -163,6 +164,10 @@ def main() -> None:
             print(f"   {e:7} bare `python -c pass`: {min(s[0] for s in bare):.2f} s wall, {bare_cpu:.2f} s CPU; "
                   f"floor of whole/in-process at --runs 10: {(bare_cpu + inproc[10]) / inproc[10]:.2f}; "
                   f"kbt's own start-up: {whole[10][1] - inproc[10] - bare_cpu:.2f} s CPU", flush=True)
+            # the share of `site` (site-packages and its .pth files, which some environments load heavily)
+            no_site = min(process_time(["-S", "-c", "pass"], env, module=False)[1] for _ in range(args.repeat))
+            print(f"   {e:7} of the bare interpreter's CPU, `site` (site-packages, .pth files): "
+                  f"{bare_cpu - no_site:.2f} s (`python -S -c pass`: {no_site:.2f} s)", flush=True)
 
 
 if __name__ == "__main__":
