@@ -49,3 +49,21 @@ def test_receptions_follow_the_reception_probability():
 def test_counters_do_not_change_results(kw):
     # counting is bookkeeping: the same run twice gives the same result and counts
     assert counts(**kw) == counts(**kw)
+
+
+def test_the_speed_benchmark_runs_and_prints_its_sweep(tmp_path):
+    # a tiny invocation of benchmarks/sim_speed.py: the sweep's rows carry r_acc and the work counts
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "sim_speed.py"), "--runs", "1", "--repeat", "1",
+                          "--robots", "4,9", "--sweep-length", "2", "--no-process"],
+                         capture_output=True, text=True, check=True, cwd=tmp_path).stdout
+    rows = {int(line.split()[0]): line.split() for line in out.splitlines()
+            if line.strip() and line.split()[0].isdigit()}
+    assert sorted(rows) == [4, 9]
+    for cells in rows.values():
+        r_kbt, r_pymunk, ratio, _vs_first, contacts, heard = map(float, cells[1:7])
+        assert r_kbt > 0 and r_pymunk > 0 and abs(ratio - r_kbt / r_pymunk) < 0.01 * ratio + 0.005
+        assert contacts >= 0 and heard > 0  # robots 0.05 m apart hear each other
+    assert float(rows[4][4]) == 1.0
