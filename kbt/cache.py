@@ -9,7 +9,25 @@ processes never read a half-written one, and a stale entry is never used.
 from __future__ import annotations
 
 import os
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
+
+# hashlib loads OpenSSL (about 4 ms of a process's start-up); CPython's own SHA-256 gives the same
+# digests (tests/test_startup.py compares them) and loads in a tenth of that.
+try:
+    from _sha256 import sha256  # CPython 3.11
+except ImportError:  # pragma: no cover (other Pythons)
+    try:
+        from _sha2 import sha256  # CPython 3.12+
+    except ImportError:
+        from hashlib import sha256
+
+__all__ = ["cache_dir", "remembered_digest", "sha256"]
+
+# A file changed less than this long ago may change again without its times moving (timestamps are
+# as coarse as a clock tick), so a digest of it is not remembered (git's "racy" files).
+FRESH_NS = 2_000_000_000
 
 
 def cache_dir() -> Path:
@@ -17,3 +35,49 @@ def cache_dir() -> Path:
         return Path(os.environ["KBT_CACHE_DIR"])
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "kbt"
+
+
+def remembered_digest(paths: Sequence[Path], extra: str, compute: Callable[[], str]) -> str:
+    """`compute()`, a hex digest of the files `paths` (and of `extra`), remembered by the files' identity.
+
+    The memo (`stamps/` in the cache) is named by each file's path, device, inode, size, modification
+    and change times (the change time moves on every write, and `touch` cannot set it back) and by
+    `extra`, so any change to a file, or to `extra`, looks for another memo and computes again.  Files
+    changed in the last FRESH_NS are not remembered; an unreadable or malformed memo is computed again.
+    """
+    try:
+        stats = [os.stat(p) for p in paths]
+    except OSError:
+        return compute()
+    if not stats:
+        return compute()
+    sig = "\0".join(f"{p}\0{s.st_dev}\0{s.st_ino}\0{s.st_size}\0{s.st_mtime_ns}\0{s.st_ctime_ns}"
+                    for p, s in zip(paths, stats))
+    memo = cache_dir() / "stamps" / sha256(f"{sig}\0\0{extra}".encode("utf-8", "surrogateescape")).hexdigest()[:32]
+    try:
+        known = memo.read_text(encoding="ascii")
+    except (OSError, UnicodeDecodeError):
+        known = ""
+    if len(known) == 64 and all(c in "0123456789abcdef" for c in known):
+        return known
+    digest = compute()
+    if time.time_ns() - max(max(s.st_mtime_ns, s.st_ctime_ns) for s in stats) > FRESH_NS:
+        import tempfile
+
+        tmp = None
+        try:
+            memo.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=memo.parent)
+            with os.fdopen(fd, "w", encoding="ascii") as f:
+                f.write(digest)
+            os.replace(tmp, memo)
+            tmp = None
+        except OSError:
+            pass  # an unwritable cache only costs the time
+        finally:
+            if tmp is not None:
+                try:
+                    os.unlink(tmp)
+                except OSError:
+                    pass
+    return digest

@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import hashlib
 import os
 import sys
 from importlib import resources
 from pathlib import Path
 
-from .cache import cache_dir
+from .cache import cache_dir, sha256
 from .nodes import Node
 
 FORMAT = 1  # of the entries: bump on any change to what they hold
@@ -58,7 +57,7 @@ def _lark_init() -> bytes:
 @functools.cache
 def _salt() -> bytes | None:
     """A hash of everything but the text that a parse depends on; None if some of it cannot be read."""
-    h = hashlib.sha256(f"kbt tree cache {FORMAT}\0{sys.version}\0{sys.implementation.cache_tag}\0".encode())
+    h = sha256(f"kbt tree cache {FORMAT}\0{sys.version}\0{sys.implementation.cache_tag}\0".encode())
     here = Path(__file__).resolve().parent
     try:
         for name in _SOURCES:
@@ -81,7 +80,7 @@ def entry_path(text: str) -> Path | None:
     salt = _salt()
     if salt is None:
         return None
-    key = hashlib.sha256(salt + text.encode("utf-8", "surrogatepass")).hexdigest()
+    key = sha256(salt + text.encode("utf-8", "surrogatepass")).hexdigest()
     return _folder() / f"{key[:32]}.pickle"
 
 

@@ -27,15 +27,13 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
 import math
 import os
-import platform
 import sys
 import threading
 from pathlib import Path
 
-from ..cache import cache_dir
+from ..cache import cache_dir, remembered_digest, sha256
 from ..errors import UsageError
 from ..nodes import N_ENTRIES, Node
 from .world import World
@@ -72,24 +70,63 @@ class _Records(ctypes.Structure):
                 ("rec_draws", ctypes.c_void_p)]
 
 
-def _compiler() -> str:
+def _find_compiler() -> str | None:
     import shutil
 
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not cc or not shutil.which(cc):
+    return shutil.which(cc) if cc else None
+
+
+def _compiler() -> str:
+    cc = _find_compiler()
+    if not cc:
         raise UsageError("kbt's simulator needs a C compiler to build its core on first use: install gcc "
                          "(e.g. apt-get install gcc), or set CC, or use the world parameter physics = \"pymunk\"")
     return cc
 
 
+def _compiler_identity() -> str:
+    """$CC, and the compiler's file (the link followed) with its size and modification time: a new
+    compiler (an upgrade, another CC) is another core."""
+    cc = _find_compiler()
+    if cc is None:
+        return f"{os.environ.get('CC', '')}\0(no compiler)"
+    real = os.path.realpath(cc)
+    try:
+        st = os.stat(real)
+    except OSError:
+        return f"{os.environ.get('CC', '')}\0{real}"
+    return f"{os.environ.get('CC', '')}\0{real}\0{st.st_size}\0{st.st_mtime_ns}"
+
+
+def _machine() -> str:
+    # platform.machine() without importing platform (3.5 ms of start-up): it is os.uname()'s machine
+    if hasattr(os, "uname"):
+        return os.uname().machine
+    import platform
+
+    return platform.machine()
+
+
+def core_key() -> str:
+    """The hex digest the core's cache entry is named by: its sources, the flags, the compiler, the platform.
+
+    Remembered by the sources' stat (kbt.cache.remembered_digest), so a start need not read and hash them."""
+    extra = "\0".join((" ".join(FLAGS), _compiler_identity(), _machine(), sys.platform))
+
+    def compute() -> str:
+        h = sha256()
+        for p in SOURCES + HEADERS:
+            h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+        h.update(extra.encode())
+        return h.hexdigest()
+
+    return remembered_digest(SOURCES + HEADERS, extra, compute)
+
+
 def _library_path() -> Path:
-    # Keyed by the sources, the flags, $CC and the platform; the compiler is looked for only to build.
-    h = hashlib.sha256()
-    for p in SOURCES + HEADERS:
-        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
-    h.update(" ".join(FLAGS).encode() + os.environ.get("CC", "").encode() + platform.machine().encode()
-             + sys.platform.encode())
-    name = f"ksim-{h.hexdigest()[:16]}.so"
+    # (No compiler is needed unless the core must be built.)
+    name = f"ksim-{core_key()[:16]}.so"
     if (cache_dir() / name).exists():
         return cache_dir() / name
     import tempfile

@@ -11,7 +11,6 @@ one check, so an unknown key or a bad value is always an error that names it.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
@@ -184,7 +183,7 @@ class World:
         values: dict[str, Any] = {}
         for key, value in data.items():
             if key not in known:
-                close = difflib.get_close_matches(str(key), known, n=1)
+                close = _close_matches(str(key), known, n=1)
                 hint = f" (did you mean '{close[0]}'?)" if close else ""
                 raise UsageError(f"{source}: unknown world parameter '{key}'{hint}")
             values[key] = _check_any(known[key], value, f"{source}: ")
@@ -254,6 +253,13 @@ MINIMA: dict[str, float] = {"fitness_distance": 1e-6, "robot_radius": 1e-4}
 MAX_STEPS = 10_000_000
 # A control or message period of at most this many physics steps (the engine keeps a group per phase).
 MAX_PERIOD_STEPS = 10_000
+
+
+def _close_matches(word: str, possibilities, n: int) -> list[str]:
+    """difflib.get_close_matches, imported only for an error message (difflib: 2 ms of start-up)."""
+    import difflib
+
+    return difflib.get_close_matches(word, possibilities, n=n)
 
 
 def _int_text(value: int) -> str:
@@ -438,7 +444,7 @@ def _preset_overrides(name: Any, where: str) -> dict[str, Any]:
     from .presets import PRESETS
 
     if not isinstance(name, str) or name not in PRESETS:
-        close = difflib.get_close_matches(str(name), PRESETS, n=1)
+        close = _close_matches(str(name), PRESETS, n=1)
         hint = f" (did you mean '{close[0]}'?)" if close else ""
         raise UsageError(f"{where}: unknown world preset {name!r}{hint}; presets: {', '.join(PRESETS)}")
     return dict(PRESETS[name].overrides)
@@ -476,7 +482,7 @@ def _spec_overrides(spec: str | Path) -> dict[str, Any]:
     if isinstance(spec, str) and spec in PRESETS:
         return dict(PRESETS[spec].overrides)
     if not Path(spec).exists():
-        close = difflib.get_close_matches(str(spec), PRESETS, n=1)
+        close = _close_matches(str(spec), PRESETS, n=1)
         hint = f" (did you mean the preset '{close[0]}'?)" if close else ""
         raise UsageError(f"{spec}: no such file, nor a world preset{hint} (presets: {', '.join(PRESETS)})")
     return _file_overrides(spec)

@@ -1,0 +1,122 @@
+"""Cache keys computed without hashlib, and the compiled core's key remembered by its sources' stat."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import random
+import shutil
+
+import pytest
+
+from kbt import cache
+from kbt.sim import native
+
+
+@pytest.mark.parametrize("n", [0, 1, 55, 56, 63, 64, 65, 1000, 133_000])
+def test_kbts_sha256_is_hashlibs(n):
+    data = random.Random(n).randbytes(n)
+    assert cache.sha256(data).hexdigest() == hashlib.sha256(data).hexdigest()
+    h = cache.sha256()
+    for i in range(0, n, 777):
+        h.update(data[i:i + 777])
+    assert h.hexdigest() == hashlib.sha256(data).hexdigest()
+
+
+@pytest.fixture
+def sources(tmp_path, monkeypatch):
+    """Copies of the core's sources, older than FRESH_NS (so their digest may be remembered), and a cache of
+    this test's own."""
+    folder = tmp_path / "src"
+    folder.mkdir()
+    copies = []
+    for p in native.SOURCES + native.HEADERS:
+        copy = folder / f"{p.parent.name}-{p.name}"
+        shutil.copyfile(p, copy)
+        copies.append(copy)
+    monkeypatch.setattr(native, "SOURCES", copies[:len(native.SOURCES)])
+    monkeypatch.setattr(native, "HEADERS", copies[len(native.SOURCES):])
+    monkeypatch.setenv("KBT_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(cache, "FRESH_NS", 0)  # (the copies were just written)
+    return copies
+
+
+def oracle() -> str:
+    """The key from first principles: SHA-256 over each source's name and bytes, then the flags, the
+    compiler and the platform."""
+    h = hashlib.sha256()
+    for p in native.SOURCES + native.HEADERS:
+        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+    h.update("\0".join((" ".join(native.FLAGS), native._compiler_identity(), os.uname().machine,
+                        native.sys.platform)).encode())
+    return h.hexdigest()
+
+
+def memos(tmp_path):
+    folder = tmp_path / "cache" / "stamps"
+    return sorted(folder.iterdir()) if folder.exists() else []
+
+
+def test_the_core_key_is_the_sources_digest_and_is_remembered(sources, tmp_path, monkeypatch):
+    want = oracle()
+    assert native.core_key() == want
+    (memo,) = memos(tmp_path)
+    assert memo.read_text() == want
+    monkeypatch.setattr(native, "sha256", lambda *a: pytest.fail("the sources were hashed again"))
+    assert native.core_key() == want  # from the memo: no source read
+
+
+def test_a_changed_source_changes_the_key_even_with_its_size_and_mtime_kept(sources, tmp_path):
+    before = native.core_key()
+    for p in sources:
+        st = p.stat()
+        data = p.read_bytes()
+        i = data.index(b"\n") - 1  # the first line's last byte
+        changed = data[:i] + (b"X" if data[i:i + 1] != b"X" else b"Y") + data[i + 1:]
+        p.write_bytes(changed)
+        os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns))  # (the change time still moves)
+        assert p.stat().st_size == st.st_size and p.stat().st_mtime_ns == st.st_mtime_ns
+        key = native.core_key()
+        assert key != before and key == oracle(), p.name
+        p.write_bytes(data)
+        assert native.core_key() == before, p.name
+
+
+def test_flags_and_the_compiler_are_in_the_key(sources, tmp_path, monkeypatch):
+    before = native.core_key()
+    flags = native.FLAGS
+    monkeypatch.setattr(native, "FLAGS", [*flags, "-DX"])
+    assert native.core_key() != before
+    monkeypatch.setattr(native, "FLAGS", flags)
+    assert native.core_key() == before
+    # another compiler: a wrapper script of another size, then the same script grown (an upgrade)
+    cc = tmp_path / "cc"
+    cc.write_text("#!/bin/sh\nexec gcc \"$@\"\n")
+    cc.chmod(0o755)
+    monkeypatch.setenv("CC", str(cc))
+    other = native.core_key()
+    assert other != before and other == oracle()
+    cc.write_text("#!/bin/sh\n# 2.0\nexec gcc \"$@\"\n")
+    assert native.core_key() not in (before, other)
+
+
+@pytest.mark.parametrize("content", ["", "zz" * 32, "0" * 63, "not hex at all", "\x80"])
+def test_a_bad_memo_is_computed_again(sources, tmp_path, content):
+    want = native.core_key()
+    (memo,) = memos(tmp_path)
+    memo.write_bytes(content.encode("latin-1"))
+    assert native.core_key() == want
+    assert memo.read_text() == want  # and written again
+
+
+def test_freshly_changed_sources_are_not_remembered(sources, tmp_path, monkeypatch):
+    monkeypatch.setattr(cache, "FRESH_NS", 2_000_000_000)
+    assert native.core_key() == oracle()
+    assert memos(tmp_path) == []
+
+
+def test_an_unwritable_cache_still_keys_the_core(sources, tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    monkeypatch.setenv("KBT_CACHE_DIR", str(blocker / "cache"))
+    assert native.core_key() == oracle()
