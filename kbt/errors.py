@@ -6,7 +6,7 @@ error's `exit_code`; no traceback reaches a user.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from .fastclass import dataclass
 
 EXIT_BAD_INPUT = 2
 

@@ -19,7 +19,9 @@ import enum
 import math
 import struct
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import field
+
+from .fastclass import dataclass
 
 
 class Status(enum.IntEnum):

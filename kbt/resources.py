@@ -14,8 +14,9 @@ the paper's figure: it is the one the paper's results were derated with.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
+from .fastclass import dataclass
 from .nodes import Node, count_nodes, depth, tree_bytes
 
 TREE_BUDGET = 1024  # bytes of RAM for the tree's memory image

@@ -29,7 +29,7 @@ FORMAT = 1  # of the entries: bump on any change to what they hold
 KEEP = 256  # entries left after pruning...
 PRUNE_AT = 512  # ...which happens when a new entry makes this many
 # What a parse's result depends on, besides the grammar and lark (kbt/parse.py imports these).
-_SOURCES = ("parse.py", "nodes.py", "lines.py", "format.py", "errors.py", "treecache.py")
+_SOURCES = ("parse.py", "nodes.py", "lines.py", "format.py", "errors.py", "treecache.py", "fastclass.py")
 
 
 def grammar_path() -> Path:

@@ -34,10 +34,10 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from ..errors import UsageError
+from ..fastclass import dataclass
 from ..nodes import Node
 from .world import World
 

@@ -10,8 +10,10 @@ line `--world kilobox --world over.toml` (later ones override earlier ones).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from typing import Any
+
+from ..fastclass import dataclass
 
 
 @dataclass(frozen=True)
