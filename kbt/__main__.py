@@ -1,3 +1,3 @@
-from kbt.cli import main
+from kbt.cli import run
 
-main()
+run()

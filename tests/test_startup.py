@@ -111,3 +111,14 @@ def test_kbt_sim_of_a_tree_read_before_imports_neither_rich_nor_lark(short_world
     for extra in ([], ["--json"]):
         last, err = _heavy_imports([*args, *extra], heavy, tmp_path)
         assert last == "HEAVY []", (extra, last, err)
+
+
+def test_a_plain_kbt_sim_loads_no_click(short_world):
+    # `python -m kbt sim FILE [plain options]` runs without click (kbt.cli.simrun); help and errors are click's
+    probe = ("import runpy, sys\nsys.argv = ['kbt', *sys.argv[1:]]\ntry:\n    runpy.run_module('kbt', run_name='__main__')\n"
+             "except SystemExit as e:\n    code = e.code\nprint('CLICK', 'click' in sys.modules, code)")
+    for args, want in ((["sim", "trees/paper_fig5.bt", "--runs", "2", "--world", short_world, "--json"], "False 0"),
+                       (["sim", "trees/paper_fig5.bt", "--world", short_world, "--runs", "0"], "True 2")):
+        r = subprocess.run([sys.executable, "-c", probe, *args], capture_output=True, text=True, timeout=120,
+                           check=False)
+        assert r.stdout.strip().splitlines()[-1] == f"CLICK {want}", (args, r.stdout[-300:], r.stderr[-500:])

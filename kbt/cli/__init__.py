@@ -15,22 +15,12 @@ A closed or unwritable stdin/stdout is bad input too (one line, exit 2): see kbt
 
 from __future__ import annotations
 
-import contextlib
-import importlib
-import importlib.util
 import os
 import sys
 
 # kbt's numpy work is elementwise, one simulation per core: OpenBLAS's thread pool would only cost
 # start-up time and spin on shared cores.  Set before numpy is first imported; the user's setting wins.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-import click
-
-from kbt import __version__
-from kbt.errors import KbtError, StreamError, Terminated
-
-from .streams import catch_sigterm, flush_stdout, guard_streams, ignore_signals
 
 # name -> "module:attribute"; one line a command.
 COMMANDS = {
@@ -67,95 +57,28 @@ SUMMARIES = {
 }
 
 
-def _available(target: str) -> bool:
-    return importlib.util.find_spec(target.split(":")[0]) is not None
+
+def run() -> None:
+    """The `kbt` program: `kbt sim` of arguments kbt.cli.simrun reads itself runs without loading click (a
+    tenth of a short simulation's start-up); everything else (help, errors, other commands and options) is
+    click's `main`."""
+    from .simrun import fast_arguments
+
+    arguments = fast_arguments(sys.argv[1:])
+    if arguments is None:
+        from .group import main
+
+        main()
+        return
+    from .simrun import run_fast
+
+    run_fast(arguments)
 
 
-class _Group(click.Group):
-    _listing = False  # formatting `kbt --help`'s list of commands
+def __getattr__(name: str):
+    # `main` (the click group) and its class load click: only when asked for.
+    if name in ("main", "_Group"):
+        from . import group
 
-    def list_commands(self, ctx: click.Context) -> list[str]:
-        return [name for name, target in COMMANDS.items() if _available(target)]
-
-    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
-        self._listing = True
-        try:
-            super().format_commands(ctx, formatter)
-        finally:
-            self._listing = False
-
-    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
-        target = COMMANDS.get(name)
-        if target is None or not _available(target):
-            return None
-        if self._listing and name in SUMMARIES:  # a stand-in with the command's summary, for the list
-            return click.Command(name, help=SUMMARIES[name])
-        module, attr = target.split(":")
-        return getattr(importlib.import_module(module), attr)
-
-    def main(self, *args, **kwargs):
-        # A process of its own (not a test harness calling main with its own streams): guard its streams,
-        # and own its signals.
-        own = sys.stdout is sys.__stdout__
-        guard_streams()
-        if own:
-            catch_sigterm()
-        try:
-            return super().main(*args, **kwargs)
-        except StreamError as err:  # while parsing the command line (--help, --version)
-            click.echo(str(err), err=True)
-            sys.exit(err.exit_code)
-        finally:
-            # The command is over: a signal now must not kill the process with its default action
-            # (exit -2/-15 after the outputs are complete, or half-way through the interpreter's exit).
-            if own:
-                ignore_signals()
-            err = flush_stdout()  # here, not at exit: a full disk must still change the exit code
-            if err is not None:
-                click.echo(str(err), err=True)
-                sys.exit(err.exit_code)
-
-    def invoke(self, ctx: click.Context):
-        try:
-            return super().invoke(ctx)
-        except KbtError as err:
-            click.echo(str(err), err=True)
-            ctx.exit(err.exit_code)
-        except Terminated as err:
-            click.echo("kbt: terminated", err=True)
-            _exit_after_stopped_pool(err.exit_code)
-            ctx.exit(err.exit_code)
-        except MemoryError:
-            click.echo("kbt: out of memory (a smaller input or fewer --runs/--workers may fit)", err=True)
-            ctx.exit(2)
-        except BrokenPipeError:
-            # The reader of a pipeline went away (`kbt fmt x | head`): not an error.
-            sys.stderr.close()
-            ctx.exit(0)
-        except KeyboardInterrupt:
-            click.echo("kbt: interrupted", err=True)
-            _exit_after_stopped_pool(130)
-            ctx.exit(130)
-
-
-def _exit_after_stopped_pool(code: int) -> None:
-    """Exit now, skipping exit hooks, if a worker pool was stopped mid-task (everything of ours is cleaned up
-    by then): a worker terminated while sending a large result (`kbt sim --record`) leaves half a message in
-    the pool's pipe, and concurrent.futures' exit hook would wait for the rest forever."""
-    workers = sys.modules.get("kbt.workers")
-    if workers is not None and workers.stopped_mid_task:
-        for stream in (sys.stdout, sys.stderr):
-            with contextlib.suppress(Exception):
-                stream.flush()
-        os._exit(code)
-
-
-@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, prog_name="kbt")
-def main() -> None:
-    """Design, evolve, analyse and deploy behaviour trees for kilobot swarms.
-
-    Tree files use the paper's notation, e.g. seqm2(ifge(0, detected_food), mf()).
-    FILE arguments accept '-' for standard input. Exit codes: 0 success,
-    1 a check failed, 2 bad input (file:line:col: message), 130 interrupted.
-    """
+        return getattr(group, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
