@@ -52,6 +52,8 @@ def f32(x: float) -> float:
 
 @dataclass(frozen=True)
 class EntrySpec:
+    """One blackboard entry: its index, name, whether `set` may write it, and other names it is read by."""
+
     index: int
     name: str
     writable: bool  # by `set`
@@ -154,6 +156,8 @@ class Prob(Node):
 
 @dataclass(frozen=True, slots=True)
 class Repeat(Node):
+    """repeat(I, child): tick the child until it has succeeded `count` times."""
+
     count: int
     child: Node
 

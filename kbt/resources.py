@@ -32,6 +32,8 @@ RUNTIME_MEASURED_WITH = "avr-gcc 5.4.0 -mmcu=atmega328p -Os"
 
 @dataclass(frozen=True)
 class Budget:
+    """The kilobot's budget for a tree: RAM for its image, stack, and stack per level of depth."""
+
     tree_bytes: int = TREE_BUDGET
     stack_bytes: int = STACK_BUDGET
     stack_per_level: int = STACK_PER_LEVEL
@@ -54,6 +56,8 @@ DEFAULT_BUDGET = Budget()  # the paper's
 
 @dataclass(frozen=True)
 class Resources:
+    """A tree's resources against a budget (REFERENCE section 6) and its fitness derating k."""
+
     nodes: int
     tr_size: int  # bytes
     depth: int  # levels; a lone leaf is 1

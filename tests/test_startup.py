@@ -114,11 +114,35 @@ def test_kbt_sim_of_a_tree_read_before_imports_neither_rich_nor_lark(short_world
 
 
 def test_a_plain_kbt_sim_loads_no_click(short_world):
-    # `python -m kbt sim FILE [plain options]` runs without click (kbt.cli.simrun); help and errors are click's
+    # `python -m kbt sim FILE [plain options]` runs without click (kbt.cli.simrun); help and errors are click's.
+    # Nor does it run inspect (with dis, ast, tokenize), which dataclasses imports: kbt.cli._defer_inspect.
     probe = ("import runpy, sys\nsys.argv = ['kbt', *sys.argv[1:]]\ntry:\n    runpy.run_module('kbt', run_name='__main__')\n"
-             "except SystemExit as e:\n    code = e.code\nprint('CLICK', 'click' in sys.modules, code)")
-    for args, want in ((["sim", "trees/paper_fig5.bt", "--runs", "2", "--world", short_world, "--json"], "False 0"),
-                       (["sim", "trees/paper_fig5.bt", "--world", short_world, "--runs", "0"], "True 2")):
+             "except SystemExit as e:\n    code = e.code\nprint('CLICK', 'click' in sys.modules, 'dis' in sys.modules, code)")
+    for args, want in ((["sim", "trees/paper_fig5.bt", "--runs", "2", "--world", short_world, "--json"], "False False 0"),
+                       (["sim", "trees/paper_fig5.bt", "--world", "kilobox", "--world", short_world, "--runs", "1"],
+                        "False False 0"),
+                       (["sim", "trees/paper_fig5.bt", "--world", short_world, "--runs", "0"], "True True 2")):
         r = subprocess.run([sys.executable, "-c", probe, *args], capture_output=True, text=True, timeout=120,
                            check=False)
         assert r.stdout.strip().splitlines()[-1] == f"CLICK {want}", (args, r.stdout[-300:], r.stderr[-500:])
+
+
+def test_a_deferred_inspect_is_the_real_one_when_used():
+    probe = """
+import sys, kbt.cli
+kbt.cli._defer_inspect()
+import inspect, dataclasses
+held = inspect
+assert 'dis' not in sys.modules and 'inspect' in sys.modules
+@dataclasses.dataclass
+class A:
+    x: int
+    y: str = 'a'
+from inspect import signature
+import inspect as again
+print(A.__doc__, str(signature(A)), again is sys.modules['inspect'], held.getmodule(A) is sys.modules['__main__'],
+      'dis' in sys.modules, held.signature is again.signature)
+"""
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True)
+    assert r.stdout.split() == ["A(x:", "int,", "y:", "str", "=", "'a')", "(x:", "int,", "y:", "str", "=", "'a')",
+                                "->", "None", "True", "True", "True", "True"]

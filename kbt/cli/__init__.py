@@ -70,9 +70,45 @@ def run() -> None:
 
         main()
         return
+    _defer_inspect()
     from .simrun import run_fast
 
     run_fast(arguments)
+
+
+class _Deferred(type(sys)):
+    """A module whose body runs when one of its attributes is first asked for (see _defer_inspect)."""
+
+    def __getattr__(self, name: str):  # (only for what the module does not hold yet: all but its spec)
+        real = vars(self).get("_real_module")
+        if real is None:
+            import importlib
+
+            if sys.modules.get(self.__name__) is self:
+                del sys.modules[self.__name__]
+            real = importlib.import_module(self.__name__)
+            vars(self).update(vars(real))  # those that hold this object see the real module's names
+            self._real_module = real
+        return getattr(real, name)
+
+
+def _defer_inspect() -> None:
+    """Import `inspect` when it is first used rather than when it is first imported.
+
+    dataclasses imports it (with ast, dis and tokenize: a quarter of a plain `kbt sim`'s own start-up) only
+    to describe a class without a docstring, and kbt's dataclasses all have one.  (importlib's LazyLoader
+    would not do: the import statement itself reads the module's attributes.)"""
+    if "inspect" in sys.modules:
+        return
+    import importlib.util
+
+    spec = importlib.util.find_spec("inspect")
+    if spec is None:
+        return
+    module = _Deferred("inspect")
+    module.__spec__, module.__loader__, module.__file__ = spec, spec.loader, spec.origin
+    module.__package__ = ""
+    sys.modules["inspect"] = module
 
 
 def __getattr__(name: str):

@@ -12,11 +12,6 @@ from __future__ import annotations
 
 import sys
 
-from kbt.errors import UsageError
-
-from .output import print_json, stderr_console, stdout_console, warn_not_simulated
-from .process import say
-
 # Every parameter of `kbt sim` and its default (the click command's defaults: the test holds them together).
 DEFAULTS = {"runs": 200, "seed": 0, "workers": 1, "world_specs": (), "as_json": False, "trails": None,
             "record_file": None, "animate": None, "fps": 10, "speed": None, "coverage": False,
@@ -85,6 +80,7 @@ def run_fast(arguments: dict) -> None:
 
 
 def _write(path: str, data: bytes, what: str) -> None:
+    from kbt.errors import UsageError
     from kbt.io import write_atomic
 
     try:
@@ -97,11 +93,15 @@ def run_sim(file: str, runs: int, seed: int, workers: int, world_specs: tuple[st
             trails: str | None, record_file: str | None, animate: str | None, fps: float, speed: float | None,
             coverage: bool, controller: str) -> None:
     """Simulate the tree in `file` and print its summary (the parameters are kbt sim's options)."""
+    from kbt.errors import UsageError
     from kbt.io import check_writable, read_tree
     from kbt.resources import resources
     from kbt.sim.parallel import simulate_many, total_runs
     from kbt.sim.report import summary
     from kbt.sim.world import World
+
+    from .output import print_json, stderr_console, stdout_console, warn_not_simulated
+    from .process import say
 
     tree = read_tree(file)
     world = World.resolve(world_specs)
@@ -119,13 +119,15 @@ def run_sim(file: str, runs: int, seed: int, workers: int, world_specs: tuple[st
         if out:
             check_writable(out)
     from kbt.sim.world import check_memory
-    from kbt.workers import workers_note
 
     # --record and --coverage keep every run's trajectory
     check_memory(world, runs, workers, record=record_file is not None or bool(coverage))
-    note = workers_note(workers)
-    if note:
-        say(f"kbt sim: {note}")
+    if workers > 1:  # (one worker fits any machine)
+        from kbt.workers import workers_note
+
+        note = workers_note(workers)
+        if note:
+            say(f"kbt sim: {note}")
 
     def want_record(run: int) -> bool:
         # --trails and --animate draw run 0; --coverage replays every run
@@ -211,6 +213,7 @@ def run_sim(file: str, runs: int, seed: int, workers: int, world_specs: tuple[st
 def _print_table(report: dict) -> None:
     from kbt.sim.report import STATS
 
+    from .output import stdout_console
     from .table import console_width, plain_stdout, render
 
     title = f"{report['tree']}: {report['runs']} runs, seed {report['seed']}"

@@ -88,6 +88,8 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class RunResult:
+    """What one run gave: food delivered, pickups, fitness, and (when recorded) its trajectory."""
+
     run: int
     food: int  # items delivered to the nest
     pickups: int  # times a robot picked up food

@@ -18,6 +18,8 @@ from ..fastclass import dataclass
 
 @dataclass(frozen=True)
 class Preset:
+    """A built-in world: what it is, and its overrides of the paper's world."""
+
     doc: str
     overrides: dict[str, Any]
 
