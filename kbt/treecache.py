@@ -22,7 +22,7 @@ import sys
 from importlib import resources
 from pathlib import Path
 
-from .cache import cache_dir, sha256
+from .cache import cache_dir, remembered_digest, sha256
 from .nodes import Node
 
 FORMAT = 1  # of the entries: bump on any change to what they hold
@@ -57,12 +57,20 @@ def _lark_init() -> bytes:
 @functools.cache
 def _salt() -> bytes | None:
     """A hash of everything but the text that a parse depends on; None if some of it cannot be read."""
-    h = sha256(f"kbt tree cache {FORMAT}\0{sys.version}\0{sys.implementation.cache_tag}\0".encode())
     here = Path(__file__).resolve().parent
+    files = [here / name for name in _SOURCES]
     try:
-        for name in _SOURCES:
-            h.update(f"{name}\0".encode() + (here / name).read_bytes() + b"\0")
-        h.update(grammar_path().read_bytes() + b"\0")
+        files.append(grammar_path())
+
+        def digest() -> str:
+            h = sha256()
+            for path in files:
+                h.update(f"{path.name}\0".encode() + path.read_bytes() + b"\0")
+            return h.hexdigest()
+
+        # kbt's sources and the grammar, remembered by their stat (kbt.cache): a start need not read and hash them
+        sources = remembered_digest(files, "kbt tree cache sources", digest)
+        h = sha256(f"kbt tree cache {FORMAT}\0{sys.version}\0{sys.implementation.cache_tag}\0{sources}\0".encode())
         h.update(_lark_init())
     except OSError:
         return None
@@ -85,7 +93,10 @@ def entry_path(text: str) -> Path | None:
 
 
 def _unpickle(data: bytes) -> object:
-    import pickle
+    try:  # the C unpickler alone: pickle.py (2 ms of start-up: its Python pickler) is not needed to read
+        import _pickle as pickle
+    except ImportError:  # pragma: no cover (other Pythons)
+        import pickle
 
     from . import nodes
 

@@ -264,6 +264,7 @@ def test_a_cache_where_times_cannot_be_set_still_answers(cache, tmp_path, monkey
 
 
 def test_a_failed_move_into_place_leaves_no_temporary(cache, monkeypatch):
+    treecache.entry_path("mf()")  # the key first: its sources' memo (kbt.cache) is moved into place too
     moved = []
 
     def fail(src, dst):
@@ -304,3 +305,33 @@ def test_no_lark_to_be_found_turns_the_cache_off(cache, monkeypatch):
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None)
     treecache._salt.cache_clear()
     assert treecache.entry_path("mf()") is None
+
+
+def test_a_source_changed_after_its_digest_was_remembered_changes_the_key(cache, tmp_path, monkeypatch):
+    # the sources' digest is remembered by their stat (kbt.cache.remembered_digest): an edit that keeps a
+    # file's size and modification time still moves its change time, so the key changes
+    from kbt import cache as kcache
+
+    monkeypatch.setattr(kcache, "FRESH_NS", 0)
+    package = Path(treecache.__file__).resolve().parent
+    copy = tmp_path / "kbt"
+    copy.mkdir()
+    for name in treecache._SOURCES:
+        (copy / name).write_bytes((package / name).read_bytes())
+    (tmp_path / "grammars").mkdir()
+    (tmp_path / "grammars" / "kbt.lark").write_bytes(treecache.grammar_path().read_bytes())
+    monkeypatch.setattr(treecache, "__file__", str(copy / "treecache.py"))
+    treecache._salt.cache_clear()
+    before = treecache.entry_path("mf()")
+    assert list((tmp_path / "cache" / "stamps").iterdir())  # remembered
+    target = copy / "nodes.py"
+    st = target.stat()
+    data = target.read_bytes()
+    target.write_bytes(data.replace(b"MAX_DEPTH = 200", b"MAX_DEPTH = 201"))
+    os.utime(target, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert target.stat().st_size == st.st_size
+    treecache._salt.cache_clear()
+    assert treecache.entry_path("mf()") not in (before, None)
+    target.write_bytes(data)
+    treecache._salt.cache_clear()
+    assert treecache.entry_path("mf()") == before
