@@ -4,7 +4,7 @@
                                  [--phases]
 
 Whole processes: `python -m kbt sim TREE --runs 1` and `--runs 10` (and the bare interpreter,
-`python -c pass`), CPU seconds (user + sys) of the child, min and median of --repeat, this tree
+`python -c pass`; and the same 10 simulations in process, after a first that loads the core), CPU seconds (user + sys) of the child, min and median of --repeat, this tree
 (the one holding this script) and --base alternated run by run, each on PYTHONPATH, from its
 own folder, with bytecode caching (as an installed kbt runs; PYTHONDONTWRITEBYTECODE is dropped).
 On a shared machine take the minima.
@@ -42,6 +42,17 @@ from kbt.sim.report import summary; from kbt.resources import resources; summary
 import click; mark()
 import kbt.cli, kbt.cli.sim; mark()
 print(" ".join(f"{1000 * (b - a):.3f}" for a, b in zip(t, t[1:])))
+"""
+# The same 10 simulations in process, after one that loads the core: what issue 9 compares the whole process with.
+IN_PROCESS = """
+import sys, time
+from kbt.io import read_tree
+from kbt.sim import World, simulate
+tree, world = read_tree(sys.argv[1]), World()
+simulate(tree, world, 0, [0])
+t = time.process_time()
+simulate(tree, world, 0, range(10))
+print(time.process_time() - t)
 """
 PHASE_NAMES = ("import dataclasses (inspect)", "import kbt.nodes", "import kbt.treecache, kbt.io",
                "import kbt.sim.world (engine, presets)", "import kbt.sim.native, parallel (ctypes)",
@@ -91,9 +102,15 @@ def main() -> None:
         for cname, cmd in commands.items():
             for tname, path in trees.items():
                 times.setdefault((cname, tname), []).append(cpu_of([py, *cmd], path))
+        r = subprocess.run([py, "-c", IN_PROCESS, args.tree], cwd=ROOT, env=env_for(ROOT), capture_output=True,
+                           text=True, check=True)
+        times.setdefault(("in-process 10 runs", "this"), []).append(float(r.stdout))
     for (cname, tname), ts in times.items():
         ts.sort()
         print(f"{cname:10s} {tname:5s} min {ts[0]:.3f} s  median {ts[len(ts) // 2]:.3f} s CPU ({len(ts)} runs)")
+    inner = min(times[("in-process 10 runs", "this")])
+    for tname in trees:
+        print(f"whole --runs 10 / in-process, {tname}: {min(times[('--runs 10', tname)]) / inner:.2f}x (minima)")
 
 
 if __name__ == "__main__":

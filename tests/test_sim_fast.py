@@ -157,3 +157,32 @@ def test_the_fast_path_prints_and_exits_as_the_click_command(argv, folder):
     slow = _run(["-c", CLICK_ONLY], argv, folder, stdin)
     assert fast == slow
     assert fast[0] != 0 or fast[1]  # (something was simulated, or refused)
+
+
+class _Left(Exception):
+    """os._exit, in a test: the process would have ended here."""
+
+
+def _leave(code):
+    raise _Left(code)
+
+
+def test_the_teardown_is_skipped_only_when_nothing_is_left_to_tear_down(monkeypatch):
+    import threading
+
+    monkeypatch.setattr(os, "_exit", _leave)
+    for name in ("multiprocessing", "concurrent.futures"):
+        monkeypatch.delitem(sys.modules, name, raising=False)
+    monkeypatch.setattr(threading, "active_count", lambda: 1)  # (the test runner may have threads of its own)
+    with pytest.raises(_Left) as left:  # nothing else: leaves at once
+        simrun._exit_done()
+    assert left.value.args == (0,)
+    for name in ("multiprocessing", "concurrent.futures"):  # a worker pool was loaded: the full exit
+        monkeypatch.setitem(sys.modules, name, sys)
+        with pytest.raises(SystemExit) as e:
+            simrun._exit_done()
+        assert e.value.code == 0
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setattr(threading, "active_count", lambda: 2)  # another thread: the full exit (which joins it)
+    with pytest.raises(SystemExit):
+        simrun._exit_done()

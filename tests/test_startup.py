@@ -116,7 +116,9 @@ def test_kbt_sim_of_a_tree_read_before_imports_neither_rich_nor_lark(short_world
 def test_a_plain_kbt_sim_loads_no_click(short_world):
     # `python -m kbt sim FILE [plain options]` runs without click (kbt.cli.simrun); help and errors are click's.
     # Nor does it run inspect (with dis, ast, tokenize), which dataclasses imports: kbt.cli._defer_inspect.
-    probe = ("import runpy, sys\nsys.argv = ['kbt', *sys.argv[1:]]\ntry:\n    runpy.run_module('kbt', run_name='__main__')\n"
+    probe = ("import runpy, sys\nsys.argv = ['kbt', *sys.argv[1:]]\nimport kbt.cli.simrun as s\n"
+             "s._exit_done = lambda: sys.exit(0)  # (it would leave without the teardown, and this line)\n"
+             "try:\n    runpy.run_module('kbt', run_name='__main__')\n"
              "except SystemExit as e:\n    code = e.code\nprint('CLICK', 'click' in sys.modules, 'dis' in sys.modules, code)")
     for args, want in ((["sim", "trees/paper_fig5.bt", "--runs", "2", "--world", short_world, "--json"], "False False 0"),
                        (["sim", "trees/paper_fig5.bt", "--world", "kilobox", "--world", short_world, "--runs", "1"],

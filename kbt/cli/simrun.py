@@ -76,6 +76,22 @@ def run_fast(arguments: dict) -> None:
             run_sim(**arguments)
         except ERRORS as err:
             sys.exit(report(err))
+    _exit_done()
+
+
+def _exit_done() -> None:
+    """Exit 0 once `kbt sim` is done (its output flushed by own_process), skipping the interpreter's teardown
+    when nothing is left to tear down: no worker pool, no other thread.  Tearing down every module and
+    object costs about 10 ms, a third of a plain `kbt sim`'s own start-up; it writes nothing of ours."""
+    import os
+    import threading
+
+    if threading.active_count() == 1 and "multiprocessing" not in sys.modules \
+            and "concurrent.futures" not in sys.modules:
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:
+                stream.flush()
+        os._exit(0)
     sys.exit(0)
 
 
