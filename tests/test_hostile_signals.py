@@ -130,6 +130,16 @@ def test_sigterm_exits_143_and_leaves_no_temporary_file(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_sigterm_on_the_fast_path_exits_143(tmp_path):
+    # a plain `kbt sim` runs without click (kbt.cli.simrun), its SIGTERM handler installed as click's path does
+    p, workers = _start_sim(tmp_path, runs=400)
+    p.send_signal(signal.SIGTERM)
+    rc, err = _finish(p)
+    assert rc == 143, err
+    assert "terminated" in err and "Traceback" not in err, err
+    assert _wait_gone(workers, 10) == []
+
+
 def test_workers_leave_when_the_parent_is_killed(tmp_path):
     p, workers = _start_sim(tmp_path)
     p.kill()  # SIGKILL: the parent cannot clean up

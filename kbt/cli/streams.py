@@ -12,9 +12,15 @@ from __future__ import annotations
 import errno
 import io
 import os
-import signal
 import sys
 import threading
+
+try:
+    # The signal module's own functions without its enums (building them is 1 ms of every start); the same
+    # calls, with plain numbers for the signals and the default and ignore handlers.
+    import _signal as signal
+except ImportError:  # pragma: no cover (other Pythons)
+    import signal
 
 from kbt.errors import StreamError, Terminated
 
