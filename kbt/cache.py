@@ -55,11 +55,11 @@ def remembered_digest(paths: Sequence[Path], extra: str, compute: Callable[[], s
                     for p, s in zip(paths, stats))
     memo = cache_dir() / "stamps" / sha256(f"{sig}\0\0{extra}".encode("utf-8", "surrogateescape")).hexdigest()[:32]
     try:
-        known = memo.read_text(encoding="ascii")
-    except (OSError, UnicodeDecodeError):
-        known = ""
-    if len(known) == 64 and all(c in "0123456789abcdef" for c in known):
-        return known
+        known = memo.read_bytes()  # (bytes: an "ascii" text would load that codec, 0.4 ms)
+    except OSError:
+        known = b""
+    if len(known) == 64 and known.strip(b"0123456789abcdef") == b"":
+        return known.decode()
     digest = compute()
     if time.time_ns() - max(max(s.st_mtime_ns, s.st_ctime_ns) for s in stats) > FRESH_NS:
         import tempfile
@@ -68,8 +68,8 @@ def remembered_digest(paths: Sequence[Path], extra: str, compute: Callable[[], s
         try:
             memo.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=memo.parent)
-            with os.fdopen(fd, "w", encoding="ascii") as f:
-                f.write(digest)
+            with os.fdopen(fd, "wb") as f:
+                f.write(digest.encode())
             os.replace(tmp, memo)
             tmp = None
         except OSError:
