@@ -57,7 +57,6 @@ SUMMARIES = {
 }
 
 
-
 def run() -> None:
     """The `kbt` program: `kbt sim` of arguments kbt.cli.simrun reads itself runs without loading click (a
     tenth of a short simulation's start-up); everything else (help, errors, other commands and options) is

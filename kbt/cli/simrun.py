@@ -89,8 +89,10 @@ def _exit_done() -> None:
     if threading.active_count() == 1 and "multiprocessing" not in sys.modules \
             and "concurrent.futures" not in sys.modules:
         for stream in (sys.stdout, sys.stderr):
-            if stream is not None:
-                stream.flush()
+            try:
+                stream.flush()  # (nothing is left in stdout: own_process flushed it, and said if it failed)
+            except (AttributeError, OSError, ValueError):
+                pass
         os._exit(0)
     sys.exit(0)
 
