@@ -19,7 +19,9 @@ import enum
 import math
 import struct
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import field
+
+from .fastclass import dataclass
 
 
 class Status(enum.IntEnum):
@@ -50,6 +52,8 @@ def f32(x: float) -> float:
 
 @dataclass(frozen=True)
 class EntrySpec:
+    """One blackboard entry: its index, name, whether `set` may write it, and other names it is read by."""
+
     index: int
     name: str
     writable: bool  # by `set`
@@ -152,6 +156,8 @@ class Prob(Node):
 
 @dataclass(frozen=True, slots=True)
 class Repeat(Node):
+    """repeat(I, child): tick the child until it has succeeded `count` times."""
+
     count: int
     child: Node
 

@@ -34,10 +34,10 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from ..errors import UsageError
+from ..fastclass import dataclass
 from ..nodes import Node
 from .world import World
 
@@ -88,6 +88,8 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class RunResult:
+    """What one run gave: food delivered, pickups, fitness, and (when recorded) its trajectory."""
+
     run: int
     food: int  # items delivered to the nest
     pickups: int  # times a robot picked up food

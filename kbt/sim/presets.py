@@ -10,12 +10,16 @@ line `--world kilobox --world over.toml` (later ones override earlier ones).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from typing import Any
+
+from ..fastclass import dataclass
 
 
 @dataclass(frozen=True)
 class Preset:
+    """A built-in world: what it is, and its overrides of the paper's world."""
+
     doc: str
     overrides: dict[str, Any]
 
