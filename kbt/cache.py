@@ -62,22 +62,28 @@ def remembered_digest(paths: Sequence[Path], extra: str, compute: Callable[[], s
         return known.decode()
     digest = compute()
     if time.time_ns() - max(max(s.st_mtime_ns, s.st_ctime_ns) for s in stats) > FRESH_NS:
-        import tempfile
-
-        tmp = None
-        try:
-            memo.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=memo.parent)
-            with os.fdopen(fd, "wb") as f:
-                f.write(digest.encode())
-            os.replace(tmp, memo)
-            tmp = None
-        except OSError:
-            pass  # an unwritable cache only costs the time
-        finally:
-            if tmp is not None:
-                try:
-                    os.unlink(tmp)
-                except OSError:
-                    pass
+        store(memo, digest.encode())
     return digest
+
+
+def store(path: Path, data: bytes, prefix: str = ".") -> None:
+    """Write a cache file atomically (a temporary file beside it, then a rename), quietly: a cache that
+    cannot be written only costs the time it would have saved."""
+    import tempfile
+
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=".tmp", dir=path.parent)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+        tmp = None
+    except OSError:
+        pass
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass

@@ -16,12 +16,11 @@ from __future__ import annotations
 import builtins
 import dataclasses
 import marshal
-import os
 import sys
 import threading
 from types import CodeType
 
-from .cache import cache_dir, sha256
+from .cache import cache_dir, sha256, store
 
 # 3.11's dataclasses compiles through `exec(text, globals, locals)` in _create_fn (3.13 batches
 # a class's methods into one exec of its own design): only there is the cache used.
@@ -50,27 +49,13 @@ def _load() -> dict[str, CodeType]:
 
 
 def _save(codes: dict[str, CodeType]) -> None:
-    import tempfile
-
     if len(codes) > MAX_ENTRIES:
         codes = {k: v for k, v in codes.items() if k in _used}
-    path = cache_path()
-    tmp = None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".dataclasses-", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "wb") as f:
-            f.write(marshal.dumps(codes))
-        os.replace(tmp, path)
-        tmp = None
-    except (OSError, ValueError):
-        pass  # an unwritable cache only costs the time
-    finally:
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
+        data = marshal.dumps(codes)
+    except ValueError:
+        return
+    store(cache_path(), data, prefix=".dataclasses-")
 
 
 class _Exec:
