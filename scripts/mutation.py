@@ -62,7 +62,8 @@ MODULES: dict[str, tuple[list[str], list[str]]] = {
         "tests/test_simplify_props.py::test_untagged_probms_get_the_interpreters_preorder_keys"]),
     # (test_evolve_fast.py: tiny runs checked against independent recomputations, a few
     # seconds per mutant; test_evolve_loop.py's longer runs would take ~20 s per survivor)
-    "evolve_run": (["kbt/evolve/run.py"], ["tests/test_evolve_fast.py", "tests/test_evolve_fast_edges.py"]),
+    "evolve_run": (["kbt/evolve/run.py"], ["tests/test_evolve_fast.py", "tests/test_evolve_fast_edges.py",
+                                           "tests/test_evolve_speedups.py"]),
     # (the subprocess tests of test_evolve_cli.py run mutants too, but mutmut
     # cannot see which functions a subprocess reached: in-process tests only;
     # test_evolve_evaluators.py drives real worker processes and an in-process Dask cluster)

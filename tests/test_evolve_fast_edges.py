@@ -14,7 +14,7 @@ from test_evolve_fast import TINY, Calls, cfg_of, record
 from kbt.evolve.convert import from_node, text_of
 from kbt.evolve.evaluate import Evaluator
 from kbt.evolve.operators import Individual
-from kbt.evolve.run import Best, Evolution, Lineage, dumps
+from kbt.evolve.run import Best, Evolution, Lineage, Progress, dumps
 from kbt.parse import parse_tree
 
 
@@ -65,16 +65,16 @@ def test_the_simplified_best_so_far_during_a_run(out):
 
     seen = {}
 
-    def stop() -> int:
-        ev = holder["ev"]
-        if ev.generation == 0 and not seen:
-            seen["bt"] = (out / "best.bt").read_text()
-            seen["simple"] = (out / "best.simplified.bt").read_text()
-            seen["best"] = ev.best()
-        return 0
+    class P(Progress):
+        # A generation's outputs are on disk when it is reported.
+        def generation(self, generation, best, mean, evaluations):
+            if generation == 0:
+                seen["bt"] = (out / "best.bt").read_text()
+                seen["simple"] = (out / "best.simplified.bt").read_text()
+                seen["best"] = holder["ev"].best()
 
     holder = {}
-    holder["ev"] = Evolution(TINY, out, Evaluator("WORLD", Calls()), should_stop=stop)
+    holder["ev"] = Evolution(TINY, out, Evaluator("WORLD", Calls()), progress=P())
     holder["ev"].run()
     head = [line for line in seen["bt"].splitlines() if line.startswith("# ")]
     b = seen["best"]

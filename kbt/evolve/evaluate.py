@@ -10,7 +10,12 @@ identical results for any number of workers.
 A task's result is the list of its runs' fitness values.
 `Evaluator.map(tasks, should_stop, on_result)` returns the results in task
 order and raises `Interrupted` soon after `should_stop()` turns true, leaving
-nothing running behind it.
+nothing running behind it.  `Evaluator.start(tasks).wait(should_stop,
+on_result)` is the same in two steps: the worker evaluators set each task
+going as `tasks` yields it, so the caller can do other work (prepare the
+next tasks, write files) while the workers simulate; the in-process one
+runs everything in `wait`.  `Evaluator.workers` is how many tasks can run at
+once (the loop splits evaluations into smaller tasks when it is above 1).
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ import functools
 import json
 import multiprocessing
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,10 +89,25 @@ def _ignore(done: int) -> None:
     pass
 
 
+class Started:
+    """Tasks handed to an evaluator; `wait` gives their results in task order, `cancel` drops them."""
+
+    def __init__(self, evaluator: Evaluator, tasks: list[Task]):
+        self.evaluator = evaluator
+        self.tasks = tasks
+
+    def wait(self, should_stop: Poll = _never, on_result: OnResult = _ignore) -> list[list[float]]:
+        return self.evaluator.map(self.tasks, should_stop, on_result)
+
+    def cancel(self) -> None:
+        pass
+
+
 class Evaluator:
     """Runs tasks in this process, one after another."""
 
     description = "this process"
+    workers = 1
 
     def __init__(self, world_json: str, fn: TaskFn = simulate_task):
         self.world_json = world_json
@@ -102,6 +122,10 @@ class Evaluator:
             out.append(self.fn(t.text, self.world_json, t.seed, t.start, t.stop))
             on_result(i + 1)
         return out
+
+    def start(self, tasks: Iterable[Task]) -> Started:
+        """The tasks, to run when waited for (in this process nothing runs before)."""
+        return Started(self, list(tasks))
 
     def close(self) -> None:
         pass
@@ -123,12 +147,36 @@ class PoolEvaluator(Evaluator):
     def __init__(self, world_json: str, workers: int, fn: TaskFn = simulate_task):
         super().__init__(world_json, fn)
         self.description = f"{workers} local worker processes"
+        self.workers = workers
         self.pool = cf.ProcessPoolExecutor(
             max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
 
     def map(self, tasks: Sequence[Task], should_stop: Poll = _never,
             on_result: OnResult = _ignore) -> list[list[float]]:
-        futures = [self.pool.submit(self.fn, t.text, self.world_json, t.seed, t.start, t.stop) for t in tasks]
+        return self.start(tasks).wait(should_stop, on_result)
+
+    def start(self, tasks: Iterable[Task]) -> Started:
+        """Each task submitted as `tasks` yields it."""
+        futures: list[cf.Future] = []
+        try:
+            for t in tasks:
+                futures.append(self.pool.submit(self.fn, t.text, self.world_json, t.seed, t.start, t.stop))
+        except BaseException:
+            _cancel(futures)
+            raise
+        return _PoolStarted(self, futures)
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _PoolStarted(Started):
+    def __init__(self, evaluator: PoolEvaluator, futures: list[cf.Future]):
+        super().__init__(evaluator, [])
+        self.futures = futures
+
+    def wait(self, should_stop: Poll = _never, on_result: OnResult = _ignore) -> list[list[float]]:
+        futures = self.futures
         pending = set(futures)
         try:
             while pending:
@@ -138,12 +186,16 @@ class PoolEvaluator(Evaluator):
                 on_result(len(futures) - len(pending))
             return [f.result() for f in futures]
         except BaseException:
-            for f in futures:
-                f.cancel()
+            self.cancel()
             raise
 
-    def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
+    def cancel(self) -> None:
+        _cancel(self.futures)
+
+
+def _cancel(futures: list[cf.Future]) -> None:
+    for f in futures:
+        f.cancel()
 
 
 class DaskEvaluator(Evaluator):
@@ -173,13 +225,38 @@ class DaskEvaluator(Evaluator):
             raise UsageError(f"--scheduler {address}: no Dask worker joined within {timeout:g} s; "
                              f"start some with: dask worker {address}") from None
         self.description = f"Dask scheduler {address}"
+        self.workers = max(1, sum(self.client.nthreads().values()))
 
     def map(self, tasks: Sequence[Task], should_stop: Poll = _never,
             on_result: OnResult = _ignore) -> list[list[float]]:
+        return self.start(tasks).wait(should_stop, on_result)
+
+    def start(self, tasks: Iterable[Task]) -> Started:
+        """Each task submitted as `tasks` yields it."""
         # pure=True: a task's key is a hash of its arguments, so a repeated
         # task is computed once; results are pure functions of the arguments.
-        futures = [self.client.submit(self.fn, t.text, self.world_json, t.seed, t.start, t.stop, pure=True)
-                   for t in tasks]
+        futures: list = []
+        try:
+            for t in tasks:
+                futures.append(self.client.submit(self.fn, t.text, self.world_json, t.seed, t.start, t.stop,
+                                                  pure=True))
+        except BaseException:
+            self.client.cancel(futures)
+            raise
+        return _DaskStarted(self, futures)
+
+    def close(self) -> None:
+        self.client.close()
+
+
+class _DaskStarted(Started):
+    def __init__(self, evaluator: DaskEvaluator, futures: list):
+        super().__init__(evaluator, [])
+        self.dask = evaluator
+        self.futures = futures
+
+    def wait(self, should_stop: Poll = _never, on_result: OnResult = _ignore) -> list[list[float]]:
+        futures = self.futures
         try:
             done = 0
             while done < len(futures):
@@ -193,18 +270,18 @@ class DaskEvaluator(Evaluator):
                     time.sleep(0.05)
             return [list(f.result()) for f in futures]
         except Exception as err:
-            self.client.cancel(futures)
+            self.cancel()
             missing = _missing_module(err)
             if missing:
-                raise UsageError(f"--scheduler {self.address}: the Dask scheduler or a worker cannot import "
+                raise UsageError(f"--scheduler {self.dask.address}: the Dask scheduler or a worker cannot import "
                                  f"{missing!r}; install kbt where they run") from None
             raise
         except BaseException:
-            self.client.cancel(futures)
+            self.cancel()
             raise
 
-    def close(self) -> None:
-        self.client.close()
+    def cancel(self) -> None:
+        self.dask.client.cancel(self.futures)
 
 
 def check_scheduler_address(address: str, timeout: float = 20.0) -> None:

@@ -29,11 +29,19 @@ Strategies (`EvolveConfig.strategy`):
   - `islands`: as `paper`, and every `migration_interval` generations the
     `migrants` best of lineage L replace the worst of lineage L+1 (a ring).
 
-Every generation ends with the outputs rewritten atomically and, last, the
+Every generation's outputs are rewritten atomically and, last, the
 checkpoint: JSON with the configuration, each lineage's population (DSL text
 and fitness), its `random` state and history, the hall of fame and the
-generation number.  A resumed run reloads exactly that state, so it finishes
-exactly as the uninterrupted run would have.  The final re-evaluation is
+generation number.  They are written while the next generation's first
+evaluations run (its breeding only reads the committed state), always before
+the generation is reported to `Progress.generation` and before anything of
+the next one can fail or be interrupted; a file whose content has not
+changed is not rewritten.  With several workers each evaluation goes out as
+two tasks of half its runs, cut where the simulator's units of work allow
+(kbt.sim.engine.units_of), so a generation's last evaluation does not run
+alone; the fitness is the mean of the same per-run list either way.  A
+resumed run reloads exactly the checkpoint's state, so it finishes exactly
+as the uninterrupted run would have.  The final re-evaluation is
 checkpointed lineage by lineage.
 """
 
@@ -41,24 +49,26 @@ from __future__ import annotations
 
 import copy
 import csv
+import functools
 import io
 import json
 import math
 import random
 import statistics
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import KbtError, TreeError, UsageError
+from ..format import format_tree
 from ..io import write_atomic
-from ..nodes import tree_bytes
+from ..nodes import Node, tree_bytes
 from ..parse import parse_tree
 from .convert import NotInPrimitiveSet, from_node, text_of, to_node
-from .evaluate import Evaluator, Interrupted, Task, mean_fitness
+from .evaluate import Evaluator, Interrupted, Started, Task, mean_fitness
 from .operators import Individual, Variation, breed, new_individual
 from .pset import TreeBudgetError, bt_depth, bt_size, probe_generators
 from .savings import motionless_world, savings_key
@@ -200,6 +210,18 @@ class Best:
         return asdict(self)
 
 
+@dataclass
+class _Plan:
+    """One generation's evaluations, as `Evolution._tasks` sets them going."""
+
+    tasks: dict[tuple, Task] = field(default_factory=dict)  # task key -> the evaluation (runs 0..sims-1)
+    keys: dict[tuple[str, int], tuple | None] = field(default_factory=dict)  # (text, seed) -> task key
+    wanted: list[list[tuple[int, tuple[str, int]]]] = field(default_factory=list)  # per lineage
+    counts: list[dict] = field(default_factory=list)  # per lineage
+    parts: list[Task] = field(default_factory=list)  # what the evaluator runs, in order
+    part_keys: list[tuple] = field(default_factory=list)  # the task key of each part
+
+
 class Progress:
     """What the loop tells its caller; the CLI draws a progress bar from it."""
 
@@ -240,6 +262,12 @@ class Evolution:
         self.final: dict | None = None
         self.static_ok = config.savings and motionless_world(config.world)
         self.resume_command = ""  # what the interruption message tells to run (default: kbt evolve --resume)
+        # Speed only, never results:
+        self._unwritten: tuple | None = None  # a committed generation whose outputs are not written yet
+        self._texts: dict[int, tuple[Individual, str]] = {}  # id -> (individual, text_of(individual))
+        self._cut: int | None = None  # where `_split` cuts an evaluation's runs (0: never)
+        self._written: dict[str, str] = {}  # file name -> the content this process last wrote to it
+        self._csv: tuple[list[dict], str] = ([], "")  # history rows and their CSV lines
 
     # ------------------------------------------------------------------ running
 
@@ -273,9 +301,12 @@ class Evolution:
             # generation completes can still be resumed.
             write_atomic(self.out / CHECKPOINT, dumps(self.checkpoint()))
         self.progress.begin(self.config.generations, self.generation + 1, self.config.lineages)
-        while not self.evolved:
-            self._check_stop()
-            self._step()
+        try:
+            while not self.evolved:
+                self._check_stop()
+                self._step()
+        finally:
+            self._flush()
         if not self.done:
             self._check_stop()
             self.reevaluate(self.config.final_runs)
@@ -299,9 +330,11 @@ class Evolution:
                            f"continue with: {again}", code)
 
     def _map(self, tasks: list[Task], report: Callable[[int, int], None]) -> list[list[float]]:
+        return self._wait(self.evaluator.start(tasks), report, len(tasks))
+
+    def _wait(self, started: Started, report: Callable[[int, int], None], total: int) -> list[list[float]]:
         try:
-            return self.evaluator.map(tasks, lambda: bool(self.should_stop()),
-                                      lambda n: report(n, len(tasks)))
+            return started.wait(lambda: bool(self.should_stop()), lambda n: report(n, total))
         except Interrupted:
             raise self._interrupted(self.should_stop() or 130) from None
 
@@ -334,50 +367,34 @@ class Evolution:
         cfg = self.config
         g = self.generation + 1
         t0 = time.perf_counter()
-        bred = self._breed(g)
-
-        # One batch for all lineages.  Identical (text, seed) pairs run once;
-        # with savings, so do trees with one savings key, and trees that
-        # never move are not simulated at all.
-        tasks: dict[tuple, Task] = {}
-        keys: dict[tuple[str, int], tuple | None] = {}  # (text, seed) -> task key, None: fitness 0
-        wanted: list[list[tuple[int, tuple[str, int]]]] = []
-        counts: list[dict] = []
-        for li, (pop, _) in enumerate(bred):
-            seed = seed_for(cfg.seed, EVAL, li, g)
-            need, count = [], {"static": 0, "merged": 0, "sims": 0}
-            for j, ind in enumerate(pop):
-                if ind.fitness.valid and cfg.strategy != "noise":
-                    continue
-                text = text_of(ind)
-                need.append((j, (text, seed)))
-                if (text, seed) in keys:
-                    continue
-                key: tuple | None = (text, seed)
-                if cfg.savings:
-                    skey = savings_key(text)
-                    if skey is None and self.static_ok:
-                        count["static"] += 1
-                        key = None
-                    elif skey is not None:
-                        key = ("savings", skey, seed)
-                        if key in tasks:
-                            count["merged"] += 1
-                keys[(text, seed)] = key
-                if key is not None and key not in tasks:
-                    tasks[key] = Task(text, seed, 0, cfg.sims)
-                    count["sims"] += 1
-            wanted.append(need)
-            counts.append(count)
-        done = self._map(list(tasks.values()), self.progress.evaluated)
-        _check_finite(tasks.values(), done)
-        by_key = {key: mean_fitness(runs) for key, runs in zip(tasks, done)}
-        results = {tk: (by_key[k] if k is not None else 0.0) for tk, k in keys.items()}
+        # Breed, then set the evaluations going task by task; while the
+        # workers simulate, write the previous generation's outputs (before
+        # anything of this generation can fail or be interrupted).
+        plan = _Plan()
+        try:
+            bred = self._breed(g)
+            started = self.evaluator.start(self._tasks(g, bred, plan))
+        except BaseException:
+            self._flush()
+            raise
+        try:
+            self._flush()
+        except BaseException:
+            started.cancel()
+            raise
+        n, parts = len(plan.tasks), max(len(plan.parts), 1)  # progress in whole evaluations
+        done = self._wait(started, lambda d, _: self.progress.evaluated(d * n // parts, n), n)
+        _check_finite(plan.parts, done)
+        runs: dict[tuple, list[float]] = {key: [] for key in plan.tasks}
+        for key, part in zip(plan.part_keys, done):
+            runs[key].extend(part)  # a task's parts are consecutive and in run order
+        by_key = {key: mean_fitness(runs[key]) for key in plan.tasks}
+        results = {tk: (by_key[k] if k is not None else 0.0) for tk, k in plan.keys.items()}
 
         wall = time.perf_counter() - t0
         elapsed = self.elapsed + wall
         lineages, new_best = [], []
-        for li, ((pop, rng), need, count) in enumerate(zip(bred, wanted, counts)):
+        for li, ((pop, rng), need, count) in enumerate(zip(bred, plan.wanted, plan.counts)):
             for j, key in need:
                 ind = pop[j]
                 ind.evals = [*ind.evals, results[key]]
@@ -392,13 +409,88 @@ class Evolution:
         if cfg.strategy == "islands" and g > 0 and g % cfg.migration_interval == 0:
             _migrate([lin.population for lin in lineages], cfg.migrants)
 
-        # Commit the generation.
+        # Commit the generation; its outputs are written by `_flush`.
         self.lineages, self.generation, self.elapsed = lineages, g, elapsed
-        self.evaluations += len(tasks)
+        self.evaluations += len(plan.tasks)
         self._update_hall_of_fame(new_best)
-        self._write_outputs()
+        self._texts = {id(ind): self._texts[id(ind)] for lin in lineages for ind in lin.population
+                       if id(ind) in self._texts}
         fits = [ind.fitness.values[0] for lin in lineages for ind in lin.population]
-        self.progress.generation(g, max(fits), statistics.fmean(fits), len(tasks))
+        self._unwritten = (g, max(fits), statistics.fmean(fits), len(plan.tasks))
+
+    def _flush(self) -> None:
+        """Write the outputs of the last generation and report it, unless done already."""
+        pending, self._unwritten = self._unwritten, None
+        if pending is not None:
+            self._write_outputs()
+            self.progress.generation(*pending)
+
+    def _tasks(self, g: int, bred: list[tuple[list[Individual], tuple]], plan: _Plan) -> Iterator[Task]:
+        """Generation g's evaluation tasks for one batch of all lineages, recorded in `plan` as they go.
+
+        Identical (text, seed) pairs run once; with savings, so do trees with
+        one savings key, and trees that never move are not simulated at all.
+        """
+        cfg = self.config
+        for li, (pop, _) in enumerate(bred):
+            seed = seed_for(cfg.seed, EVAL, li, g)
+            need: list[tuple[int, tuple[str, int]]] = []
+            count = {"static": 0, "merged": 0, "sims": 0}
+            plan.wanted.append(need)
+            plan.counts.append(count)
+            for j, ind in enumerate(pop):
+                if ind.fitness.valid and cfg.strategy != "noise":
+                    continue
+                node = to_node(ind)
+                text = self._text(ind, node)
+                need.append((j, (text, seed)))
+                if (text, seed) in plan.keys:
+                    continue
+                key: tuple | None = (text, seed)
+                if cfg.savings:
+                    skey = savings_key(text, node)
+                    if skey is None and self.static_ok:
+                        count["static"] += 1
+                        key = None
+                    elif skey is not None:
+                        key = ("savings", skey, seed)
+                        if key in plan.tasks:
+                            count["merged"] += 1
+                plan.keys[(text, seed)] = key
+                if key is not None and key not in plan.tasks:
+                    plan.tasks[key] = task = Task(text, seed, 0, cfg.sims)
+                    count["sims"] += 1
+                    for part in self._split(task):
+                        plan.parts.append(part)
+                        plan.part_keys.append(key)
+                        yield part
+
+    def _split(self, task: Task) -> list[Task]:
+        """One evaluation as the tasks the evaluator runs: with several workers, two halves
+        (cut where the simulator's units of work allow: the runs' results do not change), so
+        that a generation's last evaluation does not run alone."""
+        if self.evaluator.workers < 2:
+            return [task]
+        if self._cut is None:
+            from ..sim import World
+            from ..sim.engine import units_of
+
+            sims = self.config.sims
+            cuts = sorted({min(u) for u in units_of(World.from_dict(self.config.world), range(sims))} - {0})
+            cuts = [c for c in cuts if 0 < c < sims]
+            self._cut = min(cuts, key=lambda c: abs(2 * c - sims)) if cuts else 0
+        if not self._cut or task.stop - task.start != self.config.sims:
+            return [task]
+        return [replace(task, stop=task.start + self._cut), replace(task, start=task.start + self._cut)]
+
+    def _text(self, ind: Individual, node: Node | None = None) -> str:
+        """`text_of(ind)`, remembered for the individuals of the current populations (never changed in place)."""
+        hit = self._texts.get(id(ind))
+        if hit is not None and hit[0] is ind:
+            return hit[1]
+        text = text_of(ind) if node is None else format_tree(node, compact=True).rstrip("\n")
+        self._texts[id(ind)] = (ind, text)
+        return text
 
     def _stats(self, li: int, g: int, pop: list[Individual], unique: int, cached: int, count: dict,
                wall: float, elapsed: float) -> dict:
@@ -436,7 +528,7 @@ class Evolution:
         for ind in lin.population:
             f = ind.fitness.values[0]
             if best is None or f > best.fitness:
-                best = Best(text_of(ind), f, lin.index, ind.born)
+                best = Best(self._text(ind), f, lin.index, ind.born)
         assert best is not None
         return best
 
@@ -508,23 +600,38 @@ class Evolution:
         # Derived files first, the checkpoint last: if we die in between, the
         # checkpoint is one generation behind and resuming redoes (identically)
         # what the other files already show.
-        write_atomic(self.out / HISTORY, self.history_csv())
-        hof = [b.as_dict() for b in self.hall_of_fame]
-        write_atomic(self.out / HALL_OF_FAME, dumps(hof))
-        write_atomic(self.out / BEST, self.best_text())
-        write_atomic(self.out / BEST_SIMPLIFIED, self.simplified_text())
+        self._write(HISTORY, self.history_csv())
+        self._write(HALL_OF_FAME, dumps([b.as_dict() for b in self.hall_of_fame]))
+        self._write(BEST, self.best_text())
+        self._write(BEST_SIMPLIFIED, self.simplified_text())
         if self.final_complete:
-            write_atomic(self.out / FINAL, dumps(self.final))
-        write_atomic(self.out / CHECKPOINT, dumps(self.checkpoint()))
+            self._write(FINAL, dumps(self.final))
+        self._write(CHECKPOINT, dumps(self.checkpoint()))
+
+    def _write(self, name: str, text: str) -> None:
+        """Write one output atomically, unless this process last wrote it with this very content."""
+        path = self.out / name
+        if self._written.get(name) == text and path.exists():
+            return
+        write_atomic(path, text)
+        self._written[name] = text
 
     def history_csv(self) -> str:
-        buf = io.StringIO()
-        w = csv.DictWriter(buf, HISTORY_COLUMNS, lineterminator="\n")
-        w.writeheader()
         rows = sorted((r for lin in self.lineages for r in lin.history),
                       key=lambda r: (r["generation"], r["lineage"]))
-        w.writerows(rows)
-        return buf.getvalue()
+        # Rows only ever join at the end: format only those not formatted before.
+        old, text = self._csv
+        n = len(old)
+        if not (n <= len(rows) and all(a is b for a, b in zip(old, rows))):
+            n, text = 0, ""
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, HISTORY_COLUMNS, lineterminator="\n")
+        if not n:
+            w.writeheader()
+        w.writerows(rows[n:])
+        text += buf.getvalue()
+        self._csv = (rows, text)
+        return text
 
     def _header(self, best: Best, what: str) -> list[str]:
         cfg = self.config
@@ -543,21 +650,15 @@ class Evolution:
         return ["# " + header_safe(line) for line in lines]
 
     def best_text(self) -> str:
-        from ..format import format_tree
-
         best = self.best()
         what = "fittest individual" if self.done else "fittest individual so far"
-        return "\n".join(self._header(best, what)) + "\n" + format_tree(parse_tree(best.tree))
+        return "\n".join(self._header(best, what)) + "\n" + _formatted(best.tree)
 
     def simplified_text(self) -> str:
-        from ..format import format_tree
-        from ..simplify import simplify
-
         best = self.best()
-        simple = simplify(parse_tree(best.tree))
         what = "fittest individual" if self.done else "fittest individual so far"
         head = self._header(best, f"{what}, simplified by kbt simplify")
-        return "\n".join(head) + "\n" + format_tree(simple)
+        return "\n".join(head) + "\n" + _formatted_simplified(best.tree)
 
     # ------------------------------------------------------------------ checkpoints
 
@@ -572,7 +673,7 @@ class Evolution:
             "lineages": [{
                 "index": lin.index,
                 "rng": _rng_to_json(lin.rng),
-                "population": [{"tree": text_of(ind), "fitness": ind.fitness.values[0], "born": ind.born,
+                "population": [{"tree": self._text(ind), "fitness": ind.fitness.values[0], "born": ind.born,
                                 **({"evals": list(ind.evals)} if noise else {})}
                                for ind in lin.population],
                 "history": lin.history,
@@ -602,6 +703,20 @@ class Evolution:
         ev.hall_of_fame = [Best(**b) for b in data["hall_of_fame"]]
         ev.final = data["final"]
         return ev
+
+
+@functools.lru_cache(maxsize=16)
+def _formatted(text: str) -> str:
+    """The tree `text` as `kbt fmt` writes it (best.bt's body)."""
+    return format_tree(parse_tree(text))
+
+
+@functools.lru_cache(maxsize=16)
+def _formatted_simplified(text: str) -> str:
+    """The tree `text` simplified, as `kbt fmt` writes it (best.simplified.bt's body)."""
+    from ..simplify import simplify
+
+    return format_tree(simplify(parse_tree(text)))
 
 
 def _check_finite(tasks, results) -> None:

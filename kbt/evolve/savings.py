@@ -31,8 +31,8 @@ output file of both):
 
 from __future__ import annotations
 
-import functools
 import math
+from collections import OrderedDict
 
 from ..format import format_tree
 from ..nodes import Decorator, Move, Node, Prob, Repeat, Sel, Seq, walk
@@ -80,13 +80,36 @@ def probm_tags(tree: Node) -> tuple[int, ...]:
     return tuple(n.tag for n in walk(tree) if isinstance(n, Prob))
 
 
-@functools.lru_cache(maxsize=4096)
-def savings_key(text: str) -> tuple | None:
-    """None if the tree `text` never moves; else the key trees simulated once share."""
-    tree = parse_tree(text, "<evolved tree>")
+def key_of(tree: Node) -> tuple | None:
+    """None if `tree` never moves; else the key trees simulated once share (uncached)."""
     if not can_move(tree):
         return None
     simple = simplify(tree)
     if not any(isinstance(n, Move) for n in walk(simple)):
         return None
     return (format_tree(simple, compact=True).rstrip("\n"), probm_tags(simple), resources(tree).k)
+
+
+_KEYS: OrderedDict[str, tuple | None] = OrderedDict()  # canonical text -> key, least recently used first
+KEYS_CACHED = 4096
+_MISSING = object()
+
+
+def savings_key(text: str, tree: Node | None = None) -> tuple | None:
+    """None if the tree `text` never moves; else the key trees simulated once share.
+
+    `tree`, if given, must be `parse_tree(text)` (evolve passes the node it
+    builds from the DEAP expression, which spares the parse).  The key is a
+    function of the text alone, so it is cached by the text (the least
+    recently used of more than `KEYS_CACHED` are dropped): the cache changes
+    how fast, never what.
+    """
+    key = _KEYS.get(text, _MISSING)
+    if key is _MISSING:
+        key = key_of(parse_tree(text, "<evolved tree>") if tree is None else tree)
+        _KEYS[text] = key
+        if len(_KEYS) > KEYS_CACHED:
+            _KEYS.popitem(last=False)
+    else:
+        _KEYS.move_to_end(text)
+    return key  # type: ignore[return-value]
