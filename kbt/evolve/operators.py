@@ -5,8 +5,10 @@ Individuals are plain subclasses of DEAP's classes rather than
 namespace and warns when a name is created twice (on re-import, or when two
 runs share a process), and these two classes are all it would give us.
 
-Every operator draws from the global `random`, which the generational loop
-seeds once per lineage and saves in every checkpoint.
+Every operator draws from the module-level `random`, which the generational
+loop points at the lineage's own stream while it breeds
+(kbt/evolve/streams.py); that stream is seeded once per lineage and saved in
+every checkpoint.
 """
 
 from __future__ import annotations

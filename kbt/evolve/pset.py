@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import random
+from random import Random
 
 from deap import gp
 
@@ -254,12 +255,12 @@ def _generate(pset, min_: int, max_: int, type_, full: bool) -> list:
 def probe_generators(v) -> None:
     """Raise TreeBudgetError now if `v`'s initial or subtree depth bounds cannot give trees in budget.
 
-    Draws from a private stream and restores the global `random` state, so a
-    run that passes the probe is the run it would have been without it.
+    Draws from a private stream (kbt/evolve/streams.py), so a run that passes
+    the probe is the run it would have been without it.
     """
-    state = random.getstate()
-    try:
-        random.seed(0)
+    from .streams import drawing_from
+
+    with drawing_from(Random(0)):
         for name, lo, hi in (("--init-min-depth/--init-max-depth", v.init_min_depth, v.init_max_depth),
                              ("--subtree-min-depth/--subtree-max-depth", v.subtree_min_depth,
                               v.subtree_max_depth)):
@@ -271,8 +272,6 @@ def probe_generators(v) -> None:
                         generate(primitive_set(), lo, hi, full=full and name.startswith("--init"))
             except TreeBudgetError as err:
                 raise TreeBudgetError(f"{name} {lo}..{hi}: {err}") from None
-    finally:
-        random.setstate(state)
 
 
 def gen_grow(pset: gp.PrimitiveSetTyped, min_: int, max_: int, type_: type | None = None) -> list:

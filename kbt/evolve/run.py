@@ -2,8 +2,11 @@
 
 Seeds (all derived with numpy's SeedSequence from the run seed S, so they
 are independent streams and never depend on a worker):
-  - lineage L's DEAP stream: `random.seed(seed_for(S, LINEAGE, L))`, once, when
-    the lineage starts; afterwards its state lives in the checkpoint.
+  - lineage L's DEAP stream: a `random.Random(seed_for(S, LINEAGE, L))` of
+    its own, seeded once, when the lineage starts; afterwards its state lives
+    in the checkpoint.  Breeding draws from it alone, never from the
+    process-wide `random`, which other threads (a Dask client's) draw from
+    at any time (kbt/evolve/streams.py).
   - evaluation seed of lineage L in generation G: `seed_for(S, EVAL, L, G)`.
     Every individual of that generation is simulated on the same starting
     configurations (runs 0..sims-1 of that seed): a fair comparison between
@@ -72,6 +75,7 @@ from .evaluate import Evaluator, Interrupted, Started, Task, mean_fitness
 from .operators import Individual, Variation, breed, new_individual
 from .pset import TreeBudgetError, bt_depth, bt_size, probe_generators
 from .savings import motionless_world, savings_key
+from .streams import drawing_from
 
 CHECKPOINT = "checkpoint.json"
 HISTORY = "history.csv"
@@ -194,7 +198,7 @@ class EvolveConfig:
 @dataclass
 class Lineage:
     index: int
-    rng: tuple  # random.getstate() after this lineage's last breeding
+    rng: tuple  # the lineage's stream's getstate() after its last breeding
     population: list[Individual]
     history: list[dict] = field(default_factory=list)
 
@@ -343,24 +347,24 @@ class Evolution:
         bred = []
         for li in range(cfg.lineages):
             self._check_stop()
+            # The lineage's own stream, never the process-wide one (kbt/evolve/streams.py).
+            rng = random.Random()
             if g == 0:
-                # The one place a lineage's DEAP stream is seeded.
-                random.seed(seed_for(cfg.seed, LINEAGE, li))
-                try:
-                    pop = [new_individual(v) for _ in range(cfg.population)]
-                except TreeBudgetError as err:
-                    raise UsageError(str(err)) from None
+                rng.seed(seed_for(cfg.seed, LINEAGE, li))  # the one place a lineage's stream is seeded
             else:
-                lineage = self.lineages[li]
-                random.setstate(lineage.rng)
-                try:
-                    pop = breed(lineage.population, v)
-                except TreeBudgetError as err:
-                    raise UsageError(str(err)) from None
+                rng.setstate(self.lineages[li].rng)
+            try:
+                with drawing_from(rng):
+                    if g == 0:
+                        pop = [new_individual(v) for _ in range(cfg.population)]
+                    else:
+                        pop = breed(self.lineages[li].population, v)
+            except TreeBudgetError as err:
+                raise UsageError(str(err)) from None
             for ind in pop:
                 if not ind.fitness.valid:
                     ind.evals = []
-            bred.append((pop, random.getstate()))
+            bred.append((pop, rng.getstate()))
         return bred
 
     def _step(self) -> None:
