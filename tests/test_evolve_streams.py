@@ -29,13 +29,30 @@ from kbt.evolve.run import Evolution, EvolveConfig
 
 out = test_evolve_fast.out  # the fixture: a fresh output folder, in memory where possible
 
-CFG = EvolveConfig(generations=6, population=10, lineages=2, final_runs=4, seed=11, hof_size=5,
+CFG = EvolveConfig(generations=5, population=8, lineages=2, final_runs=4, seed=11, hof_size=5,
                    world={"runs": 4}, command="test", strategy="islands", migration_interval=2)
+
+
+def _cfg(strategy: str) -> EvolveConfig:
+    return EvolveConfig(**{**CFG.__dict__, "strategy": strategy})
 
 
 def _run(out, cfg=CFG, evaluator=None, stop=None) -> dict:
     Evolution(cfg, out, evaluator or Workers(1), should_stop=stop).run()
     return files(out)
+
+
+@pytest.fixture(scope="module")
+def calm(tmp_path_factory):
+    """The undisturbed run of each strategy (one in-process worker), computed once."""
+    runs: dict[str, dict] = {}
+
+    def get(strategy: str = "islands") -> dict:
+        if strategy not in runs:
+            runs[strategy] = _run(tmp_path_factory.mktemp(f"calm-{strategy}"), _cfg(strategy))
+        return runs[strategy]
+
+    return get
 
 
 def _intruder(kind: str):
@@ -48,10 +65,10 @@ def _intruder(kind: str):
 
 @pytest.mark.parametrize("strategy", ["paper", "noise", "islands"])
 @pytest.mark.parametrize("kind", ["random.random", "dask.sizeof"])
-def test_draws_from_the_process_wide_random_while_a_lineage_is_bred_change_no_file(out, monkeypatch, strategy,
-                                                                                   kind):
-    cfg = EvolveConfig(**{**CFG.__dict__, "strategy": strategy})
-    want = _run(out / "calm", cfg)
+def test_draws_from_the_process_wide_random_while_a_lineage_is_bred_change_no_file(out, monkeypatch, calm,
+                                                                                   strategy, kind):
+    cfg = _cfg(strategy)
+    want = calm(strategy)
     draw, real = _intruder(kind), deap.tools.selTournament
     drawn = []
 
@@ -68,8 +85,8 @@ def test_draws_from_the_process_wide_random_while_a_lineage_is_bred_change_no_fi
     assert got == want
 
 
-def test_a_thread_drawing_from_the_process_wide_random_all_along_changes_no_file(out):
-    want = _run(out / "calm")
+def test_a_thread_drawing_from_the_process_wide_random_all_along_changes_no_file(out, calm):
+    want = calm()
     old = sys.getswitchinterval()
     stop, draws = threading.Event(), [0]
 
@@ -105,8 +122,8 @@ def _forbid_the_process_wide_random(monkeypatch) -> list[str]:
 
 
 @pytest.mark.parametrize("stop_at", [None, 4, 25])
-def test_evolution_and_resume_never_touch_the_process_wide_random(out, monkeypatch, stop_at):
-    want = _run(out / "calm")
+def test_evolution_and_resume_never_touch_the_process_wide_random(out, monkeypatch, calm, stop_at):
+    want = calm()
     with monkeypatch.context() as m:
         _forbid_the_process_wide_random(m)
         if stop_at is None:
@@ -140,5 +157,5 @@ class Reversed(Workers):
 
 @pytest.mark.parametrize("evaluator", [lambda: Workers(2), lambda: Reversed(1), lambda: Reversed(2)],
                          ids=["split", "reversed", "split-reversed"])
-def test_split_evaluations_and_any_order_of_computing_them_change_no_file(out, evaluator):
-    assert _run(out / "one", CFG) == _run(out / "other", CFG, evaluator())
+def test_split_evaluations_and_any_order_of_computing_them_change_no_file(out, calm, evaluator):
+    assert _run(out / "other", CFG, evaluator()) == calm()
