@@ -17,8 +17,9 @@ hits both alike; ratios are against the pymunk engine measured here.
    runs: contacts solved and messages received (in a small square grid most
    robots are at its edge, with fewer neighbours to touch and hear).
 3. Whole processes (unless --no-process): `python -m kbt sim TREE --runs 10`
-   and `--runs 1` per engine, start-up included, against the in-process time
-   of the same simulations.  Children run as an installed kbt does: with
+   and `--runs 1` per engine (the issue's command for the default engine,
+   `--world` with a one-line TOML file for the other), start-up included,
+   against the in-process time of the same simulations.  Children run as an installed kbt does: with
    bytecode caching (PYTHONDONTWRITEBYTECODE, which some sandboxes set, is
    dropped for them) and after one untimed run that fills kbt's caches (the
    core, the parsed tree); that first run is printed too.  The bare
@@ -34,6 +35,7 @@ import argparse
 import math
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -138,25 +140,32 @@ def main() -> None:
     # 3. Whole processes, start-up included.
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     env.pop("PYTHONDONTWRITEBYTECODE", None)
-    print(f"3. whole process `python -m kbt sim {Path(args.tree).name} --runs N --world physics.toml` "
-          f"(wall / CPU s, best of {args.repeat}) against in-process CPU")
+    print(f"3. whole process `python -m kbt sim {Path(args.tree).name} --runs N` (the default engine; another "
+          f"with `--world physics.toml`), wall / CPU s, best of {args.repeat}, against in-process CPU")
     with tempfile.TemporaryDirectory() as tmp:
         for e in ENGINES:
             toml = Path(tmp) / f"{e}.toml"
             toml.write_text(f'physics = "{e}"\n')
-            inproc = {n: best({0: lambda n=n, e=e: simulate(tree, World(physics=e), 0, range(n))}, args.repeat)[0]
-                      for n in (1, 10)}
-            whole = {}
+            # the issue's command for the default engine; a world file selects the other
+            extra = [] if e == World().physics else ["--world", str(toml)]
             for n in (1, 10):
-                first = process_time(["sim", args.tree, "--runs", str(n), "--world", str(toml), "--json"], env)
+                first = process_time(["sim", args.tree, "--runs", str(n), *extra], env)
                 print(f"   {e:7} --runs {n:2d}: first run {first[0]:6.2f} s wall, {first[1]:6.2f} s CPU (untimed "
                       "warm-up)", flush=True)
-                samples = [process_time(["sim", args.tree, "--runs", str(n), "--world", str(toml), "--json"], env)
-                           for _ in range(args.repeat)]
-                whole[n] = (min(s[0] for s in samples), min(s[1] for s in samples))
+            # in-process and whole-process samples interleaved, so that a slower minute hits both
+            ins: dict[int, list[float]] = {1: [], 10: []}
+            outs: dict[int, list[tuple[float, float]]] = {1: [], 10: []}
+            for _ in range(args.repeat):
+                for n in (1, 10):
+                    ins[n].append(cpu(lambda n=n, e=e: simulate(tree, World(physics=e), 0, range(n))))
+                    outs[n].append(process_time(["sim", args.tree, "--runs", str(n), *extra], env))
+            inproc = {n: min(ins[n]) for n in ins}
+            whole = {n: (min(s[0] for s in outs[n]), min(s[1] for s in outs[n])) for n in outs}
             for n in (10, 1):
+                med = statistics.median(s[1] for s in outs[n]) / statistics.median(ins[n])
                 print(f"   {e:7} --runs {n:2d}: {whole[n][0]:6.2f} s wall, {whole[n][1]:6.2f} s CPU; in process "
-                      f"{inproc[n]:6.3f} s; whole/in-process {whole[n][1] / inproc[n]:5.2f} (CPU)")
+                      f"{inproc[n]:6.3f} s; whole/in-process {whole[n][1] / inproc[n]:5.2f} (CPU, minima; "
+                      f"{med:.2f} of medians)")
             print(f"   {e:7} --runs 1 / --runs 10 whole process: {whole[1][1] / whole[10][1]:.2f} (CPU), "
                   f"{whole[1][0] / whole[10][0]:.2f} (wall)")
             bare = [process_time(["-c", "pass"], env, module=False) for _ in range(args.repeat)]
