@@ -46,8 +46,8 @@ def test_receptions_follow_the_reception_probability():
 
 
 @pytest.mark.parametrize("kw", [{}, {"reception_prob": 0.0}])
-def test_counters_do_not_change_results(kw):
-    # counting is bookkeeping: the same run twice gives the same result and counts
+def test_counters_start_afresh_each_run(kw):
+    # a run's counts are its own (reset at its start, not carried over): the same run twice, the same counts
     assert counts(**kw) == counts(**kw)
 
 
