@@ -47,7 +47,7 @@ def test_receptions_follow_the_reception_probability():
 
 @pytest.mark.parametrize("kw", [{}, {"reception_prob": 0.0}])
 def test_counters_start_afresh_each_run(kw):
-    # a run's counts are its own (reset at its start, not carried over): the same run twice, the same counts
+    # a run's counts are its own, not carried over from an earlier run: the same run twice, the same counts
     assert counts(**kw) == counts(**kw)
 
 
