@@ -43,12 +43,13 @@ def sources(tmp_path, monkeypatch):
 
 def oracle() -> str:
     """The key from first principles: SHA-256 over each source's name and bytes, then the flags, the
-    compiler and the platform."""
+    compiler, the platform and the kind of build (profile-guided with its training's version, or plain)."""
     h = hashlib.sha256()
     for p in native.SOURCES + native.HEADERS:
         h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+    build = f"pgo{native.TRAIN_VERSION}" if native._pgo_wanted(native._find_compiler()) else "plain"
     h.update("\0".join((" ".join(native.FLAGS), native._compiler_identity(), os.uname().machine,
-                        native.sys.platform)).encode())
+                        native.sys.platform, build)).encode())
     return h.hexdigest()
 
 
@@ -120,3 +121,18 @@ def test_an_unwritable_cache_still_keys_the_core(sources, tmp_path, monkeypatch)
     blocker.write_text("")
     monkeypatch.setenv("KBT_CACHE_DIR", str(blocker / "cache"))
     assert native.core_key() == oracle()
+
+
+def test_the_profile_guided_and_the_plain_core_have_their_own_keys(sources, monkeypatch):
+    monkeypatch.delenv("KBT_PGO", raising=False)
+    gcc = native._pgo_wanted(native._find_compiler())  # GCC: a guided build unless KBT_PGO=0
+    guided = native.core_key()
+    monkeypatch.setenv("KBT_PGO", "0")
+    plain = native.core_key()
+    assert plain == oracle()
+    assert (plain != guided) == gcc
+    monkeypatch.setattr(native, "TRAIN_VERSION", native.TRAIN_VERSION + "x")  # another training workload
+    assert native.core_key() == plain
+    monkeypatch.delenv("KBT_PGO")
+    assert native.core_key() == oracle()
+    assert (native.core_key() != guided) == gcc

@@ -3,8 +3,8 @@
 ksim.c solves contacts in pairs of lanes (GCC's vector extension), clamps
 impulses with SSE2's maxsd, visits contacts in waves (no two of a wave share
 a robot) rather than in collide()'s order, and solves two contacts of a wave at
-once (one in each lane).  Each is claimed to compute exactly what the plain
-code computes; `-DKSIM_SCALAR -DKSIM_NO_WAVES` builds that plain code (scalar
+once (one in each lane); with GCC the default core is also profile-guided.
+Each is claimed to compute exactly what the plain code computes; `-DKSIM_SCALAR -DKSIM_NO_WAVES` builds that plain code (scalar
 solver, MAX by comparison, collide()'s order), `-DKSIM_NO_PAIRS` the same waves
 solved one contact at a time, and here the builds run the same crowded worlds:
 every state and every run's record must agree bit for bit.
@@ -25,7 +25,9 @@ from kbt.sim import World, native
 FIG5 = read_tree("trees/paper_fig5.bt")
 
 
-REFERENCES = {"plain": ["-DKSIM_SCALAR", "-DKSIM_NO_WAVES"], "no-pairs": ["-DKSIM_NO_PAIRS"]}
+# "unguided": the same code without the profile-guided build native.py makes with GCC (its
+# profile may change code layout, inlining and unrolling, never an operation on a value).
+REFERENCES = {"plain": ["-DKSIM_SCALAR", "-DKSIM_NO_WAVES"], "no-pairs": ["-DKSIM_NO_PAIRS"], "unguided": []}
 
 
 @pytest.fixture(scope="module", params=sorted(REFERENCES))

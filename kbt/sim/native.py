@@ -113,7 +113,7 @@ def core_key() -> str:
     """The hex digest the core's cache entry is named by: its sources, the flags, the compiler, the platform.
 
     Remembered by the sources' stat (kbt.cache.remembered_digest), so a start need not read and hash them."""
-    extra = "\0".join((" ".join(FLAGS), _compiler_identity(), _machine(), sys.platform))
+    extra = "\0".join((" ".join(FLAGS), _compiler_identity(), _machine(), sys.platform, _pgo_mark()))
 
     def compute() -> str:
         h = sha256()
@@ -123,6 +123,106 @@ def core_key() -> str:
         return h.hexdigest()
 
     return remembered_digest(SOURCES + HEADERS, extra, compute)
+
+
+# Profile-guided optimisation.  With GCC the core is built twice: once instrumented, which then runs a
+# short training workload (`_train`, in a child process, so that its profile is written when the child
+# exits), and again with that profile (-fprofile-use).  The profile changes only how the code is laid
+# out, inlined and unrolled, never an operation on a value (no -ffast-math; FLAGS' -ffp-contract=off
+# holds in both builds), so the results are those of the plain build bit for bit:
+# tests/test_csim_layout.py holds this core to plain reference builds.  KBT_PGO=0, another compiler
+# (clang's profiles need llvm-profdata) or any failure of the instrumented build or of its training
+# gives the plain build.
+PGO_FLAGS = ["-fprofile-use", "-fprofile-partial-training", "-Wno-missing-profile"]
+TRAIN_VERSION = "1"  # bump when _train's workload changes: another workload, another core
+
+
+def _pgo_wanted(cc: str | None) -> bool:
+    if os.environ.get("KBT_PGO", "1") == "0" or not cc:
+        return False
+    name = os.path.basename(os.path.realpath(cc))
+    return "gcc" in name and "clang" not in name
+
+
+def _pgo_mark() -> str:
+    return f"pgo{TRAIN_VERSION}" if _pgo_wanted(_find_compiler()) else "plain"
+
+
+def _compile(cc: str, extra: list[str], out: str) -> None:
+    import subprocess
+
+    cmd = [cc, *FLAGS, *extra, "-I", str(HERE.parent / "runtime"), *map(str, SOURCES), "-o", out, "-lm"]
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        first = (done.stderr.strip().splitlines() or ["(no message)"])[0]
+        raise UsageError(f"building kbt's simulator core failed ({cc}): {first}")
+
+
+def _build(cc: str, out: str, folder: Path) -> None:
+    """The core, compiled into `out`: profile-guided where `_pgo_wanted`, else plain."""
+    if not _pgo_wanted(cc):
+        _compile(cc, [], out)
+        return
+    import shutil
+    import subprocess
+    import tempfile
+
+    work = tempfile.mkdtemp(prefix=".ksim-pgo-", dir=folder)  # this build's own: builds may run at once
+    try:
+        # Both stages write the same file: GCC names a profile after its object's output path.
+        stage = os.path.join(work, "ksim.so")
+        prof = [f"-fprofile-dir={work}"]
+        try:
+            _compile(cc, ["-fprofile-generate", "-fprofile-update=single", *prof], stage)
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+            code = "import sys; from kbt.sim import native; native._train(sys.argv[1])"
+            done = subprocess.run([sys.executable, "-c", code, stage], env=env, capture_output=True, timeout=600,
+                                  check=False)
+            trained = done.returncode == 0 and any(f.endswith(".gcda") for _, _, fs in os.walk(work) for f in fs)
+            if trained:
+                _compile(cc, [*PGO_FLAGS, *prof], stage)
+                os.replace(stage, out)
+                return
+        except (UsageError, OSError, subprocess.SubprocessError):
+            pass
+        _compile(cc, [], out)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+# The training tree: the paper's Fig 5 (trees/paper_fig5.bt), beside random trees for the nodes it lacks.
+_TRAIN_TREE = ("selm3(seqm2(ifgevar(send_signal, detected_food), mf()), seqm3(seqm3(ml(), "
+               "ifgevar(delta_dist_food, scratchpad), mf()), ifgevar(delta_dist_food, scratchpad), "
+               "seqm2(seqm3(seqm3(ml(), ifgevar(delta_dist_nest, delta_dist_nest), mf()), "
+               "ifgevar(delta_dist_food, send_signal), mf()), mf())), seqm3(ml(), repeat(5, "
+               "ifltcon(delta_dist_nest, -0.05853)), ml()))")
+
+
+def _train(path: str) -> None:
+    """The profile-guided build's training workload, run on the instrumented core at `path`: the
+    benchmark's worlds (the paper's 25 robots, a 1024-robot crowd) and the other paths of the core
+    (recording, kilobox's clocks and deduplicated messages, restitution), about a second."""
+    import random
+
+    from ..parse import parse_tree
+    from ..randtree import random_tree
+    from .presets import PRESETS
+
+    global _library_path
+    _library_path = lambda: Path(path)  # this child process's core: the instrumented one
+    fig5 = parse_tree(_TRAIN_TREE)
+    rng = random.Random(1)
+    others = [random_tree(rng, max_depth=5) for _ in range(2)]
+    paper = World(physics="kbt")
+    for i in range(3):
+        run(fig5, paper, 1, i)
+    run(fig5, paper, 1, 3, record=True)
+    for t in others:
+        run(t, World(physics="kbt", test_length=100.0), 2, 0)
+    run(fig5, World(physics="kbt", grid_cols=32, grid_rows=32, test_length=20.0), 3, 0)
+    run(fig5, World(physics="kbt", **PRESETS["kilobox"].overrides, test_length=100.0), 4, 0)
+    run(fig5, World(physics="kbt", grid_cols=10, grid_rows=10, test_length=30.0, restitution=0.2,
+                    distance_resolution=0.001, gradient_ties="first"), 5, 0)
 
 
 def _library_path() -> Path:
@@ -145,14 +245,8 @@ def _library_path() -> Path:
         except OSError:
             continue
         os.close(fd)
-        import subprocess
-
-        cmd = [cc, *FLAGS, "-I", str(HERE.parent / "runtime"), *map(str, SOURCES), "-o", tmp, "-lm"]
         try:
-            done = subprocess.run(cmd, capture_output=True, text=True, check=False)
-            if done.returncode != 0:
-                first = (done.stderr.strip().splitlines() or ["(no message)"])[0]
-                raise UsageError(f"building kbt's simulator core failed ({cc}): {first}")
+            _build(cc, tmp, folder)
             os.replace(tmp, target)
         finally:
             if os.path.exists(tmp):
