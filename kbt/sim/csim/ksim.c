@@ -151,13 +151,16 @@ struct ksim_arena {
     impulse_t *imp;
     contact_t *contacts;
     contact_aux_t *aux;
-    /* reorder(): the contacts again in wave order, and its scratch */
-    contact_t *contacts2;
-    contact_aux_t *aux2;
-    int *wave_of, *wave_start, *last_wave;
+    int *ab; /* each contact's robots a, b (contact_t's), two ints a contact: what reorder() reads */
+    /* reorder(): the order the contacts are solved in (indices into s->contacts), in blocks:
+     * block q is order[blk_start[q] .. blk_start[q + 1]) */
+    int *order, *blk_start, n_blocks;
+    /* reorder()'s scratch: per contact, and per robot (left at rest: uf[i] = i, csize 0, rblk -1) */
+    int *order_tmp, *wave_of, *wave_start, *last_wave, *uf, *csize, *rblk;
 #ifdef KSIM_PAIRS
-    pair_t *pairs; /* reorder(): each wave's contacts two by two */
-    int n_pairs;   /* 0: solve one by one in s->contacts' order */
+    pair_t *pairs; /* reorder(): each wave's contacts two by two; block q's are blk_pairs[q] .. blk_pairs[q + 1] */
+    int *blk_pairs;
+    int n_pairs;   /* 0: solve one by one in s->order */
 #endif
 };
 
@@ -231,13 +234,19 @@ static void arena_free(ksim_arena *s)
     free(s->imp);
     free(s->contacts);
     free(s->aux);
-    free(s->contacts2);
-    free(s->aux2);
+    free(s->ab);
+    free(s->order);
+    free(s->blk_start);
+    free(s->order_tmp);
     free(s->wave_of);
     free(s->wave_start);
     free(s->last_wave);
+    free(s->uf);
+    free(s->csize);
+    free(s->rblk);
 #ifdef KSIM_PAIRS
     free(s->pairs);
+    free(s->blk_pairs);
 #endif
     free(s);
 }
@@ -279,17 +288,24 @@ static ksim_arena *arena_new(const double *P, int n)
     s->cap_contacts = 4 * n + 16;
     s->contacts = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
     s->aux = malloc(sizeof(contact_aux_t) * (size_t)s->cap_contacts);
-    s->contacts2 = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
-    s->aux2 = malloc(sizeof(contact_aux_t) * (size_t)s->cap_contacts);
+    s->ab = malloc(sizeof(int) * 2 * (size_t)s->cap_contacts);
+    s->order = malloc(sizeof(int) * (size_t)s->cap_contacts);
+    s->blk_start = malloc(sizeof(int) * ((size_t)s->cap_contacts + 2));
+    s->order_tmp = malloc(sizeof(int) * (size_t)s->cap_contacts);
     s->wave_of = malloc(sizeof(int) * (size_t)s->cap_contacts);
     s->wave_start = malloc(sizeof(int) * ((size_t)s->cap_contacts + 2));
     s->last_wave = calloc((size_t)n + 1, sizeof(int));
+    s->uf = malloc(sizeof(int) * ((size_t)n + 1));
+    s->csize = calloc((size_t)n + 1, sizeof(int));
+    s->rblk = malloc(sizeof(int) * ((size_t)n + 1));
 #ifdef KSIM_PAIRS
     s->pairs = malloc(sizeof(pair_t) * (size_t)s->cap_contacts);
-    bad |= !s->pairs;
+    s->blk_pairs = malloc(sizeof(int) * ((size_t)s->cap_contacts + 2));
+    bad |= !s->pairs || !s->blk_pairs;
 #endif
-    if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux || !s->contacts2 || !s->aux2 ||
-        !s->wave_of || !s->wave_start || !s->last_wave) {
+    if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux || !s->ab || !s->order ||
+        !s->blk_start || !s->order_tmp || !s->wave_of || !s->wave_start || !s->last_wave || !s->uf || !s->csize ||
+        !s->rblk) {
         arena_free(s);
         return NULL;
     }
@@ -298,6 +314,10 @@ static ksim_arena *arena_new(const double *P, int n)
     s->fx = s->a + n;
     s->fy = s->fx + n;
     s->t = s->fy + n;
+    for (i = 0; i < n; i++) {
+        s->uf[i] = i;
+        s->rblk[i] = -1;
+    }
     for (i = 0; i < CACHE_SLOTS * n; i++) {
         s->cache[i].other = INT32_MIN;
         s->cache[i].stamp = -1000;
@@ -409,6 +429,8 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     }
     x = s->aux + s->n_contacts;
     c = s->contacts + s->n_contacts++;
+    s->ab[2 * (c - s->contacts)] = a;
+    s->ab[2 * (c - s->contacts) + 1] = b;
     c->a = a;
     c->b = b;
     c->nx = nx;
@@ -669,37 +691,31 @@ HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_
     }
 }
 
-/* s->pairs' fields from their contacts (after the warm start). */
-static void pairs_fill(ksim_arena *s)
+/* Lane j of pair p from its contact (after the contact's warm start), or the empty lane. */
+HOT void pair_fill(ksim_arena *s, pair_t *p, int j)
 {
-    int q, j, n = s->n;
-    for (q = 0; q < s->n_pairs; q++) {
-        pair_t *p = s->pairs + q;
-        for (j = 0; j < 2; j++) {
-            int k = p->k[j];
-            if (k >= 0) {
-                const contact_t *c = s->contacts + k;
-                p->nx[j] = c->nx;
-                p->ny[j] = c->ny;
-                p->nmass[j] = c->nmass;
-                p->tmass[j] = c->tmass;
-                p->bias[j] = c->bias;
-                p->jbias[j] = c->jbias;
-                p->jn[j] = c->jn;
-                p->jt[j] = c->jt;
-                p->bounce[j] = c->bounce;
-                p->mu[j] = c->b >= 0 ? s->mu_rr : s->mu_rw;
-                p->a[j] = c->a * (int)sizeof(body_t);
-                p->br[j] = (c->b >= 0 ? c->b : ZERO_BODY(n)) * (int)sizeof(body_t);
-                p->bw[j] = (c->b >= 0 ? c->b : SCRATCH_BODY(n)) * (int)sizeof(body_t);
-            } else {
-                p->nx[j] = p->ny[j] = p->nmass[j] = p->tmass[j] = p->bias[j] = 0.0;
-                p->jbias[j] = p->jn[j] = p->jt[j] = p->bounce[j] = p->mu[j] = 0.0;
-                p->a[j] = DUMMY_BODY(n) * (int)sizeof(body_t);
-                p->br[j] = ZERO_BODY(n) * (int)sizeof(body_t);
-                p->bw[j] = SCRATCH_BODY(n) * (int)sizeof(body_t);
-            }
-        }
+    int k = p->k[j], n = s->n;
+    if (k >= 0) {
+        const contact_t *c = s->contacts + k;
+        p->nx[j] = c->nx;
+        p->ny[j] = c->ny;
+        p->nmass[j] = c->nmass;
+        p->tmass[j] = c->tmass;
+        p->bias[j] = c->bias;
+        p->jbias[j] = c->jbias;
+        p->jn[j] = c->jn;
+        p->jt[j] = c->jt;
+        p->bounce[j] = c->bounce;
+        p->mu[j] = c->b >= 0 ? s->mu_rr : s->mu_rw;
+        p->a[j] = c->a * (int)sizeof(body_t);
+        p->br[j] = (c->b >= 0 ? c->b : ZERO_BODY(n)) * (int)sizeof(body_t);
+        p->bw[j] = (c->b >= 0 ? c->b : SCRATCH_BODY(n)) * (int)sizeof(body_t);
+    } else {
+        p->nx[j] = p->ny[j] = p->nmass[j] = p->tmass[j] = p->bias[j] = 0.0;
+        p->jbias[j] = p->jn[j] = p->jt[j] = p->bounce[j] = p->mu[j] = 0.0;
+        p->a[j] = DUMMY_BODY(n) * (int)sizeof(body_t);
+        p->br[j] = ZERO_BODY(n) * (int)sizeof(body_t);
+        p->bw[j] = SCRATCH_BODY(n) * (int)sizeof(body_t);
     }
 }
 #endif
@@ -761,22 +777,35 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
 }
 #endif
 
-/* The contacts in waves, for the solver's sake, chunk by chunk: collide()'s order is cut into
- * chunks of WAVE_CHUNK consecutive contacts, and within a chunk contact k's wave is one more
- * than the latest wave of an earlier contact of the chunk sharing a robot with it, so no two
- * contacts of a wave share a robot; each chunk's contacts are stably sorted by wave.  A
- * robot's contacts keep their order (a chunk's come after the earlier chunks', and within a
- * chunk each comes in a later wave than the one before it), and contacts of different robots
- * commute (solve() reads and writes only its two bodies and itself), so every iteration
- * computes exactly what it computes in collide()'s order, bit for bit; but consecutive
- * solves no longer wait for each other's results, which lets the processor overlap them.
- * Chunks keep the bodies a wave touches near each other: in a swarm a chunk's contacts are
- * those of a hundred or so robots of neighbouring indices, whose bodies stay in cache through
- * the chunk's waves, where waves over the whole list would visit every body in every wave.
- * The robots' wave counters are left at zero for the next step. */
+/* The order the contacts are solved in: blocks, and in each block waves.
+ *
+ * Blocks.  Robots touching (walls do not count: they do not move) form clusters, and a
+ * contact belongs to its robots' cluster.  Contacts of different clusters share no robot, so
+ * they commute (solve() and the warm start read and write only their two bodies and
+ * themselves): all the iterations of one cluster's contacts, then all of the next cluster's,
+ * compute exactly what the iterations over all contacts compute, bit for bit, as long as
+ * each cluster's contacts keep their order.  A block is one or more whole clusters (their
+ * first contacts in collide()'s order, clusters added while the block holds at most
+ * BLOCK contacts), its contacts in collide()'s order; the solver runs all its
+ * iterations on a block before the next, so that the block's contacts and bodies stay in
+ * L1 through the iterations, where iterating over all the contacts of a swarm streams them
+ * from further away at every iteration.
+ *
+ * Waves.  Within a block, chunk by chunk: the block is cut into chunks of WAVE_CHUNK
+ * consecutive contacts, and within a chunk contact k's wave is one more than the latest wave
+ * of an earlier contact of the chunk sharing a robot with it, so no two contacts of a wave
+ * share a robot; each chunk's contacts are stably sorted by wave.  A robot's contacts keep
+ * their order (a chunk's come after the earlier chunks', and within a chunk each comes in a
+ * later wave than the one before it), and contacts of different robots commute, so every
+ * iteration computes exactly what it computes in collide()'s order; but consecutive solves no
+ * longer wait for each other's results, which lets the processor overlap them.
+ *
+ * Everything here is integer work on s->ab; the robots' scratch (uf, csize, rblk, last_wave)
+ * is left at rest for the next step. */
 #define WAVE_CHUNK 64
+#define BLOCK 64 /* contacts a block grows to */
 #ifdef KSIM_PAIRS
-/* The next pair: contacts k0 and k1 of the wave order (k1 < 0: none), fields filled later. */
+/* The next pair: contacts k0 and k1 (indices into s->contacts; k1 < 0: none), fields filled later. */
 static void pair_lanes(ksim_arena *s, int k0, int k1)
 {
     pair_t *p = s->pairs + s->n_pairs++;
@@ -784,181 +813,295 @@ static void pair_lanes(ksim_arena *s, int k0, int k1)
     p->k[1] = k1;
 }
 #endif
+/* Robot i's cluster (union-find with path halving). */
+static int uf_find(int *uf, int i)
+{
+    while (uf[i] != i) {
+        uf[i] = uf[uf[i]];
+        i = uf[i];
+    }
+    return i;
+}
+
+/* reorder()'s blocks: s->order_tmp the contacts block by block, s->blk_start and s->n_blocks. */
+static void blocks(ksim_arena *s)
+{
+    int k, a, b, q, m = s->n_contacts, nb, cur;
+    int *wave_of = s->wave_of, *bs = s->blk_start;
+    int *uf = s->uf, *csize = s->csize, *rblk = s->rblk, *tmp = s->order_tmp;
+    const int *ab = s->ab;
+    /* the clusters, and their sizes in contacts (wave_of[k]: contact k's cluster) */
+    for (k = 0; k < m; k++) {
+        b = ab[2 * k + 1];
+        if (b >= 0) {
+            int ra = uf_find(uf, ab[2 * k]), rb = uf_find(uf, b);
+            if (ra < rb) {
+                uf[rb] = ra;
+            } else {
+                uf[ra] = rb;
+            }
+        }
+    }
+    for (k = 0; k < m; k++) {
+        int r = uf_find(uf, ab[2 * k]);
+        wave_of[k] = r;
+        csize[r]++;
+    }
+    /* the blocks (wave_of[k]: contact k's block), and the contacts sorted by block */
+    nb = 0;
+    cur = 0;
+    bs[0] = bs[1] = 0;
+    for (k = 0; k < m; k++) {
+        int r = wave_of[k];
+        if (rblk[r] < 0) {
+            if (cur > 0 && cur + csize[r] > BLOCK) {
+                nb++;
+                cur = 0;
+                bs[nb + 1] = 0;
+            }
+            rblk[r] = nb;
+            cur += csize[r];
+        }
+        wave_of[k] = rblk[r];
+        bs[rblk[r] + 1]++;
+    }
+    s->n_blocks = nb + 1;
+    for (q = 1; q <= s->n_blocks; q++) { /* bs[q]: the first place of block q */
+        bs[q] += bs[q - 1];
+    }
+    for (k = 0; k < m; k++) {
+        tmp[bs[wave_of[k]]++] = k;
+    }
+    for (q = s->n_blocks; q > 0; q--) { /* back: each block's start */
+        bs[q] = bs[q - 1];
+    }
+    bs[0] = 0;
+    for (k = 0; k < m; k++) {
+        a = ab[2 * k];
+        b = ab[2 * k + 1];
+        uf[a] = a;
+        csize[a] = 0;
+        rblk[a] = -1;
+        if (b >= 0) {
+            uf[b] = b;
+            csize[b] = 0;
+            rblk[b] = -1;
+        }
+    }
+}
+
 static void reorder(ksim_arena *s)
 {
-    int k, k0, k1, w, a, b, m = s->n_contacts, n_waves;
-    int *wave_of = s->wave_of, *start = s->wave_start, *last = s->last_wave;
-    contact_t *c = s->contacts, *c2 = s->contacts2;
-    contact_aux_t *x = s->aux, *x2 = s->aux2;
-#ifdef KSIM_NO_WAVES
-    m = 0; /* the reference build of tests/test_csim_layout.py: collide()'s order */
-#endif
+    int k, k0, k1, w, a, b, q, m = s->n_contacts, n_waves;
+    int *wave_of = s->wave_of, *start = s->wave_start, *last = s->last_wave, *bs = s->blk_start;
+    int *order = s->order, *tmp = s->order_tmp;
+    const int *ab = s->ab;
 #ifdef KSIM_PAIRS
     s->n_pairs = 0;
 #endif
+#ifdef KSIM_NO_WAVES
+    if (1) { /* the reference build of tests/test_csim_layout.py: one block, collide()'s order */
+#else
     if (m < 2) {
+#endif
+        for (k = 0; k < m; k++) {
+            order[k] = k;
+        }
+        s->n_blocks = 1;
+        bs[0] = 0;
+        bs[1] = m;
         return;
     }
-    for (k0 = 0; k0 < m; k0 = k1) {
-        k1 = m - k0 > WAVE_CHUNK ? k0 + WAVE_CHUNK : m;
-        n_waves = 0;
-        for (k = k0; k < k1; k++) {
-            a = c[k].a;
-            b = c[k].b;
-            w = last[a];
-            if (b >= 0 && last[b] > w) {
-                w = last[b];
+    if (m <= BLOCK) { /* one block: collide()'s order */
+        for (k = 0; k < m; k++) {
+            tmp[k] = k;
+        }
+        s->n_blocks = 1;
+        bs[0] = 0;
+        bs[1] = m;
+    } else {
+        blocks(s);
+    }
+    /* each block's chunks in waves, from tmp to order */
+    for (q = 0; q < s->n_blocks; q++) {
+        for (k0 = bs[q]; k0 < bs[q + 1]; k0 = k1) {
+            k1 = bs[q + 1] - k0 > WAVE_CHUNK ? k0 + WAVE_CHUNK : bs[q + 1];
+            n_waves = 0;
+            for (k = k0; k < k1; k++) {
+                a = ab[2 * tmp[k]];
+                b = ab[2 * tmp[k] + 1];
+                w = last[a];
+                if (b >= 0 && last[b] > w) {
+                    w = last[b];
+                }
+                w++;
+                wave_of[k] = w;
+                last[a] = w;
+                if (b >= 0) {
+                    last[b] = w;
+                }
+                n_waves = w > n_waves ? w : n_waves;
             }
-            w++;
-            wave_of[k] = w;
-            last[a] = w;
-            if (b >= 0) {
-                last[b] = w;
+            for (k = k0; k < k1; k++) {
+                last[ab[2 * tmp[k]]] = 0;
+                if (ab[2 * tmp[k] + 1] >= 0) {
+                    last[ab[2 * tmp[k] + 1]] = 0;
+                }
             }
-            n_waves = w > n_waves ? w : n_waves;
-        }
-        for (k = k0; k < k1; k++) {
-            last[c[k].a] = 0;
-            if (c[k].b >= 0) {
-                last[c[k].b] = 0;
+            if (n_waves == k1 - k0) { /* one long chain: the order stays */
+                memcpy(order + k0, tmp + k0, sizeof *order * (size_t)(k1 - k0));
+                continue;
             }
-        }
-        if (n_waves == k1 - k0) { /* one long chain: the order stays */
-            memcpy(c2 + k0, c + k0, sizeof *c * (size_t)(k1 - k0));
-            memcpy(x2 + k0, x + k0, sizeof *x * (size_t)(k1 - k0));
-            continue;
-        }
-        memset(start, 0, sizeof(int) * ((size_t)n_waves + 2));
-        start[1] = k0;
-        for (k = k0; k < k1; k++) {
-            start[wave_of[k] + 1]++;
-        }
-        for (w = 1; w <= n_waves; w++) { /* start[w]: the first place of wave w */
-            start[w + 1] += start[w];
-        }
-        for (k = k0; k < k1; k++) {
-            int to = start[wave_of[k]]++;
-            c2[to] = c[k];
-            x2[to] = x[k];
+            memset(start, 0, sizeof(int) * ((size_t)n_waves + 2));
+            start[1] = k0;
+            for (k = k0; k < k1; k++) {
+                start[wave_of[k] + 1]++;
+            }
+            for (w = 1; w <= n_waves; w++) { /* start[w]: the first place of wave w */
+                start[w + 1] += start[w];
+            }
+            for (k = k0; k < k1; k++) {
+                order[start[wave_of[k]]++] = tmp[k];
+            }
         }
     }
 #ifdef KSIM_PAIRS
-    /* Consecutive contacts of the new order two by two where they share no robot (two of a
+    /* Consecutive contacts of a block's order two by two where they share no robot (two of a
      * wave never do; walls do not count, they do not move), else one alone. */
-    for (k = 0; k < m; k++) {
-        const contact_t *p = c2 + k, *q = c2 + k + 1;
-        if (k + 1 < m && p->a != q->a && p->a != q->b && p->b != q->a && (p->b < 0 || p->b != q->b)) {
-            pair_lanes(s, k, k + 1);
-            k++;
-        } else {
-            pair_lanes(s, k, -1);
+    for (q = 0; q < s->n_blocks; q++) {
+        s->blk_pairs[q] = s->n_pairs;
+        for (k = bs[q]; k < bs[q + 1]; k++) {
+            const int *p = ab + 2 * order[k];
+            if (k + 1 < bs[q + 1]) {
+                const int *o = ab + 2 * order[k + 1];
+                if (p[0] != o[0] && p[0] != o[1] && p[1] != o[0] && (p[1] < 0 || p[1] != o[1])) {
+                    pair_lanes(s, order[k], order[k + 1]);
+                    k++;
+                    continue;
+                }
+            }
+            pair_lanes(s, order[k], -1);
         }
     }
+    s->blk_pairs[s->n_blocks] = s->n_pairs;
 #endif
-    s->contacts = c2;
-    s->contacts2 = c;
-    s->aux = x2;
-    s->aux2 = x;
+}
+
+/* Box2D's restitution (b2ContactSolver::InitializeVelocityConstraints) for contact c: from the
+ * velocities after the forces, before the warm start, a contact approaching faster than the
+ * threshold aims at separating at restitution x its approach speed. */
+static void bounce(ksim_arena *s, contact_t *c)
+{
+    double v1x, v1y, v2x = 0.0, v2y = 0.0, vn, r1x, r1y;
+    int a = c->a, b = c->b;
+    r1x = c->nx * s->r;
+    r1y = c->ny * s->r;
+    v1x = s->v[a].vx - r1y * s->v[a].w;
+    v1y = s->v[a].vy + r1x * s->v[a].w;
+    if (b >= 0) {
+        double r2x = -r1x, r2y = -r1y;
+        v2x = s->v[b].vx - r2y * s->v[b].w;
+        v2y = s->v[b].vy + r2x * s->v[b].w;
+    }
+    vn = (v2x - v1x) * c->nx + (v2y - v1y) * c->ny;
+    if (vn < -s->rest_threshold) {
+        c->bounce = -s->restitution * vn;
+    }
+}
+
+/* Chipmunk's warm start of contact c: its cached impulses, scaled by dt_coef, applied. */
+HOT void warm_start(ksim_arena *s, const contact_t *c, double dt_coef)
+{
+    apply(s, c, (c->nx * c->jn - c->ny * c->jt) * dt_coef, (c->nx * c->jt + c->ny * c->jn) * dt_coef);
 }
 
 /* One physics step with the forces and torques in fx, fy, t (then cleared). */
 static void phys_step(ksim_arena *s)
 {
-    int i, k, n = s->n;
+    int i, k, q, n = s->n;
     double dt = s->dt, dt_coef;
-    contact_t *c;
     s->stamp++;
+    /* Positions from the velocities, then the forces into the velocities, robot by robot: the
+     * same operations on each value as a pass of each, since nothing between the two passes
+     * (grids, collide(), reorder()) reads a velocity or a force. */
     for (i = 0; i < n; i++) {
-        s->x[i] += (s->v[i].vx + s->v[i].vbx) * dt;
-        s->y[i] += (s->v[i].vy + s->v[i].vby) * dt;
-        s->a[i] += (s->v[i].w + s->v[i].wb) * dt;
-        s->v[i].vbx = 0.0;
-        s->v[i].vby = 0.0;
-        s->v[i].wb = 0.0;
-    }
-    grid_build(s);
-    collide(s);
-    reorder(s);
-    for (i = 0; i < n; i++) {
-        s->v[i].vx += s->fx[i] * dt;
-        s->v[i].vy += s->fy[i] * dt;
-        s->v[i].w += s->t[i] * s->i_inv * dt;
+        body_t *v = s->v + i;
+        s->x[i] += (v->vx + v->vbx) * dt;
+        s->y[i] += (v->vy + v->vby) * dt;
+        s->a[i] += (v->w + v->wb) * dt;
+        v->vbx = 0.0;
+        v->vby = 0.0;
+        v->wb = 0.0;
+        v->vx += s->fx[i] * dt;
+        v->vy += s->fy[i] * dt;
+        v->w += s->t[i] * s->i_inv * dt;
         s->fx[i] = 0.0;
         s->fy[i] = 0.0;
         s->t[i] = 0.0;
     }
-    if (s->restitution > 0.0) {
-        /* Box2D (b2ContactSolver::InitializeVelocityConstraints): from the velocities after the
-         * forces, before the warm start, a contact approaching faster than the threshold aims at
-         * separating at restitution x its approach speed. */
-        for (k = 0; k < s->n_contacts; k++) {
-            double v1x, v1y, v2x = 0.0, v2y = 0.0, vn, r1x, r1y;
-            int a, b;
-            c = s->contacts + k;
-            a = c->a;
-            b = c->b;
-            r1x = c->nx * s->r;
-            r1y = c->ny * s->r;
-            v1x = s->v[a].vx - r1y * s->v[a].w;
-            v1y = s->v[a].vy + r1x * s->v[a].w;
-            if (b >= 0) {
-                double r2x = -r1x, r2y = -r1y;
-                v2x = s->v[b].vx - r2y * s->v[b].w;
-                v2y = s->v[b].vy + r2x * s->v[b].w;
-            }
-            vn = (v2x - v1x) * c->nx + (v2y - v1y) * c->ny;
-            if (vn < -s->rest_threshold) {
-                c->bounce = -s->restitution * vn;
-            }
-        }
-    }
+    grid_build(s);
+    collide(s);
+    reorder(s);
     dt_coef = s->prev_dt == 0.0 ? 0.0 : dt / s->prev_dt;
     s->prev_dt = dt;
-    for (k = 0; k < s->n_contacts; k++) {
-        c = s->contacts + k;
-        if (s->aux[k].warm) {
-            apply(s, c, (c->nx * c->jn - c->ny * c->jt) * dt_coef, (c->nx * c->jt + c->ny * c->jn) * dt_coef);
-        }
-    }
     s->contact_steps += s->n_contacts;
-    {
+    /* Block by block (reorder()): the bounces, the warm starts, the iterations, the impulses
+     * back to the cache.  Within a block each pass visits the contacts in the block's order. */
+    for (q = 0; q < s->n_blocks; q++) {
         /* locals: the solver's stores cannot alias them */
         body_t *v = s->v;
         contact_t *cs = s->contacts;
-        const int m = s->n_contacts, iters = s->iters;
+        const int *order = s->order, k0 = s->blk_start[q], k1 = s->blk_start[q + 1], iters = s->iters;
         const double i_inv = s->i_inv, r = s->r, mu_rr = s->mu_rr, mu_rw = s->mu_rw;
+        if (s->restitution > 0.0) {
+            for (k = k0; k < k1; k++) {
+                bounce(s, cs + order[k]);
+            }
+        }
 #ifdef KSIM_PAIRS
         if (s->n_pairs > 0) {
             pair_t *ps = s->pairs;
-            const int np = s->n_pairs;
-            int q, j;
-            pairs_fill(s);
-            for (i = 0; i < iters; i++) {
-                for (q = 0; q < np; q++) {
-                    solve2(v, ps + q, i_inv, r);
+            const int p0 = s->blk_pairs[q], p1 = s->blk_pairs[q + 1];
+            int j;
+            /* the warm starts in the block's order (lane 0, then lane 1), each lane filled after its own */
+            for (i = p0; i < p1; i++) {
+                for (j = 0; j < 2; j++) {
+                    if (ps[i].k[j] >= 0 && s->aux[ps[i].k[j]].warm) {
+                        warm_start(s, cs + ps[i].k[j], dt_coef);
+                    }
+                    pair_fill(s, ps + i, j);
                 }
             }
-            for (q = 0; q < np; q++) {
+            for (k = 0; k < iters; k++) {
+                for (i = p0; i < p1; i++) {
+                    solve2(v, ps + i, i_inv, r);
+                }
+            }
+            for (i = p0; i < p1; i++) {
                 for (j = 0; j < 2; j++) {
-                    if (ps[q].k[j] >= 0) {
-                        s->aux[ps[q].k[j]].slot->jn = ps[q].jn[j];
-                        s->aux[ps[q].k[j]].slot->jt = ps[q].jt[j];
+                    if (ps[i].k[j] >= 0) {
+                        s->aux[ps[i].k[j]].slot->jn = ps[i].jn[j];
+                        s->aux[ps[i].k[j]].slot->jt = ps[i].jt[j];
                     }
                 }
             }
-            return;
+            continue;
         }
 #endif
-        for (i = 0; i < iters; i++) {
-            for (k = 0; k < m; k++) {
-                solve(v, cs + k, i_inv, r, mu_rr, mu_rw);
+        for (k = k0; k < k1; k++) {
+            if (s->aux[order[k]].warm) {
+                warm_start(s, cs + order[k], dt_coef);
             }
         }
-    }
-    for (k = 0; k < s->n_contacts; k++) {
-        c = s->contacts + k;
-        s->aux[k].slot->jn = c->jn;
-        s->aux[k].slot->jt = c->jt;
+        for (i = 0; i < iters; i++) {
+            for (k = k0; k < k1; k++) {
+                solve(v, cs + order[k], i_inv, r, mu_rr, mu_rw);
+            }
+        }
+        for (k = k0; k < k1; k++) {
+            s->aux[order[k]].slot->jn = cs[order[k]].jn;
+            s->aux[order[k]].slot->jt = cs[order[k]].jt;
+        }
     }
 }
 
