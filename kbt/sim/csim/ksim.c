@@ -158,9 +158,8 @@ struct ksim_arena {
     /* reorder()'s scratch: per contact, and per robot (left at rest: uf[i] = i, csize 0, rblk -1) */
     int *order_tmp, *wave_of, *wave_start, *last_wave, *uf, *csize, *rblk;
 #ifdef KSIM_PAIRS
-    pair_t *pairs; /* reorder(): each wave's contacts two by two; block q's are blk_pairs[q] .. blk_pairs[q + 1] */
-    int *blk_pairs;
-    int n_pairs;   /* 0: solve one by one in s->order */
+    pair_t *pairs; /* the block being solved, its contacts two by two (phys_step()) */
+    int paired;    /* 0: solve one by one in s->order */
 #endif
 };
 
@@ -246,7 +245,6 @@ static void arena_free(ksim_arena *s)
     free(s->rblk);
 #ifdef KSIM_PAIRS
     free(s->pairs);
-    free(s->blk_pairs);
 #endif
     free(s);
 }
@@ -300,8 +298,7 @@ static ksim_arena *arena_new(const double *P, int n)
     s->rblk = malloc(sizeof(int) * ((size_t)n + 1));
 #ifdef KSIM_PAIRS
     s->pairs = malloc(sizeof(pair_t) * (size_t)s->cap_contacts);
-    s->blk_pairs = malloc(sizeof(int) * ((size_t)s->cap_contacts + 2));
-    bad |= !s->pairs || !s->blk_pairs;
+    bad |= !s->pairs;
 #endif
     if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux || !s->ab || !s->order ||
         !s->blk_start || !s->order_tmp || !s->wave_of || !s->wave_start || !s->last_wave || !s->uf || !s->csize ||
@@ -804,15 +801,6 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
  * is left at rest for the next step. */
 #define WAVE_CHUNK 64
 #define BLOCK 64 /* contacts a block grows to */
-#ifdef KSIM_PAIRS
-/* The next pair: contacts k0 and k1 (indices into s->contacts; k1 < 0: none), fields filled later. */
-static void pair_lanes(ksim_arena *s, int k0, int k1)
-{
-    pair_t *p = s->pairs + s->n_pairs++;
-    p->k[0] = k0;
-    p->k[1] = k1;
-}
-#endif
 /* Robot i's cluster (union-find with path halving). */
 static int uf_find(int *uf, int i)
 {
@@ -897,7 +885,7 @@ static void reorder(ksim_arena *s)
     int *order = s->order, *tmp = s->order_tmp;
     const int *ab = s->ab;
 #ifdef KSIM_PAIRS
-    s->n_pairs = 0;
+    s->paired = m >= 2;
 #endif
 #ifdef KSIM_NO_WAVES
     if (1) { /* the reference build of tests/test_csim_layout.py: one block, collide()'s order */
@@ -965,26 +953,6 @@ static void reorder(ksim_arena *s)
             }
         }
     }
-#ifdef KSIM_PAIRS
-    /* Consecutive contacts of a block's order two by two where they share no robot (two of a
-     * wave never do; walls do not count, they do not move), else one alone. */
-    for (q = 0; q < s->n_blocks; q++) {
-        s->blk_pairs[q] = s->n_pairs;
-        for (k = bs[q]; k < bs[q + 1]; k++) {
-            const int *p = ab + 2 * order[k];
-            if (k + 1 < bs[q + 1]) {
-                const int *o = ab + 2 * order[k + 1];
-                if (p[0] != o[0] && p[0] != o[1] && p[1] != o[0] && (p[1] < 0 || p[1] != o[1])) {
-                    pair_lanes(s, order[k], order[k + 1]);
-                    k++;
-                    continue;
-                }
-            }
-            pair_lanes(s, order[k], -1);
-        }
-    }
-    s->blk_pairs[s->n_blocks] = s->n_pairs;
-#endif
 }
 
 /* Box2D's restitution (b2ContactSolver::InitializeVelocityConstraints) for contact c: from the
@@ -1059,25 +1027,39 @@ static void phys_step(ksim_arena *s)
             }
         }
 #ifdef KSIM_PAIRS
-        if (s->n_pairs > 0) {
+        if (s->paired) {
             pair_t *ps = s->pairs;
-            const int p0 = s->blk_pairs[q], p1 = s->blk_pairs[q + 1];
-            int j;
-            /* the warm starts in the block's order (lane 0, then lane 1), each lane filled after its own */
-            for (i = p0; i < p1; i++) {
-                for (j = 0; j < 2; j++) {
-                    if (ps[i].k[j] >= 0 && s->aux[ps[i].k[j]].warm) {
-                        warm_start(s, cs + ps[i].k[j], dt_coef);
+            const int *ab = s->ab;
+            int j, p1 = 0;
+            /* Consecutive contacts of the block's order two by two where they share no robot (two
+             * of a wave never do; walls do not count, they do not move), else one alone; the warm
+             * starts in the block's order (lane 0, then lane 1), each lane filled after its own.
+             * The block's pairs are built here, from the start of s->pairs at every block, so that
+             * they stay in L1. */
+            for (k = k0; k < k1; k++) {
+                pair_t *p = ps + p1++;
+                const int *e = ab + 2 * order[k];
+                p->k[0] = order[k];
+                p->k[1] = -1;
+                if (k + 1 < k1) {
+                    const int *o = ab + 2 * order[k + 1];
+                    if (e[0] != o[0] && e[0] != o[1] && e[1] != o[0] && (e[1] < 0 || e[1] != o[1])) {
+                        p->k[1] = order[++k];
                     }
-                    pair_fill(s, ps + i, j);
+                }
+                for (j = 0; j < 2; j++) {
+                    if (p->k[j] >= 0 && s->aux[p->k[j]].warm) {
+                        warm_start(s, cs + p->k[j], dt_coef);
+                    }
+                    pair_fill(s, p, j);
                 }
             }
             for (k = 0; k < iters; k++) {
-                for (i = p0; i < p1; i++) {
+                for (i = 0; i < p1; i++) {
                     solve2(v, ps + i, i_inv, r);
                 }
             }
-            for (i = p0; i < p1; i++) {
+            for (i = 0; i < p1; i++) {
                 for (j = 0; j < 2; j++) {
                     if (ps[i].k[j] >= 0) {
                         s->aux[ps[i].k[j]].slot->jn = ps[i].jn[j];
