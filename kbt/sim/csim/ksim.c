@@ -152,13 +152,10 @@ struct ksim_arena {
     contact_t *contacts;
     contact_aux_t *aux;
     int *ab; /* each contact's robots a, b (contact_t's), two ints a contact: what reorder() reads */
-    /* reorder(): the order the contacts are solved in (indices into s->contacts), in blocks:
-     * block q is order[blk_start[q] .. blk_start[q + 1]) */
-    int *order, *blk_start, n_blocks;
-    /* reorder()'s scratch: per contact, and per robot (left at rest: uf[i] = i, csize 0, rblk -1) */
-    int *order_tmp, *wave_of, *wave_start, *last_wave, *uf, *csize, *rblk;
+    int *order; /* reorder(): the order the contacts are solved in (indices into s->contacts) */
+    int *wave_of, *wave_start, *last_wave; /* reorder()'s scratch */
 #ifdef KSIM_PAIRS
-    pair_t *pairs; /* the block being solved, its contacts two by two (phys_step()) */
+    pair_t *pairs; /* the contacts two by two (phys_step()) */
     int paired;    /* 0: solve one by one in s->order */
 #endif
 };
@@ -235,14 +232,9 @@ static void arena_free(ksim_arena *s)
     free(s->aux);
     free(s->ab);
     free(s->order);
-    free(s->blk_start);
-    free(s->order_tmp);
     free(s->wave_of);
     free(s->wave_start);
     free(s->last_wave);
-    free(s->uf);
-    free(s->csize);
-    free(s->rblk);
 #ifdef KSIM_PAIRS
     free(s->pairs);
 #endif
@@ -288,21 +280,15 @@ static ksim_arena *arena_new(const double *P, int n)
     s->aux = malloc(sizeof(contact_aux_t) * (size_t)s->cap_contacts);
     s->ab = malloc(sizeof(int) * 2 * (size_t)s->cap_contacts);
     s->order = malloc(sizeof(int) * (size_t)s->cap_contacts);
-    s->blk_start = malloc(sizeof(int) * ((size_t)s->cap_contacts + 2));
-    s->order_tmp = malloc(sizeof(int) * (size_t)s->cap_contacts);
     s->wave_of = malloc(sizeof(int) * (size_t)s->cap_contacts);
     s->wave_start = malloc(sizeof(int) * ((size_t)s->cap_contacts + 2));
     s->last_wave = calloc((size_t)n + 1, sizeof(int));
-    s->uf = malloc(sizeof(int) * ((size_t)n + 1));
-    s->csize = calloc((size_t)n + 1, sizeof(int));
-    s->rblk = malloc(sizeof(int) * ((size_t)n + 1));
 #ifdef KSIM_PAIRS
     s->pairs = malloc(sizeof(pair_t) * (size_t)s->cap_contacts);
     bad |= !s->pairs;
 #endif
     if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux || !s->ab || !s->order ||
-        !s->blk_start || !s->order_tmp || !s->wave_of || !s->wave_start || !s->last_wave || !s->uf || !s->csize ||
-        !s->rblk) {
+        !s->wave_of || !s->wave_start || !s->last_wave) {
         arena_free(s);
         return NULL;
     }
@@ -311,10 +297,6 @@ static ksim_arena *arena_new(const double *P, int n)
     s->fx = s->a + n;
     s->fy = s->fx + n;
     s->t = s->fy + n;
-    for (i = 0; i < n; i++) {
-        s->uf[i] = i;
-        s->rblk[i] = -1;
-    }
     for (i = 0; i < CACHE_SLOTS * n; i++) {
         s->cache[i].other = INT32_MIN;
         s->cache[i].stamp = -1000;
@@ -774,183 +756,78 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
 }
 #endif
 
-/* The order the contacts are solved in: blocks, and in each block waves.
- *
- * Blocks.  Robots touching (walls do not count: they do not move) form clusters, and a
- * contact belongs to its robots' cluster.  Contacts of different clusters share no robot, so
- * they commute (solve() and the warm start read and write only their two bodies and
- * themselves): all the iterations of one cluster's contacts, then all of the next cluster's,
- * compute exactly what the iterations over all contacts compute, bit for bit, as long as
- * each cluster's contacts keep their order.  A block is one or more whole clusters (their
- * first contacts in collide()'s order, clusters added while the block holds at most
- * BLOCK contacts), its contacts in collide()'s order; the solver runs all its
- * iterations on a block before the next, so that the block's contacts and bodies stay in
- * L1 through the iterations, where iterating over all the contacts of a swarm streams them
- * from further away at every iteration.
- *
- * Waves.  Within a block, chunk by chunk: the block is cut into chunks of WAVE_CHUNK
- * consecutive contacts, and within a chunk contact k's wave is one more than the latest wave
- * of an earlier contact of the chunk sharing a robot with it, so no two contacts of a wave
- * share a robot; each chunk's contacts are stably sorted by wave.  A robot's contacts keep
- * their order (a chunk's come after the earlier chunks', and within a chunk each comes in a
- * later wave than the one before it), and contacts of different robots commute, so every
- * iteration computes exactly what it computes in collide()'s order; but consecutive solves no
- * longer wait for each other's results, which lets the processor overlap them.
- *
- * Everything here is integer work on s->ab; the robots' scratch (uf, csize, rblk, last_wave)
- * is left at rest for the next step. */
+/* The order the contacts are solved in (s->order: indices into s->contacts), in waves, chunk
+ * by chunk: collide()'s order is cut into chunks of WAVE_CHUNK consecutive contacts, and
+ * within a chunk contact k's wave is one more than the latest wave of an earlier contact of
+ * the chunk sharing a robot with it, so no two contacts of a wave share a robot; each chunk's
+ * contacts are stably sorted by wave.  A robot's contacts keep their order (a chunk's come
+ * after the earlier chunks', and within a chunk each comes in a later wave than the one
+ * before it), and contacts of different robots commute (solve() reads and writes only its two
+ * bodies and itself), so every iteration computes exactly what it computes in collide()'s
+ * order, bit for bit; but consecutive solves no longer wait for each other's results, which
+ * lets the processor overlap them.  Chunks keep the bodies a wave touches near each other: in
+ * a swarm a chunk's contacts are those of a hundred or so robots of neighbouring indices,
+ * whose bodies stay in cache through the chunk's waves, where waves over the whole list would
+ * visit every body in every wave.  Integer work on s->ab only: the contacts are not moved.
+ * The robots' wave counters are left at zero for the next step. */
 #define WAVE_CHUNK 64
-#define BLOCK 64 /* contacts a block grows to */
-/* Robot i's cluster (union-find with path halving). */
-static int uf_find(int *uf, int i)
-{
-    while (uf[i] != i) {
-        uf[i] = uf[uf[i]];
-        i = uf[i];
-    }
-    return i;
-}
-
-/* reorder()'s blocks: s->order_tmp the contacts block by block, s->blk_start and s->n_blocks. */
-static void blocks(ksim_arena *s)
-{
-    int k, a, b, q, m = s->n_contacts, nb, cur;
-    int *wave_of = s->wave_of, *bs = s->blk_start;
-    int *uf = s->uf, *csize = s->csize, *rblk = s->rblk, *tmp = s->order_tmp;
-    const int *ab = s->ab;
-    /* the clusters, and their sizes in contacts (wave_of[k]: contact k's cluster) */
-    for (k = 0; k < m; k++) {
-        b = ab[2 * k + 1];
-        if (b >= 0) {
-            int ra = uf_find(uf, ab[2 * k]), rb = uf_find(uf, b);
-            if (ra < rb) {
-                uf[rb] = ra;
-            } else {
-                uf[ra] = rb;
-            }
-        }
-    }
-    for (k = 0; k < m; k++) {
-        int r = uf_find(uf, ab[2 * k]);
-        wave_of[k] = r;
-        csize[r]++;
-    }
-    /* the blocks (wave_of[k]: contact k's block), and the contacts sorted by block */
-    nb = 0;
-    cur = 0;
-    bs[0] = bs[1] = 0;
-    for (k = 0; k < m; k++) {
-        int r = wave_of[k];
-        if (rblk[r] < 0) {
-            if (cur > 0 && cur + csize[r] > BLOCK) {
-                nb++;
-                cur = 0;
-                bs[nb + 1] = 0;
-            }
-            rblk[r] = nb;
-            cur += csize[r];
-        }
-        wave_of[k] = rblk[r];
-        bs[rblk[r] + 1]++;
-    }
-    s->n_blocks = nb + 1;
-    for (q = 1; q <= s->n_blocks; q++) { /* bs[q]: the first place of block q */
-        bs[q] += bs[q - 1];
-    }
-    for (k = 0; k < m; k++) {
-        tmp[bs[wave_of[k]]++] = k;
-    }
-    for (q = s->n_blocks; q > 0; q--) { /* back: each block's start */
-        bs[q] = bs[q - 1];
-    }
-    bs[0] = 0;
-    for (k = 0; k < m; k++) {
-        a = ab[2 * k];
-        b = ab[2 * k + 1];
-        uf[a] = a;
-        csize[a] = 0;
-        rblk[a] = -1;
-        if (b >= 0) {
-            uf[b] = b;
-            csize[b] = 0;
-            rblk[b] = -1;
-        }
-    }
-}
-
 static void reorder(ksim_arena *s)
 {
-    int k, k0, k1, w, a, b, q, m = s->n_contacts, n_waves;
-    int *wave_of = s->wave_of, *start = s->wave_start, *last = s->last_wave, *bs = s->blk_start;
-    int *order = s->order, *tmp = s->order_tmp;
+    int k, k0, k1, w, a, b, m = s->n_contacts, n_waves;
+    int *wave_of = s->wave_of, *start = s->wave_start, *last = s->last_wave, *order = s->order;
     const int *ab = s->ab;
+#ifdef KSIM_NO_WAVES
+    m = 0; /* the reference build of tests/test_csim_layout.py: collide()'s order */
+#endif
 #ifdef KSIM_PAIRS
     s->paired = m >= 2;
 #endif
-#ifdef KSIM_NO_WAVES
-    if (1) { /* the reference build of tests/test_csim_layout.py: one block, collide()'s order */
-#else
     if (m < 2) {
-#endif
-        for (k = 0; k < m; k++) {
+        for (k = 0; k < s->n_contacts; k++) {
             order[k] = k;
         }
-        s->n_blocks = 1;
-        bs[0] = 0;
-        bs[1] = m;
         return;
     }
-    if (m <= BLOCK) { /* one block: collide()'s order */
-        for (k = 0; k < m; k++) {
-            tmp[k] = k;
+    for (k0 = 0; k0 < m; k0 = k1) {
+        k1 = m - k0 > WAVE_CHUNK ? k0 + WAVE_CHUNK : m;
+        n_waves = 0;
+        for (k = k0; k < k1; k++) {
+            a = ab[2 * k];
+            b = ab[2 * k + 1];
+            w = last[a];
+            if (b >= 0 && last[b] > w) {
+                w = last[b];
+            }
+            w++;
+            wave_of[k] = w;
+            last[a] = w;
+            if (b >= 0) {
+                last[b] = w;
+            }
+            n_waves = w > n_waves ? w : n_waves;
         }
-        s->n_blocks = 1;
-        bs[0] = 0;
-        bs[1] = m;
-    } else {
-        blocks(s);
-    }
-    /* each block's chunks in waves, from tmp to order */
-    for (q = 0; q < s->n_blocks; q++) {
-        for (k0 = bs[q]; k0 < bs[q + 1]; k0 = k1) {
-            k1 = bs[q + 1] - k0 > WAVE_CHUNK ? k0 + WAVE_CHUNK : bs[q + 1];
-            n_waves = 0;
+        for (k = k0; k < k1; k++) {
+            last[ab[2 * k]] = 0;
+            if (ab[2 * k + 1] >= 0) {
+                last[ab[2 * k + 1]] = 0;
+            }
+        }
+        if (n_waves == k1 - k0) { /* one long chain: the order stays */
             for (k = k0; k < k1; k++) {
-                a = ab[2 * tmp[k]];
-                b = ab[2 * tmp[k] + 1];
-                w = last[a];
-                if (b >= 0 && last[b] > w) {
-                    w = last[b];
-                }
-                w++;
-                wave_of[k] = w;
-                last[a] = w;
-                if (b >= 0) {
-                    last[b] = w;
-                }
-                n_waves = w > n_waves ? w : n_waves;
+                order[k] = k;
             }
-            for (k = k0; k < k1; k++) {
-                last[ab[2 * tmp[k]]] = 0;
-                if (ab[2 * tmp[k] + 1] >= 0) {
-                    last[ab[2 * tmp[k] + 1]] = 0;
-                }
-            }
-            if (n_waves == k1 - k0) { /* one long chain: the order stays */
-                memcpy(order + k0, tmp + k0, sizeof *order * (size_t)(k1 - k0));
-                continue;
-            }
-            memset(start, 0, sizeof(int) * ((size_t)n_waves + 2));
-            start[1] = k0;
-            for (k = k0; k < k1; k++) {
-                start[wave_of[k] + 1]++;
-            }
-            for (w = 1; w <= n_waves; w++) { /* start[w]: the first place of wave w */
-                start[w + 1] += start[w];
-            }
-            for (k = k0; k < k1; k++) {
-                order[start[wave_of[k]]++] = tmp[k];
-            }
+            continue;
+        }
+        memset(start, 0, sizeof(int) * ((size_t)n_waves + 2));
+        start[1] = k0;
+        for (k = k0; k < k1; k++) {
+            start[wave_of[k] + 1]++;
+        }
+        for (w = 1; w <= n_waves; w++) { /* start[w]: the first place of wave w */
+            start[w + 1] += start[w];
+        }
+        for (k = k0; k < k1; k++) {
+            order[start[wave_of[k]]++] = k;
         }
     }
 }
@@ -986,7 +863,7 @@ HOT void warm_start(ksim_arena *s, const contact_t *c, double dt_coef)
 /* One physics step with the forces and torques in fx, fy, t (then cleared). */
 static void phys_step(ksim_arena *s)
 {
-    int i, k, q, n = s->n;
+    int i, k, n = s->n;
     double dt = s->dt, dt_coef;
     s->stamp++;
     /* Positions from the velocities, then the forces into the velocities, robot by robot: the
@@ -1013,16 +890,16 @@ static void phys_step(ksim_arena *s)
     dt_coef = s->prev_dt == 0.0 ? 0.0 : dt / s->prev_dt;
     s->prev_dt = dt;
     s->contact_steps += s->n_contacts;
-    /* Block by block (reorder()): the bounces, the warm starts, the iterations, the impulses
-     * back to the cache.  Within a block each pass visits the contacts in the block's order. */
-    for (q = 0; q < s->n_blocks; q++) {
+    /* The bounces, the warm starts, the iterations, the impulses back to the cache; each pass
+     * visits the contacts in s->order. */
+    {
         /* locals: the solver's stores cannot alias them */
         body_t *v = s->v;
         contact_t *cs = s->contacts;
-        const int *order = s->order, k0 = s->blk_start[q], k1 = s->blk_start[q + 1], iters = s->iters;
+        const int *order = s->order, m = s->n_contacts, iters = s->iters;
         const double i_inv = s->i_inv, r = s->r, mu_rr = s->mu_rr, mu_rw = s->mu_rw;
         if (s->restitution > 0.0) {
-            for (k = k0; k < k1; k++) {
+            for (k = 0; k < m; k++) {
                 bounce(s, cs + order[k]);
             }
         }
@@ -1030,18 +907,16 @@ static void phys_step(ksim_arena *s)
         if (s->paired) {
             pair_t *ps = s->pairs;
             const int *ab = s->ab;
-            int j, p1 = 0;
-            /* Consecutive contacts of the block's order two by two where they share no robot (two
-             * of a wave never do; walls do not count, they do not move), else one alone; the warm
-             * starts in the block's order (lane 0, then lane 1), each lane filled after its own.
-             * The block's pairs are built here, from the start of s->pairs at every block, so that
-             * they stay in L1. */
-            for (k = k0; k < k1; k++) {
-                pair_t *p = ps + p1++;
+            int j, np = 0;
+            /* Consecutive contacts of the order two by two where they share no robot (two of a
+             * wave never do; walls do not count, they do not move), else one alone; the warm
+             * starts in the order (lane 0, then lane 1), each lane filled after its own. */
+            for (k = 0; k < m; k++) {
+                pair_t *p = ps + np++;
                 const int *e = ab + 2 * order[k];
                 p->k[0] = order[k];
                 p->k[1] = -1;
-                if (k + 1 < k1) {
+                if (k + 1 < m) {
                     const int *o = ab + 2 * order[k + 1];
                     if (e[0] != o[0] && e[0] != o[1] && e[1] != o[0] && (e[1] < 0 || e[1] != o[1])) {
                         p->k[1] = order[++k];
@@ -1055,11 +930,11 @@ static void phys_step(ksim_arena *s)
                 }
             }
             for (k = 0; k < iters; k++) {
-                for (i = 0; i < p1; i++) {
+                for (i = 0; i < np; i++) {
                     solve2(v, ps + i, i_inv, r);
                 }
             }
-            for (i = 0; i < p1; i++) {
+            for (i = 0; i < np; i++) {
                 for (j = 0; j < 2; j++) {
                     if (ps[i].k[j] >= 0) {
                         s->aux[ps[i].k[j]].slot->jn = ps[i].jn[j];
@@ -1067,20 +942,20 @@ static void phys_step(ksim_arena *s)
                     }
                 }
             }
-            continue;
+            return;
         }
 #endif
-        for (k = k0; k < k1; k++) {
+        for (k = 0; k < m; k++) {
             if (s->aux[order[k]].warm) {
                 warm_start(s, cs + order[k], dt_coef);
             }
         }
         for (i = 0; i < iters; i++) {
-            for (k = k0; k < k1; k++) {
+            for (k = 0; k < m; k++) {
                 solve(v, cs + order[k], i_inv, r, mu_rr, mu_rw);
             }
         }
-        for (k = k0; k < k1; k++) {
+        for (k = 0; k < m; k++) {
             s->aux[order[k]].slot->jn = cs[order[k]].jn;
             s->aux[order[k]].slot->jt = cs[order[k]].jt;
         }
