@@ -3,11 +3,14 @@
 ksim.c solves contacts in pairs of lanes (GCC's vector extension), clamps
 impulses with SSE2's maxsd, visits contacts in waves (no two of a wave share
 a robot) rather than in collide()'s order, and solves two contacts of a wave at
-once (one in each lane).  Each is claimed to compute exactly what the plain
-code computes; `-DKSIM_SCALAR -DKSIM_NO_WAVES` builds that plain code (scalar
-solver, MAX by comparison, collide()'s order), `-DKSIM_NO_PAIRS` the same waves
-solved one contact at a time, and here the builds run the same crowded worlds:
-every state and every run's record must agree bit for bit.
+once (one in each lane); collide() finds contacts among a Verlet list of pairs
+(rebuilt when a robot has moved far enough) rather than by walking the cells
+around each robot, and sorts each robot's in the walk's order.  Each is claimed
+to compute exactly what the plain code computes; `-DKSIM_SCALAR -DKSIM_NO_WAVES
+-DKSIM_NO_LIST` builds that plain code (scalar solver, MAX by comparison,
+collide()'s order, the walk of the cells at every step), `-DKSIM_NO_PAIRS` the
+same waves solved one contact at a time, and here the builds run the same
+crowded worlds: every state and every run's record must agree bit for bit.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from kbt.sim import World, native
 FIG5 = read_tree("trees/paper_fig5.bt")
 
 
-REFERENCES = {"plain": ["-DKSIM_SCALAR", "-DKSIM_NO_WAVES"], "no-pairs": ["-DKSIM_NO_PAIRS"]}
+REFERENCES = {"plain": ["-DKSIM_SCALAR", "-DKSIM_NO_WAVES", "-DKSIM_NO_LIST"], "no-pairs": ["-DKSIM_NO_PAIRS"]}
 
 
 @pytest.fixture(scope="module", params=sorted(REFERENCES))
@@ -91,3 +94,28 @@ def test_a_swarm_run_records_the_same_bits_as_the_plain_build(monkeypatch, plain
     slow = with_library(monkeypatch, plain, lambda: [run_bits(w, s) for s in (0, 1)])
     assert fast == slow
     assert all(f[2] > 0.5 * 144 * 200 for f in fast)  # a crowd: most robots touch another at every step
+
+
+def scattered_states(world: World, steps: int = 200) -> tuple[np.ndarray, list[int]]:
+    """Robots scattered over the arena, driven every which way at about 1 cm/s: contacts come and go
+    all the time, between pairs the contacts' list found apart (it is rebuilt every few steps)."""
+    rng = np.random.default_rng(11)
+    xy = rng.uniform(-0.55, 0.55, (500, 2)) * (1.0, 0.38 / 0.55)
+    arena = native.Arena(world, [tuple(p) for p in xy], rng.uniform(-math.pi, math.pi, len(xy)))
+    goal = np.zeros((len(xy), 3))
+    out = []
+    for k in range(steps):
+        if k % 10 == 0:
+            goal[:, 0:2] = rng.normal(0, 0.01, (len(xy), 2))
+            goal[:, 2] = rng.normal(0, 2.0, len(xy))
+        arena.step(goal)
+        out.append((arena.state(), arena.contacts))
+    assert sum(c for _, c in out) > 0.3 * len(xy) * steps  # contacts aplenty
+    return np.array([s for s, _ in out]), [c for _, c in out]
+
+
+def test_scattered_robots_on_the_move_step_to_the_same_bits_as_the_plain_build(monkeypatch, plain):
+    fast_states, fast_contacts = scattered_states(WORLD)
+    slow_states, slow_contacts = with_library(monkeypatch, plain, lambda: scattered_states(WORLD))
+    assert fast_contacts == slow_contacts
+    assert fast_states.tobytes() == slow_states.tobytes()

@@ -101,12 +101,29 @@ typedef struct {
     int warm; /* apply the cached impulse before iterating */
 } contact_aux_t;
 
-/* A uniform grid over the arena with a border of empty cells (no bounds tests): each cell
- * lists its robots (highest index first); head[] holds -1 but for the cells robots are in. */
+/* The contacts' candidates: a Verlet list.  All pairs i < j within RC (2 r + SKIN) of each
+ * other at the positions x0, y0 of its build; while no robot has moved more than LIM from
+ * its x0, y0, every pair closer than 2 r (a contact) is in the list (the triangle inequality,
+ * with LIM < SKIN / 2 for room to spare over the rounding of the tests), so collide() tests
+ * the list's pairs at each step instead of walking cells.  The list is built with a uniform
+ * grid of cells at least RC wide, a border of empty cells around it (no bounds tests), each
+ * cell listing its robots; head[] holds -1 but for the cells robots are in.
+ *
+ * The touch cells (cell, gx, gy: a diameter wide, those of kbt's reference walk) only order
+ * a robot's contacts: the walk visited the 3 x 3 touch cells around a robot's row by row and
+ * each cell's robots highest index first, that is its partners by touch cell (row-major)
+ * ascending, then index descending, and collide() sorts them so. */
+#define SKIN_RADII 1.0 /* SKIN in robot radii */
 typedef struct {
-    int gx, gy, pitch; /* gx x gy cells inside, rows of pitch = gx + 2 */
+    int gx, gy;   /* the touch cells: gx x gy */
     double cell;
+    int bgx, bgy, pitch; /* the list's build grid: bgx x bgy cells inside, rows of pitch = bgx + 2 */
+    double bcell, rc2, lim2;
     int *head, *next, *cell_of;
+    int valid, oom;          /* valid: the list is of x0, y0; oom: it could not grow (a run fails) */
+    int n_pairs, cap_pairs;  /* the list: pairs (pi[k], pj[k]), pi ascending */
+    int *pi, *pj, *hit;      /* hit: collide()'s scratch, the pairs touching, then a sentinel */
+    double *x0, *y0;
 } grid_t;
 
 /* The message grid: robots sorted by cell (a counting sort at every step), so that a row of
@@ -165,20 +182,48 @@ static void grid_free(grid_t *g)
     free(g->head);
     free(g->next);
     free(g->cell_of);
+    free(g->pi);
+    free(g->pj);
+    free(g->hit);
+    free(g->x0);
+    free(g->y0);
 }
 
-static int grid_init(grid_t *g, double cell, double hw, double hh, int n)
+/* touch: the touch cells' width; r: the robots' radius */
+static int grid_init(grid_t *g, double touch, double r, double hw, double hh, int n)
 {
     int i, ncell;
-    g->cell = cell;
-    g->gx = (int)ceil(2.0 * hw / cell) + 1;
-    g->gy = (int)ceil(2.0 * hh / cell) + 1;
-    g->pitch = g->gx + 2;
-    ncell = g->pitch * (g->gy + 2);
+    double skin = SKIN_RADII * r, rc = 2.0 * r + skin, lim = 0.45 * skin;
+    g->cell = touch;
+    g->gx = (int)ceil(2.0 * hw / touch) + 1;
+    g->gy = (int)ceil(2.0 * hh / touch) + 1;
+    g->rc2 = rc * rc;
+    g->lim2 = lim * lim;
+    /* build cells at least RC wide, and no more than about 4M of them */
+    g->bcell = rc * 1.0001;
+    if (g->bcell < sqrt(4.0 * hw * hh / 4e6)) {
+        g->bcell = sqrt(4.0 * hw * hh / 4e6);
+    }
+#ifdef KSIM_NO_LIST
+    g->bcell = touch; /* the reference build: collide() walks the touch cells */
+#endif
+    g->bgx = (int)ceil(2.0 * hw / g->bcell) + 1;
+    g->bgy = (int)ceil(2.0 * hh / g->bcell) + 1;
+    g->pitch = g->bgx + 2;
+    ncell = g->pitch * (g->bgy + 2);
+    g->valid = 0;
+    g->oom = 0;
+    g->n_pairs = 0;
+    g->cap_pairs = 4 * n + 16;
     g->head = malloc(sizeof(int) * (size_t)ncell);
     g->next = malloc(sizeof(int) * ((size_t)n + 1));
     g->cell_of = malloc(sizeof(int) * ((size_t)n + 1));
-    if (!g->head || !g->next || !g->cell_of) {
+    g->pi = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
+    g->pj = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
+    g->hit = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
+    g->x0 = malloc(sizeof(double) * ((size_t)n + 1));
+    g->y0 = malloc(sizeof(double) * ((size_t)n + 1));
+    if (!g->head || !g->next || !g->cell_of || !g->pi || !g->pj || !g->hit || !g->x0 || !g->y0) {
         return 1;
     }
     for (i = 0; i < ncell; i++) {
@@ -187,6 +232,7 @@ static int grid_init(grid_t *g, double cell, double hw, double hh, int n)
     for (i = 0; i < n; i++) {
         g->cell_of[i] = 0; /* a border cell */
     }
+    g->pi[0] = n; /* an empty list's sentinel */
     return 0;
 }
 
@@ -269,7 +315,7 @@ static ksim_arena *arena_new(const double *P, int n)
     if (touch_cell < sqrt(4.0 * s->hw * s->hh / 4e6)) {
         touch_cell = sqrt(4.0 * s->hw * s->hh / 4e6);
     }
-    bad = grid_init(&s->touch, touch_cell, s->hw, s->hh, n);
+    bad = grid_init(&s->touch, touch_cell, s->r, s->hw, s->hh, n);
     bad |= sgrid_init(&s->msg, P[P_CELL], s->hw, s->hh, n);
     s->x = calloc((size_t)6 * n + 1, sizeof(double));
     s->v = calloc((size_t)n + 3, sizeof(body_t));
@@ -346,22 +392,104 @@ static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
     }
 }
 
+/* The list grown to twice its room; 1 if memory ran out. */
+static int grid_grow(grid_t *g)
+{
+    size_t cap = 2 * (size_t)g->cap_pairs;
+    int *pi, *pj, *hit;
+    if (cap > 0x3fffffff) {
+        return 1;
+    }
+    pi = realloc(g->pi, sizeof(int) * (cap + 1));
+    if (pi) {
+        g->pi = pi;
+    }
+    pj = realloc(g->pj, sizeof(int) * (cap + 1));
+    if (pj) {
+        g->pj = pj;
+    }
+    hit = realloc(g->hit, sizeof(int) * (cap + 1));
+    if (hit) {
+        g->hit = hit;
+    }
+    if (!pi || !pj || !hit) {
+        return 1;
+    }
+    g->cap_pairs = (int)cap;
+    return 0;
+}
+
+/* The contacts' candidates for the current positions: the list, rebuilt if a robot has moved
+ * more than LIM since its build (or it has none). */
 static void grid_fill(grid_t *g, const ksim_arena *s)
 {
-    int i, c;
-    for (i = 0; i < s->n; i++) { /* empty the cells of the last build */
+    int i, j, c, dx, dy, np, n = s->n, moved = !g->valid;
+    const double *x = s->x, *y = s->y;
+    for (i = 0; i < n; i++) { /* not a branch a robot: a flag (NaN positions count as moved) */
+        double ddx = x[i] - g->x0[i], ddy = y[i] - g->y0[i];
+        moved |= !(ddx * ddx + ddy * ddy <= g->lim2);
+    }
+#ifdef KSIM_NO_LIST
+    moved = 1;
+#endif
+    if (!moved || g->oom) {
+        return;
+    }
+    for (i = 0; i < n; i++) { /* empty the cells of the last build */
         g->head[g->cell_of[i]] = -1;
     }
-    for (i = 0; i < s->n; i++) {
-        /* cell_at's (cx, cy), then + (1, 1) for the border */
-        int cx = (int)((s->x[i] + s->hw) / g->cell), cy = (int)((s->y[i] + s->hh) / g->cell);
-        cx = cx < 0 ? 0 : cx >= g->gx ? g->gx - 1 : cx;
-        cy = cy < 0 ? 0 : cy >= g->gy ? g->gy - 1 : cy;
+    for (i = 0; i < n; i++) {
+        int cx = (int)((x[i] + s->hw) / g->bcell), cy = (int)((y[i] + s->hh) / g->bcell);
+        cx = cx < 0 ? 0 : cx >= g->bgx ? g->bgx - 1 : cx;
+        cy = cy < 0 ? 0 : cy >= g->bgy ? g->bgy - 1 : cy;
         c = (cy + 1) * g->pitch + cx + 1;
         g->cell_of[i] = c;
         g->next[i] = g->head[c];
         g->head[c] = i;
+        g->x0[i] = x[i];
+        g->y0[i] = y[i];
     }
+#ifdef KSIM_NO_LIST
+    (void)j, (void)dx, (void)dy, (void)np;
+    return;
+#endif
+    /* the pairs i < j within RC, i ascending (a cell lists its robots highest index first: the
+     * partners above i lead) */
+    np = 0;
+    for (i = 0; i < n; i++) {
+        const double xi = x[i], yi = y[i];
+        for (dy = -1; dy <= 1; dy++) {
+            const int *row = g->head + g->cell_of[i] + dy * g->pitch;
+            for (dx = -1; dx <= 1; dx++) {
+                for (j = row[dx]; j > i; j = g->next[j]) {
+                    double ddx = x[j] - xi, ddy = y[j] - yi;
+                    if (ddx * ddx + ddy * ddy < g->rc2) {
+                        if (np == g->cap_pairs && grid_grow(g)) {
+                            g->oom = 1;
+                            g->n_pairs = 0;
+                            g->pi[0] = n;
+                            return;
+                        }
+                        g->pi[np] = i;
+                        g->pj[np] = j;
+                        np++;
+                    }
+                }
+            }
+        }
+    }
+    g->pi[np] = n; /* the sentinel: a robot after all */
+    g->n_pairs = np;
+    g->valid = 1;
+}
+
+/* Robot j's touch cell, row-major (cell_at's). */
+HOT int touch_cell_of(const grid_t *g, const ksim_arena *s, int j)
+{
+    int cx = (int)((s->x[j] + s->hw) / g->cell), cy = (int)((s->y[j] + s->hh) / g->cell);
+    cx = cx < 0 ? 0 : cx >= g->gx ? g->gx - 1 : cx;
+    cy = cy < 0 ? 0 : cy >= g->gy ? g->gy - 1 : cy;
+    return cy * g->gx + cx;
 }
 
 /* Both grids of the current positions. */
@@ -443,13 +571,26 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
 /* Contacts at the current positions: robot i's walls, then its partners above it. */
 static void collide(ksim_arena *s)
 {
-    int i, j, k, dx, dy;
+    int i, j, k, h, m;
     double r = s->r, md2 = 4.0 * r * r, xi, yi, ddx, ddy, d2, d, nx, ny;
-    /* the grid and positions in locals: add_contact's stores cannot alias them */
+    /* the list and positions in locals: add_contact's stores cannot alias them */
     const double *x = s->x, *y = s->y;
-    const int *head = s->touch.head, *next = s->touch.next, *cell_of = s->touch.cell_of;
-    int pitch = s->touch.pitch, n = s->n;
+    const int *pi = s->touch.pi, *pj = s->touch.pj, np = s->touch.n_pairs;
+    int *hit = s->touch.hit;
+    int n = s->n;
     s->n_contacts = 0;
+    /* The list's pairs touching, in its order (i ascending), without a branch a pair; then a
+     * sentinel.  The distances are the walk's: the same operations on the same values. */
+    m = 0;
+    for (k = 0; k < np; k++) {
+        ddx = x[pj[k]] - x[pi[k]];
+        ddy = y[pj[k]] - y[pi[k]];
+        d2 = ddx * ddx + ddy * ddy;
+        hit[m] = k;
+        m += d2 < md2;
+    }
+    hit[m] = np; /* pi[np] = n */
+    h = 0;
     for (i = 0; i < n; i++) {
         xi = x[i];
         yi = y[i];
@@ -482,28 +623,71 @@ static void collide(ksim_arena *s)
                 add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r);
             }
         }
-        for (dy = -1; dy <= 1; dy++) {
-            const int *row = head + cell_of[i] + dy * pitch;
-            for (dx = -1; dx <= 1; dx++) {
-                /* a cell lists its robots highest index first: the partners above i lead */
-                for (j = row[dx]; j > i; j = next[j]) {
-                    ddx = x[j] - xi;
-                    ddy = y[j] - yi;
-                    d2 = ddx * ddx + ddy * ddy;
-                    if (d2 < md2) {
-                        d = sqrt_sd(d2);
-                        if (d != 0.0) {
-                            nx = ddx * (1.0 / d);
-                            ny = ddy * (1.0 / d);
-                        } else {
-                            nx = 1.0;
-                            ny = 0.0;
+#ifdef KSIM_NO_LIST
+        /* the reference build of tests/test_csim_layout.py: the walk of the 3 x 3 touch cells */
+        {
+            const int *head = s->touch.head, *next = s->touch.next, pitch = s->touch.pitch;
+            int dx, dy;
+            for (dy = -1; dy <= 1; dy++) {
+                const int *row = head + s->touch.cell_of[i] + dy * pitch;
+                for (dx = -1; dx <= 1; dx++) {
+                    /* a cell lists its robots highest index first: the partners above i lead */
+                    for (j = row[dx]; j > i; j = next[j]) {
+                        ddx = x[j] - xi;
+                        ddy = y[j] - yi;
+                        d2 = ddx * ddx + ddy * ddy;
+                        if (d2 < md2) {
+                            d = sqrt_sd(d2);
+                            if (d != 0.0) {
+                                nx = ddx * (1.0 / d);
+                                ny = ddy * (1.0 / d);
+                            } else {
+                                nx = 1.0;
+                                ny = 0.0;
+                            }
+                            add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
                         }
-                        add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
                     }
                 }
             }
         }
+        (void)h;
+#else
+        /* robot i's partners above it, hit[h .. h1), sorted as the touch cells' walk visited them */
+        if (pi[hit[h]] == i) {
+            int h1 = h + 1, q, t;
+            while (pi[hit[h1]] == i) {
+                h1++;
+            }
+            for (q = h + 1; q < h1; q++) { /* insertion sort: touch cell ascending, then index descending */
+                int p = hit[q], c = touch_cell_of(&s->touch, s, pj[p]);
+                for (t = q; t > h; t--) {
+                    int o = hit[t - 1], oc = touch_cell_of(&s->touch, s, pj[o]);
+                    if (oc < c || (oc == c && pj[o] > pj[p])) {
+                        break;
+                    }
+                    hit[t] = o;
+                }
+                hit[t] = p;
+            }
+            for (q = h; q < h1; q++) {
+                j = pj[hit[q]];
+                ddx = x[j] - xi;
+                ddy = y[j] - yi;
+                d2 = ddx * ddx + ddy * ddy;
+                d = sqrt_sd(d2);
+                if (d != 0.0) {
+                    nx = ddx * (1.0 / d);
+                    ny = ddy * (1.0 / d);
+                } else {
+                    nx = 1.0;
+                    ny = 0.0;
+                }
+                add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
+            }
+            h = h1;
+        }
+#endif
     }
 }
 
@@ -1631,6 +1815,9 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         phys_step(s);
     }
     counts[2] = s->contact_steps;
+    if (s->touch.oom) {
+        status = 2; /* the contacts' list could not grow */
+    }
 done:
     free(zbuf);
     free(heard_id);
