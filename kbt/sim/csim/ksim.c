@@ -798,7 +798,7 @@ HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_
 #undef BODY_AT
     const v2d r = SPLAT(r_), i_inv = SPLAT(i_inv_), zero = SPLAT(0.0);
     const v2d nx = p->nx, ny = p->ny, jbn_old = p->jbias, jn_old = p->jn, jt_old = p->jt;
-    const v2d r1x = nx * r, r1y = ny * r, r2x = -r1x, r2y = -r1y;
+    const v2d r1x = nx * r, r1y = ny * r; /* r2 = -r1: robot b's products are robot a's negated */
     v2d vbn, vrx, vry, vrn, vrt, jbn, jb_new, jn, jn_new, jt, jt_new, jt_max, db, bx, by, djn, djt, jx, jy;
     {
         /* the bodies' velocities, lane 0 from contact 0's bodies, lane 1 from contact 1's */
@@ -809,8 +809,9 @@ HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_
         const v2d awb = lanes_hi(a45, b45), aw = lanes_lo(a45, b45), bwb = lanes_hi(c45, d45), bw = lanes_lo(c45, d45);
         const v2d vb1x = lanes_lo(a23, b23) - r1y * awb, vb1y = lanes_hi(a23, b23) + r1x * awb;
         const v2d vr1x = lanes_lo(a01, b01) - r1y * aw, vr1y = lanes_hi(a01, b01) + r1x * aw;
-        const v2d vb2x = lanes_lo(c23, d23) - r2y * bwb, vb2y = lanes_hi(c23, d23) + r2x * bwb;
-        const v2d vr2x = lanes_lo(c01, d01) - r2y * bw, vr2y = lanes_hi(c01, d01) + r2x * bw;
+        /* v - r2y w = v - (-(r1y w)) = v + r1y w, and v + r2x w = v - r1x w, exactly */
+        const v2d vb2x = lanes_lo(c23, d23) + r1y * bwb, vb2y = lanes_hi(c23, d23) - r1x * bwb;
+        const v2d vr2x = lanes_lo(c01, d01) + r1y * bw, vr2y = lanes_hi(c01, d01) - r1x * bw;
         vbn = (vb2x - vb1x) * nx + (vb2y - vb1y) * ny;
         vrx = vr2x - vr1x;
         vry = vr2y - vr1y;
@@ -836,9 +837,10 @@ HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_
     jy = nx * djt + ny * djn;
     {
         /* each body's fields and their changes, lane by lane: a -= (bx, by), (jx, jy) and
-         * i_inv (r1 x b, r1 x j); b (read from br, written to bw) += the same with r2 */
+         * i_inv (r1 x b, r1 x j); b (read from br, written to bw) += the same with r2, where
+         * i_inv (r2 x j) = i_inv (-(r1x jy) - -(r1y jx)) = -(i_inv (r1 x j)) exactly (rounding
+         * commutes with negation), so b's w, wb change by -ca, -cab */
         const v2d ca = i_inv * (r1x * jy - r1y * jx), cab = i_inv * (r1x * by - r1y * bx);
-        const v2d cb = i_inv * (r2x * jy - r2y * jx), cbb = i_inv * (r2x * by - r2y * bx);
         *(v2d *)&A0->vx = *(const v2d *)&A0->vx - lanes_lo(jx, jy);
         *(v2d *)&A0->vbx = *(const v2d *)&A0->vbx - lanes_lo(bx, by);
         *(v2d *)&A0->w = *(const v2d *)&A0->w - lanes_lo(ca, cab);
@@ -847,10 +849,10 @@ HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_
         *(v2d *)&A1->w = *(const v2d *)&A1->w - lanes_hi(ca, cab);
         *(v2d *)&W0->vx = *(const v2d *)&B0->vx + lanes_lo(jx, jy);
         *(v2d *)&W0->vbx = *(const v2d *)&B0->vbx + lanes_lo(bx, by);
-        *(v2d *)&W0->w = *(const v2d *)&B0->w + lanes_lo(cb, cbb);
+        *(v2d *)&W0->w = *(const v2d *)&B0->w - lanes_lo(ca, cab);
         *(v2d *)&W1->vx = *(const v2d *)&B1->vx + lanes_hi(jx, jy);
         *(v2d *)&W1->vbx = *(const v2d *)&B1->vbx + lanes_hi(bx, by);
-        *(v2d *)&W1->w = *(const v2d *)&B1->w + lanes_hi(cb, cbb);
+        *(v2d *)&W1->w = *(const v2d *)&B1->w - lanes_hi(ca, cab);
     }
 }
 
