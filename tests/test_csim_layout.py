@@ -119,3 +119,28 @@ def test_scattered_robots_on_the_move_step_to_the_same_bits_as_the_plain_build(m
     slow_states, slow_contacts = with_library(monkeypatch, plain, lambda: scattered_states(WORLD))
     assert fast_contacts == slow_contacts
     assert fast_states.tobytes() == slow_states.tobytes()
+
+
+def heap_states(world: World, sd: float, steps: int = 60) -> tuple[np.ndarray, list[int]]:
+    """Sixty robots dropped close together: more pairs within 3 radii of each other (the contacts'
+    list's reach) than the list has room for at first (4 n + 16), so it grows, while the heap
+    bursts apart."""
+    rng = np.random.default_rng(5)
+    xy = rng.normal(0.0, sd, (60, 2))
+    d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+    assert np.triu(d < 3 * world.robot_radius, 1).sum() > 4 * len(xy) + 16
+    arena = native.Arena(world, [tuple(p) for p in xy], rng.uniform(-math.pi, math.pi, len(xy)))
+    goal = np.zeros((len(xy), 3))
+    out = []
+    for _ in range(steps):
+        arena.step(goal)
+        out.append((arena.state(), arena.contacts))
+    assert 0 < max(c for _, c in out) < 4 * len(xy) + 16  # below the contacts' own room (they would be cut)
+    return np.array([s for s, _ in out]), [c for _, c in out]
+
+
+def test_a_heap_bursting_apart_steps_to_the_same_bits_as_the_plain_build(monkeypatch, plain):
+    fast_states, fast_contacts = heap_states(WORLD, 0.05)
+    slow_states, slow_contacts = with_library(monkeypatch, plain, lambda: heap_states(WORLD, 0.05))
+    assert fast_contacts == slow_contacts
+    assert fast_states.tobytes() == slow_states.tobytes()

@@ -457,6 +457,8 @@ class Arena:
         if goal.shape != (self.n, 3):
             raise ValueError(f"goal must have shape ({self.n}, 3)")
         self._lib.ksim_arena_step(self._h, _ptr(goal, ctypes.c_double))
+        if self._lib.ksim_arena_contacts(self._h) < 0:
+            raise MemoryError("kbt's simulator core ran out of memory")
 
     def state(self):
         import numpy as np

@@ -1196,7 +1196,7 @@ void ksim_arena_get(const ksim_arena *s, double *state)
 
 int ksim_arena_contacts(const ksim_arena *s)
 {
-    return s->n_contacts;
+    return s->touch.oom ? -1 : s->n_contacts;
 }
 
 void ksim_arena_free(ksim_arena *s)

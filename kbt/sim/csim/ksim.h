@@ -16,7 +16,8 @@
  * wraps, re-implemented for circles and segments only: at each step,
  * positions are integrated with the velocities of the last step (plus the
  * position-correction velocities), contacts are found at the new positions
- * through a uniform grid, the drive forces are integrated into the
+ * among a list of nearby pairs (rebuilt through a uniform grid once a robot
+ * has moved far enough), the drive forces are integrated into the
  * velocities, last step's impulses are applied again (warm start), then
  * P_ITERS rounds of sequential impulses with Coulomb friction clamp each
  * contact's accumulated normal impulse at >= 0 and its friction at
@@ -110,7 +111,8 @@ int ksim_zig_table(int which, uint64_t *out);
  * step: pull each body toward goal[3r..3r+2] = (vx, vy, w) (world frame) by a
  * force m P_DAMP (goal_v - v) and a torque I P_DAMP (goal_w - w), then one
  * step.  get: state[6r..6r+5] = x, y, angle, vx, vy, w.  contacts: the
- * number of contacts the last step solved.  free: release. */
+ * number of contacts the last step solved (-1: the arena ran out of memory,
+ * its steps since are wrong).  free: release. */
 typedef struct ksim_arena ksim_arena;
 ksim_arena *ksim_arena_new(const double *P, int n, const double *xy, const double *a);
 void ksim_arena_step(ksim_arena *arena, const double *goal);
