@@ -123,8 +123,8 @@ def test_scattered_robots_on_the_move_step_to_the_same_bits_as_the_plain_build(m
 
 def heap_states(world: World, sd: float, steps: int = 60) -> tuple[np.ndarray, list[int]]:
     """Sixty robots dropped close together: more pairs within 3 radii of each other (the contacts'
-    list's reach) than the list has room for at first (4 n + 16), so it grows, while the heap
-    bursts apart."""
+    list's reach), and for the denser heap more contacts, than the core has room for at first
+    (4 n + 16), so the list and the contacts grow, while the heap bursts apart."""
     rng = np.random.default_rng(5)
     xy = rng.normal(0.0, sd, (60, 2))
     d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
@@ -135,12 +135,13 @@ def heap_states(world: World, sd: float, steps: int = 60) -> tuple[np.ndarray, l
     for _ in range(steps):
         arena.step(goal)
         out.append((arena.state(), arena.contacts))
-    assert 0 < max(c for _, c in out) < 4 * len(xy) + 16  # below the contacts' own room (they would be cut)
     return np.array([s for s, _ in out]), [c for _, c in out]
 
 
-def test_a_heap_bursting_apart_steps_to_the_same_bits_as_the_plain_build(monkeypatch, plain):
-    fast_states, fast_contacts = heap_states(WORLD, 0.05)
-    slow_states, slow_contacts = with_library(monkeypatch, plain, lambda: heap_states(WORLD, 0.05))
+@pytest.mark.parametrize("sd", [0.03, 0.05])
+def test_a_heap_bursting_apart_steps_to_the_same_bits_as_the_plain_build(monkeypatch, plain, sd):
+    fast_states, fast_contacts = heap_states(WORLD, sd)
+    slow_states, slow_contacts = with_library(monkeypatch, plain, lambda: heap_states(WORLD, sd))
     assert fast_contacts == slow_contacts
+    assert fast_contacts[0] > (4 * 60 + 16 if sd < 0.04 else 0)
     assert fast_states.tobytes() == slow_states.tobytes()

@@ -253,3 +253,23 @@ def test_two_processes_building_the_core_at_once_never_expose_a_partial_one(tmp_
     assert not [n for n in names if n.startswith(".")], names  # no temporary left
     (entry,) = [n for n in names if "ksim" in n]  # (beside the parser's tables)
     assert entry.startswith("ksim-") and (cache / entry).read_bytes() == real.read_bytes()
+
+
+@pytest.mark.parametrize("sd", [0.02, 0.03, 0.06])
+def test_a_heap_of_robots_has_every_overlapping_pair_as_a_contact(sd):
+    """Sixty robots dropped on top of each other (more contacts than 4 n + 16, the room the core
+    started with, for the denser heaps): at the first step, at rest where they were dropped, each
+    pair closer than a diameter is a contact, none is lost (the oracle: the same test in numpy)."""
+    from kbt.sim import native
+
+    w = World(physics="kbt", arena_width=1.3, arena_height=0.9)
+    rng = np.random.default_rng(5)
+    xy = rng.normal(0.0, sd, (60, 2))
+    arena = native.Arena(w, [tuple(p) for p in xy], np.zeros(len(xy)))
+    arena.step(np.zeros((len(xy), 3)))
+    dx = xy[None, :, 0] - xy[:, None, 0]
+    dy = xy[None, :, 1] - xy[:, None, 1]
+    r = w.robot_radius
+    touching = int(np.triu(dx * dx + dy * dy < 4.0 * r * r, 1).sum())
+    assert touching > 0
+    assert arena.contacts == touching

@@ -156,6 +156,7 @@ typedef struct {
 
 struct ksim_arena {
     int n, stamp, iters, n_contacts, cap_contacts;
+    int oom; /* the contacts could not grow (a run fails) */
     int64_t contact_steps; /* contacts solved, summed over steps */
     double hw, hh, r, dt, slop, bias_coef, mu_rr, mu_rw, i_inv, inertia, damp, prev_dt;
     double restitution, rest_threshold;
@@ -522,6 +523,38 @@ static size_t cache_slot(ksim_arena *s, int i, int other, int *age)
     return base + victim;
 }
 
+/* Room for twice as many contacts; 1 if memory ran out.  (Each step's contacts are found anew:
+ * nothing points into these arrays across steps, and within a step only indices do.) */
+static int contacts_grow(ksim_arena *s)
+{
+    size_t cap = 2 * (size_t)s->cap_contacts;
+    int bad = 0;
+    void *p;
+    if (cap > 0x3fffffff) {
+        return 1;
+    }
+#define GROW(field, size)                    \
+    p = realloc(s->field, (size));           \
+    if (p) {                                 \
+        s->field = p;                        \
+    }                                        \
+    bad |= !p;
+    GROW(contacts, sizeof(contact_t) * cap)
+    GROW(aux, sizeof(contact_aux_t) * cap)
+    GROW(ab, sizeof(int) * 2 * cap)
+    GROW(order, sizeof(int) * cap)
+    GROW(wave_of, sizeof(int) * cap)
+    GROW(wave_start, sizeof(int) * (cap + 2))
+#ifdef KSIM_PAIRS
+    GROW(pairs, sizeof(pair_t) * cap)
+#endif
+#undef GROW
+    if (!bad) {
+        s->cap_contacts = (int)cap;
+    }
+    return bad;
+}
+
 static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, double r1x, double r1y, double r2x,
                         double r2y, double dist)
 {
@@ -531,8 +564,9 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     int age;
     size_t k;
     impulse_t *slot;
-    if (s->n_contacts == s->cap_contacts) {
-        return; /* cannot happen for discs (at most 6 robots and 2 walls touch one) */
+    if (s->n_contacts == s->cap_contacts && contacts_grow(s)) {
+        s->oom = 1; /* (discs pressed together: a disc touches at most 6 others only while they do not overlap) */
+        return;
     }
     x = s->aux + s->n_contacts;
     c = s->contacts + s->n_contacts++;
@@ -1196,7 +1230,7 @@ void ksim_arena_get(const ksim_arena *s, double *state)
 
 int ksim_arena_contacts(const ksim_arena *s)
 {
-    return s->touch.oom ? -1 : s->n_contacts;
+    return s->oom || s->touch.oom ? -1 : s->n_contacts;
 }
 
 void ksim_arena_free(ksim_arena *s)
@@ -1817,8 +1851,8 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         phys_step(s);
     }
     counts[2] = s->contact_steps;
-    if (s->touch.oom) {
-        status = 2; /* the contacts' list could not grow */
+    if (s->oom || s->touch.oom) {
+        status = 2; /* the contacts or their list could not grow */
     }
 done:
     free(zbuf);
