@@ -24,8 +24,10 @@
 
 #if defined(__GNUC__)
 #define HOT static inline __attribute__((always_inline))
+#define COLD static __attribute__((noinline, cold)) /* out of the way of its hot caller */
 #else
 #define HOT static inline
+#define COLD static
 #endif
 /* A hint to fetch memory soon needed (no effect on any result) */
 #if defined(__GNUC__)
@@ -525,7 +527,7 @@ static size_t cache_slot(ksim_arena *s, int i, int other, int *age)
 
 /* Room for twice as many contacts; 1 if memory ran out.  (Each step's contacts are found anew:
  * nothing points into these arrays across steps, and within a step only indices do.) */
-static int contacts_grow(ksim_arena *s)
+COLD int contacts_grow(ksim_arena *s)
 {
     size_t cap = 2 * (size_t)s->cap_contacts;
     int bad = 0;
@@ -555,6 +557,20 @@ static int contacts_grow(ksim_arena *s)
     return bad;
 }
 
+/* Room for k more contacts (grown if need be); 0 if memory ran out.  (Discs pressed together:
+ * a disc touches at most 6 others only while they do not overlap.) */
+HOT int room(ksim_arena *s, int k)
+{
+    while (s->n_contacts + k > s->cap_contacts) {
+        if (contacts_grow(s)) {
+            s->oom = 1;
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* A contact, where there is room for it (room()). */
 static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, double r1x, double r1y, double r2x,
                         double r2y, double dist)
 {
@@ -564,10 +580,6 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     int age;
     size_t k;
     impulse_t *slot;
-    if (s->n_contacts == s->cap_contacts && contacts_grow(s)) {
-        s->oom = 1; /* (discs pressed together: a disc touches at most 6 others only while they do not overlap) */
-        return;
-    }
     x = s->aux + s->n_contacts;
     c = s->contacts + s->n_contacts++;
     s->ab[2 * (c - s->contacts)] = a;
@@ -654,7 +666,9 @@ static void collide(ksim_arena *s)
                     nx = sy / sqrt(sx * sx + sy * sy);
                     ny = -sx / sqrt(sx * sx + sy * sy);
                 }
-                add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r);
+                if (room(s, 1)) {
+                    add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r);
+                }
             }
         }
 #ifdef KSIM_NO_LIST
@@ -679,7 +693,9 @@ static void collide(ksim_arena *s)
                                 nx = 1.0;
                                 ny = 0.0;
                             }
-                            add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
+                            if (room(s, 1)) {
+                                add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
+                            }
                         }
                     }
                 }
@@ -704,7 +720,7 @@ static void collide(ksim_arena *s)
                 }
                 hit[t] = p;
             }
-            for (q = h; q < h1; q++) {
+            for (q = room(s, h1 - h) ? h : h1; q < h1; q++) {
                 j = pj[hit[q]];
                 ddx = x[j] - xi;
                 ddy = y[j] - yi;
