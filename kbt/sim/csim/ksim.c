@@ -224,8 +224,8 @@ static int grid_init(grid_t *g, double touch, double r, double hw, double hh, in
     g->pi = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
     g->pj = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
     g->hit = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
-    g->x0 = malloc(sizeof(double) * ((size_t)n + 1));
-    g->y0 = malloc(sizeof(double) * ((size_t)n + 1));
+    g->x0 = calloc((size_t)n + 1, sizeof(double)); /* (not a build's yet: valid is 0) */
+    g->y0 = calloc((size_t)n + 1, sizeof(double));
     if (!g->head || !g->next || !g->cell_of || !g->pi || !g->pj || !g->hit || !g->x0 || !g->y0) {
         return 1;
     }
