@@ -3,11 +3,16 @@
 ksim.c solves contacts in pairs of lanes (GCC's vector extension), clamps
 impulses with SSE2's maxsd, visits contacts in waves (no two of a wave share
 a robot) rather than in collide()'s order, and solves two contacts of a wave at
-once (one in each lane); with GCC the default core is also profile-guided.
-Each is claimed to compute exactly what the plain code computes; `-DKSIM_SCALAR -DKSIM_NO_WAVES` builds that plain code (scalar
-solver, MAX by comparison, collide()'s order), `-DKSIM_NO_PAIRS` the same waves
-solved one contact at a time, and here the builds run the same crowded worlds:
-every state and every run's record must agree bit for bit.
+once (one in each lane); collide() finds contacts among a Verlet list of pairs
+(rebuilt when a robot has moved far enough) rather than by walking the cells
+around each robot, and sorts each robot's in the walk's order; with GCC the
+default core is also profile-guided.  Each is claimed to compute exactly what
+the plain code computes; `-DKSIM_SCALAR -DKSIM_NO_WAVES -DKSIM_NO_LIST` builds
+that plain code (scalar solver, MAX by comparison, collide()'s order, the walk
+of the cells at every step), `-DKSIM_NO_PAIRS` the same waves solved one
+contact at a time, no flag the same code without the profile, and here the
+builds run the same crowded worlds: every state and every run's record must
+agree bit for bit.
 """
 
 from __future__ import annotations
@@ -27,7 +32,8 @@ FIG5 = read_tree("trees/paper_fig5.bt")
 
 # "unguided": the same code without the profile-guided build native.py makes with GCC (its
 # profile may change code layout, inlining and unrolling, never an operation on a value).
-REFERENCES = {"plain": ["-DKSIM_SCALAR", "-DKSIM_NO_WAVES"], "no-pairs": ["-DKSIM_NO_PAIRS"], "unguided": []}
+REFERENCES = {"plain": ["-DKSIM_SCALAR", "-DKSIM_NO_WAVES", "-DKSIM_NO_LIST"], "no-pairs": ["-DKSIM_NO_PAIRS"],
+              "unguided": []}
 
 
 @pytest.fixture(scope="module", params=sorted(REFERENCES))
@@ -93,3 +99,54 @@ def test_a_swarm_run_records_the_same_bits_as_the_plain_build(monkeypatch, plain
     slow = with_library(monkeypatch, plain, lambda: [run_bits(w, s) for s in (0, 1)])
     assert fast == slow
     assert all(f[2] > 0.5 * 144 * 200 for f in fast)  # a crowd: most robots touch another at every step
+
+
+def scattered_states(world: World, steps: int = 200) -> tuple[np.ndarray, list[int]]:
+    """Robots scattered over the arena, driven every which way at about 1 cm/s: contacts come and go
+    all the time, between pairs the contacts' list found apart (it is rebuilt every few steps)."""
+    rng = np.random.default_rng(11)
+    xy = rng.uniform(-0.55, 0.55, (500, 2)) * (1.0, 0.38 / 0.55)
+    arena = native.Arena(world, [tuple(p) for p in xy], rng.uniform(-math.pi, math.pi, len(xy)))
+    goal = np.zeros((len(xy), 3))
+    out = []
+    for k in range(steps):
+        if k % 10 == 0:
+            goal[:, 0:2] = rng.normal(0, 0.01, (len(xy), 2))
+            goal[:, 2] = rng.normal(0, 2.0, len(xy))
+        arena.step(goal)
+        out.append((arena.state(), arena.contacts))
+    assert sum(c for _, c in out) > 0.3 * len(xy) * steps  # contacts aplenty
+    return np.array([s for s, _ in out]), [c for _, c in out]
+
+
+def test_scattered_robots_on_the_move_step_to_the_same_bits_as_the_plain_build(monkeypatch, plain):
+    fast_states, fast_contacts = scattered_states(WORLD)
+    slow_states, slow_contacts = with_library(monkeypatch, plain, lambda: scattered_states(WORLD))
+    assert fast_contacts == slow_contacts
+    assert fast_states.tobytes() == slow_states.tobytes()
+
+
+def heap_states(world: World, sd: float, steps: int = 60) -> tuple[np.ndarray, list[int]]:
+    """Sixty robots dropped close together: more pairs within 3 radii of each other (the contacts'
+    list's reach), and for the denser heap more contacts, than the core has room for at first
+    (4 n + 16), so the list and the contacts grow, while the heap bursts apart."""
+    rng = np.random.default_rng(5)
+    xy = rng.normal(0.0, sd, (60, 2))
+    d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+    assert np.triu(d < 3 * world.robot_radius, 1).sum() > 4 * len(xy) + 16
+    arena = native.Arena(world, [tuple(p) for p in xy], rng.uniform(-math.pi, math.pi, len(xy)))
+    goal = np.zeros((len(xy), 3))
+    out = []
+    for _ in range(steps):
+        arena.step(goal)
+        out.append((arena.state(), arena.contacts))
+    return np.array([s for s, _ in out]), [c for _, c in out]
+
+
+@pytest.mark.parametrize("sd", [0.03, 0.05])
+def test_a_heap_bursting_apart_steps_to_the_same_bits_as_the_plain_build(monkeypatch, plain, sd):
+    fast_states, fast_contacts = heap_states(WORLD, sd)
+    slow_states, slow_contacts = with_library(monkeypatch, plain, lambda: heap_states(WORLD, sd))
+    assert fast_contacts == slow_contacts
+    assert fast_contacts[0] > (4 * 60 + 16 if sd < 0.04 else 0)
+    assert fast_states.tobytes() == slow_states.tobytes()

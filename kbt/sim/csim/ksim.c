@@ -24,8 +24,10 @@
 
 #if defined(__GNUC__)
 #define HOT static inline __attribute__((always_inline))
+#define COLD static __attribute__((noinline, cold)) /* out of the way of its hot caller */
 #else
 #define HOT static inline
+#define COLD static
 #endif
 /* A hint to fetch memory soon needed (no effect on any result) */
 #if defined(__GNUC__)
@@ -101,12 +103,29 @@ typedef struct {
     int warm; /* apply the cached impulse before iterating */
 } contact_aux_t;
 
-/* A uniform grid over the arena with a border of empty cells (no bounds tests): each cell
- * lists its robots (highest index first); head[] holds -1 but for the cells robots are in. */
+/* The contacts' candidates: a Verlet list.  All pairs i < j within RC (2 r + SKIN) of each
+ * other at the positions x0, y0 of its build; while no robot has moved more than LIM from
+ * its x0, y0, every pair closer than 2 r (a contact) is in the list (the triangle inequality,
+ * with LIM < SKIN / 2 for room to spare over the rounding of the tests), so collide() tests
+ * the list's pairs at each step instead of walking cells.  The list is built with a uniform
+ * grid of cells at least RC wide, a border of empty cells around it (no bounds tests), each
+ * cell listing its robots; head[] holds -1 but for the cells robots are in.
+ *
+ * The touch cells (cell, gx, gy: a diameter wide, those of kbt's reference walk) only order
+ * a robot's contacts: the walk visited the 3 x 3 touch cells around a robot's row by row and
+ * each cell's robots highest index first, that is its partners by touch cell (row-major)
+ * ascending, then index descending, and collide() sorts them so. */
+#define SKIN_RADII 1.0 /* SKIN in robot radii */
 typedef struct {
-    int gx, gy, pitch; /* gx x gy cells inside, rows of pitch = gx + 2 */
+    int gx, gy;   /* the touch cells: gx x gy */
     double cell;
+    int bgx, bgy, pitch; /* the list's build grid: bgx x bgy cells inside, rows of pitch = bgx + 2 */
+    double bcell, rc2, lim2;
     int *head, *next, *cell_of;
+    int valid, oom;          /* valid: the list is of x0, y0; oom: it could not grow (a run fails) */
+    int n_pairs, cap_pairs;  /* the list: pairs (pi[k], pj[k]), pi ascending */
+    int *pi, *pj, *hit;      /* hit: collide()'s scratch, the pairs touching, then a sentinel */
+    double *x0, *y0;
 } grid_t;
 
 /* The message grid: robots sorted by cell (a counting sort at every step), so that a row of
@@ -139,6 +158,7 @@ typedef struct {
 
 struct ksim_arena {
     int n, stamp, iters, n_contacts, cap_contacts;
+    int oom; /* the contacts could not grow (a run fails) */
     int64_t contact_steps; /* contacts solved, summed over steps */
     double hw, hh, r, dt, slop, bias_coef, mu_rr, mu_rw, i_inv, inertia, damp, prev_dt;
     double restitution, rest_threshold;
@@ -151,13 +171,12 @@ struct ksim_arena {
     impulse_t *imp;
     contact_t *contacts;
     contact_aux_t *aux;
-    /* reorder(): the contacts again in wave order, and its scratch */
-    contact_t *contacts2;
-    contact_aux_t *aux2;
-    int *wave_of, *wave_start, *last_wave;
+    int *ab; /* each contact's robots a, b (contact_t's), two ints a contact: what reorder() reads */
+    int *order; /* reorder(): the order the contacts are solved in (indices into s->contacts) */
+    int *wave_of, *wave_start, *last_wave; /* reorder()'s scratch */
 #ifdef KSIM_PAIRS
-    pair_t *pairs; /* reorder(): each wave's contacts two by two */
-    int n_pairs;   /* 0: solve one by one in s->contacts' order */
+    pair_t *pairs; /* the contacts two by two (phys_step()) */
+    int paired;    /* 0: solve one by one in s->order */
 #endif
 };
 
@@ -166,20 +185,48 @@ static void grid_free(grid_t *g)
     free(g->head);
     free(g->next);
     free(g->cell_of);
+    free(g->pi);
+    free(g->pj);
+    free(g->hit);
+    free(g->x0);
+    free(g->y0);
 }
 
-static int grid_init(grid_t *g, double cell, double hw, double hh, int n)
+/* touch: the touch cells' width; r: the robots' radius */
+static int grid_init(grid_t *g, double touch, double r, double hw, double hh, int n)
 {
     int i, ncell;
-    g->cell = cell;
-    g->gx = (int)ceil(2.0 * hw / cell) + 1;
-    g->gy = (int)ceil(2.0 * hh / cell) + 1;
-    g->pitch = g->gx + 2;
-    ncell = g->pitch * (g->gy + 2);
+    double skin = SKIN_RADII * r, rc = 2.0 * r + skin, lim = 0.45 * skin;
+    g->cell = touch;
+    g->gx = (int)ceil(2.0 * hw / touch) + 1;
+    g->gy = (int)ceil(2.0 * hh / touch) + 1;
+    g->rc2 = rc * rc;
+    g->lim2 = lim * lim;
+    /* build cells at least RC wide, and no more than about 4M of them */
+    g->bcell = rc * 1.0001;
+    if (g->bcell < sqrt(4.0 * hw * hh / 4e6)) {
+        g->bcell = sqrt(4.0 * hw * hh / 4e6);
+    }
+#ifdef KSIM_NO_LIST
+    g->bcell = touch; /* the reference build: collide() walks the touch cells */
+#endif
+    g->bgx = (int)ceil(2.0 * hw / g->bcell) + 1;
+    g->bgy = (int)ceil(2.0 * hh / g->bcell) + 1;
+    g->pitch = g->bgx + 2;
+    ncell = g->pitch * (g->bgy + 2);
+    g->valid = 0;
+    g->oom = 0;
+    g->n_pairs = 0;
+    g->cap_pairs = 4 * n + 16;
     g->head = malloc(sizeof(int) * (size_t)ncell);
     g->next = malloc(sizeof(int) * ((size_t)n + 1));
     g->cell_of = malloc(sizeof(int) * ((size_t)n + 1));
-    if (!g->head || !g->next || !g->cell_of) {
+    g->pi = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
+    g->pj = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
+    g->hit = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
+    g->x0 = calloc((size_t)n + 1, sizeof(double)); /* (not a build's yet: valid is 0) */
+    g->y0 = calloc((size_t)n + 1, sizeof(double));
+    if (!g->head || !g->next || !g->cell_of || !g->pi || !g->pj || !g->hit || !g->x0 || !g->y0) {
         return 1;
     }
     for (i = 0; i < ncell; i++) {
@@ -188,6 +235,7 @@ static int grid_init(grid_t *g, double cell, double hw, double hh, int n)
     for (i = 0; i < n; i++) {
         g->cell_of[i] = 0; /* a border cell */
     }
+    g->pi[0] = n; /* an empty list's sentinel */
     return 0;
 }
 
@@ -231,8 +279,8 @@ static void arena_free(ksim_arena *s)
     free(s->imp);
     free(s->contacts);
     free(s->aux);
-    free(s->contacts2);
-    free(s->aux2);
+    free(s->ab);
+    free(s->order);
     free(s->wave_of);
     free(s->wave_start);
     free(s->last_wave);
@@ -270,7 +318,7 @@ static ksim_arena *arena_new(const double *P, int n)
     if (touch_cell < sqrt(4.0 * s->hw * s->hh / 4e6)) {
         touch_cell = sqrt(4.0 * s->hw * s->hh / 4e6);
     }
-    bad = grid_init(&s->touch, touch_cell, s->hw, s->hh, n);
+    bad = grid_init(&s->touch, touch_cell, s->r, s->hw, s->hh, n);
     bad |= sgrid_init(&s->msg, P[P_CELL], s->hw, s->hh, n);
     s->x = calloc((size_t)6 * n + 1, sizeof(double));
     s->v = calloc((size_t)n + 3, sizeof(body_t));
@@ -279,8 +327,8 @@ static ksim_arena *arena_new(const double *P, int n)
     s->cap_contacts = 4 * n + 16;
     s->contacts = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
     s->aux = malloc(sizeof(contact_aux_t) * (size_t)s->cap_contacts);
-    s->contacts2 = malloc(sizeof(contact_t) * (size_t)s->cap_contacts);
-    s->aux2 = malloc(sizeof(contact_aux_t) * (size_t)s->cap_contacts);
+    s->ab = malloc(sizeof(int) * 2 * (size_t)s->cap_contacts);
+    s->order = malloc(sizeof(int) * (size_t)s->cap_contacts);
     s->wave_of = malloc(sizeof(int) * (size_t)s->cap_contacts);
     s->wave_start = malloc(sizeof(int) * ((size_t)s->cap_contacts + 2));
     s->last_wave = calloc((size_t)n + 1, sizeof(int));
@@ -288,7 +336,7 @@ static ksim_arena *arena_new(const double *P, int n)
     s->pairs = malloc(sizeof(pair_t) * (size_t)s->cap_contacts);
     bad |= !s->pairs;
 #endif
-    if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux || !s->contacts2 || !s->aux2 ||
+    if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux || !s->ab || !s->order ||
         !s->wave_of || !s->wave_start || !s->last_wave) {
         arena_free(s);
         return NULL;
@@ -347,22 +395,104 @@ static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
     }
 }
 
+/* The list grown to twice its room; 1 if memory ran out. */
+static int grid_grow(grid_t *g)
+{
+    size_t cap = 2 * (size_t)g->cap_pairs;
+    int *pi, *pj, *hit;
+    if (cap > 0x3fffffff) {
+        return 1;
+    }
+    pi = realloc(g->pi, sizeof(int) * (cap + 1));
+    if (pi) {
+        g->pi = pi;
+    }
+    pj = realloc(g->pj, sizeof(int) * (cap + 1));
+    if (pj) {
+        g->pj = pj;
+    }
+    hit = realloc(g->hit, sizeof(int) * (cap + 1));
+    if (hit) {
+        g->hit = hit;
+    }
+    if (!pi || !pj || !hit) {
+        return 1;
+    }
+    g->cap_pairs = (int)cap;
+    return 0;
+}
+
+/* The contacts' candidates for the current positions: the list, rebuilt if a robot has moved
+ * more than LIM since its build (or it has none). */
 static void grid_fill(grid_t *g, const ksim_arena *s)
 {
-    int i, c;
-    for (i = 0; i < s->n; i++) { /* empty the cells of the last build */
+    int i, j, c, dx, dy, np, n = s->n, moved = !g->valid;
+    const double *x = s->x, *y = s->y;
+    for (i = 0; i < n; i++) { /* not a branch a robot: a flag (NaN positions count as moved) */
+        double ddx = x[i] - g->x0[i], ddy = y[i] - g->y0[i];
+        moved |= !(ddx * ddx + ddy * ddy <= g->lim2);
+    }
+#ifdef KSIM_NO_LIST
+    moved = 1;
+#endif
+    if (!moved || g->oom) {
+        return;
+    }
+    for (i = 0; i < n; i++) { /* empty the cells of the last build */
         g->head[g->cell_of[i]] = -1;
     }
-    for (i = 0; i < s->n; i++) {
-        /* cell_at's (cx, cy), then + (1, 1) for the border */
-        int cx = (int)((s->x[i] + s->hw) / g->cell), cy = (int)((s->y[i] + s->hh) / g->cell);
-        cx = cx < 0 ? 0 : cx >= g->gx ? g->gx - 1 : cx;
-        cy = cy < 0 ? 0 : cy >= g->gy ? g->gy - 1 : cy;
+    for (i = 0; i < n; i++) {
+        int cx = (int)((x[i] + s->hw) / g->bcell), cy = (int)((y[i] + s->hh) / g->bcell);
+        cx = cx < 0 ? 0 : cx >= g->bgx ? g->bgx - 1 : cx;
+        cy = cy < 0 ? 0 : cy >= g->bgy ? g->bgy - 1 : cy;
         c = (cy + 1) * g->pitch + cx + 1;
         g->cell_of[i] = c;
         g->next[i] = g->head[c];
         g->head[c] = i;
+        g->x0[i] = x[i];
+        g->y0[i] = y[i];
     }
+#ifdef KSIM_NO_LIST
+    (void)j, (void)dx, (void)dy, (void)np;
+    return;
+#endif
+    /* the pairs i < j within RC, i ascending (a cell lists its robots highest index first: the
+     * partners above i lead) */
+    np = 0;
+    for (i = 0; i < n; i++) {
+        const double xi = x[i], yi = y[i];
+        for (dy = -1; dy <= 1; dy++) {
+            const int *row = g->head + g->cell_of[i] + dy * g->pitch;
+            for (dx = -1; dx <= 1; dx++) {
+                for (j = row[dx]; j > i; j = g->next[j]) {
+                    double ddx = x[j] - xi, ddy = y[j] - yi;
+                    if (ddx * ddx + ddy * ddy < g->rc2) {
+                        if (np == g->cap_pairs && grid_grow(g)) {
+                            g->oom = 1;
+                            g->n_pairs = 0;
+                            g->pi[0] = n;
+                            return;
+                        }
+                        g->pi[np] = i;
+                        g->pj[np] = j;
+                        np++;
+                    }
+                }
+            }
+        }
+    }
+    g->pi[np] = n; /* the sentinel: a robot after all */
+    g->n_pairs = np;
+    g->valid = 1;
+}
+
+/* Robot j's touch cell, row-major (cell_at's). */
+HOT int touch_cell_of(const grid_t *g, const ksim_arena *s, int j)
+{
+    int cx = (int)((s->x[j] + s->hw) / g->cell), cy = (int)((s->y[j] + s->hh) / g->cell);
+    cx = cx < 0 ? 0 : cx >= g->gx ? g->gx - 1 : cx;
+    cy = cy < 0 ? 0 : cy >= g->gy ? g->gy - 1 : cy;
+    return cy * g->gx + cx;
 }
 
 /* Both grids of the current positions. */
@@ -395,6 +525,52 @@ static size_t cache_slot(ksim_arena *s, int i, int other, int *age)
     return base + victim;
 }
 
+/* Room for twice as many contacts; 1 if memory ran out.  (Each step's contacts are found anew:
+ * nothing points into these arrays across steps, and within a step only indices do.) */
+COLD int contacts_grow(ksim_arena *s)
+{
+    size_t cap = 2 * (size_t)s->cap_contacts;
+    int bad = 0;
+    void *p;
+    if (cap > 0x3fffffff) {
+        return 1;
+    }
+#define GROW(field, size)                    \
+    p = realloc(s->field, (size));           \
+    if (p) {                                 \
+        s->field = p;                        \
+    }                                        \
+    bad |= !p;
+    GROW(contacts, sizeof(contact_t) * cap)
+    GROW(aux, sizeof(contact_aux_t) * cap)
+    GROW(ab, sizeof(int) * 2 * cap)
+    GROW(order, sizeof(int) * cap)
+    GROW(wave_of, sizeof(int) * cap)
+    GROW(wave_start, sizeof(int) * (cap + 2))
+#ifdef KSIM_PAIRS
+    GROW(pairs, sizeof(pair_t) * cap)
+#endif
+#undef GROW
+    if (!bad) {
+        s->cap_contacts = (int)cap;
+    }
+    return bad;
+}
+
+/* Room for k more contacts (grown if need be); 0 if memory ran out.  (Discs pressed together:
+ * a disc touches at most 6 others only while they do not overlap.) */
+HOT int room(ksim_arena *s, int k)
+{
+    while (s->n_contacts + k > s->cap_contacts) {
+        if (contacts_grow(s)) {
+            s->oom = 1;
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* A contact, where there is room for it (room()). */
 static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, double r1x, double r1y, double r2x,
                         double r2y, double dist)
 {
@@ -404,11 +580,10 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     int age;
     size_t k;
     impulse_t *slot;
-    if (s->n_contacts == s->cap_contacts) {
-        return; /* cannot happen for discs (at most 6 robots and 2 walls touch one) */
-    }
     x = s->aux + s->n_contacts;
     c = s->contacts + s->n_contacts++;
+    s->ab[2 * (c - s->contacts)] = a;
+    s->ab[2 * (c - s->contacts) + 1] = b;
     c->a = a;
     c->b = b;
     c->nx = nx;
@@ -442,13 +617,26 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
 /* Contacts at the current positions: robot i's walls, then its partners above it. */
 static void collide(ksim_arena *s)
 {
-    int i, j, k, dx, dy;
+    int i, j, k, h, m;
     double r = s->r, md2 = 4.0 * r * r, xi, yi, ddx, ddy, d2, d, nx, ny;
-    /* the grid and positions in locals: add_contact's stores cannot alias them */
+    /* the list and positions in locals: add_contact's stores cannot alias them */
     const double *x = s->x, *y = s->y;
-    const int *head = s->touch.head, *next = s->touch.next, *cell_of = s->touch.cell_of;
-    int pitch = s->touch.pitch, n = s->n;
+    const int *pi = s->touch.pi, *pj = s->touch.pj, np = s->touch.n_pairs;
+    int *hit = s->touch.hit;
+    int n = s->n;
     s->n_contacts = 0;
+    /* The list's pairs touching, in its order (i ascending), without a branch a pair; then a
+     * sentinel.  The distances are the walk's: the same operations on the same values. */
+    m = 0;
+    for (k = 0; k < np; k++) {
+        ddx = x[pj[k]] - x[pi[k]];
+        ddy = y[pj[k]] - y[pi[k]];
+        d2 = ddx * ddx + ddy * ddy;
+        hit[m] = k;
+        m += d2 < md2;
+    }
+    hit[m] = np; /* pi[np] = n */
+    h = 0;
     for (i = 0; i < n; i++) {
         xi = x[i];
         yi = y[i];
@@ -478,31 +666,78 @@ static void collide(ksim_arena *s)
                     nx = sy / sqrt(sx * sx + sy * sy);
                     ny = -sx / sqrt(sx * sx + sy * sy);
                 }
-                add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r);
+                if (room(s, 1)) {
+                    add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r);
+                }
             }
         }
-        for (dy = -1; dy <= 1; dy++) {
-            const int *row = head + cell_of[i] + dy * pitch;
-            for (dx = -1; dx <= 1; dx++) {
-                /* a cell lists its robots highest index first: the partners above i lead */
-                for (j = row[dx]; j > i; j = next[j]) {
-                    ddx = x[j] - xi;
-                    ddy = y[j] - yi;
-                    d2 = ddx * ddx + ddy * ddy;
-                    if (d2 < md2) {
-                        d = sqrt_sd(d2);
-                        if (d != 0.0) {
-                            nx = ddx * (1.0 / d);
-                            ny = ddy * (1.0 / d);
-                        } else {
-                            nx = 1.0;
-                            ny = 0.0;
+#ifdef KSIM_NO_LIST
+        /* the reference build of tests/test_csim_layout.py: the walk of the 3 x 3 touch cells */
+        {
+            const int *head = s->touch.head, *next = s->touch.next, pitch = s->touch.pitch;
+            int dx, dy;
+            for (dy = -1; dy <= 1; dy++) {
+                const int *row = head + s->touch.cell_of[i] + dy * pitch;
+                for (dx = -1; dx <= 1; dx++) {
+                    /* a cell lists its robots highest index first: the partners above i lead */
+                    for (j = row[dx]; j > i; j = next[j]) {
+                        ddx = x[j] - xi;
+                        ddy = y[j] - yi;
+                        d2 = ddx * ddx + ddy * ddy;
+                        if (d2 < md2) {
+                            d = sqrt_sd(d2);
+                            if (d != 0.0) {
+                                nx = ddx * (1.0 / d);
+                                ny = ddy * (1.0 / d);
+                            } else {
+                                nx = 1.0;
+                                ny = 0.0;
+                            }
+                            if (room(s, 1)) {
+                                add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
+                            }
                         }
-                        add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
                     }
                 }
             }
         }
+        (void)h;
+#else
+        /* robot i's partners above it, hit[h .. h1), sorted as the touch cells' walk visited them */
+        if (pi[hit[h]] == i) {
+            int h1 = h + 1, q, t;
+            while (pi[hit[h1]] == i) {
+                h1++;
+            }
+            for (q = h + 1; q < h1; q++) { /* insertion sort: touch cell ascending, then index descending */
+                int p = hit[q], c = touch_cell_of(&s->touch, s, pj[p]);
+                for (t = q; t > h; t--) {
+                    int o = hit[t - 1], oc = touch_cell_of(&s->touch, s, pj[o]);
+                    if (oc < c || (oc == c && pj[o] > pj[p])) {
+                        break;
+                    }
+                    hit[t] = o;
+                }
+                hit[t] = p;
+            }
+            for (q = room(s, h1 - h) ? h : h1; q < h1; q++) {
+                j = pj[hit[q]];
+                ddx = x[j] - xi;
+                ddy = y[j] - yi;
+                d2 = ddx * ddx + ddy * ddy;
+                d = sqrt_sd(d2);
+                if (d != 0.0) {
+                    nx = ddx * (1.0 / d);
+                    ny = ddy * (1.0 / d);
+                } else {
+                    nx = 1.0;
+                    ny = 0.0;
+                }
+                add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
+            }
+            h = h1;
+        }
+#endif
     }
 }
 
@@ -613,7 +848,7 @@ HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_
 #undef BODY_AT
     const v2d r = SPLAT(r_), i_inv = SPLAT(i_inv_), zero = SPLAT(0.0);
     const v2d nx = p->nx, ny = p->ny, jbn_old = p->jbias, jn_old = p->jn, jt_old = p->jt;
-    const v2d r1x = nx * r, r1y = ny * r, r2x = -r1x, r2y = -r1y;
+    const v2d r1x = nx * r, r1y = ny * r; /* r2 = -r1: robot b's products are robot a's negated */
     v2d vbn, vrx, vry, vrn, vrt, jbn, jb_new, jn, jn_new, jt, jt_new, jt_max, db, bx, by, djn, djt, jx, jy;
     {
         /* the bodies' velocities, lane 0 from contact 0's bodies, lane 1 from contact 1's */
@@ -624,8 +859,9 @@ HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_
         const v2d awb = lanes_hi(a45, b45), aw = lanes_lo(a45, b45), bwb = lanes_hi(c45, d45), bw = lanes_lo(c45, d45);
         const v2d vb1x = lanes_lo(a23, b23) - r1y * awb, vb1y = lanes_hi(a23, b23) + r1x * awb;
         const v2d vr1x = lanes_lo(a01, b01) - r1y * aw, vr1y = lanes_hi(a01, b01) + r1x * aw;
-        const v2d vb2x = lanes_lo(c23, d23) - r2y * bwb, vb2y = lanes_hi(c23, d23) + r2x * bwb;
-        const v2d vr2x = lanes_lo(c01, d01) - r2y * bw, vr2y = lanes_hi(c01, d01) + r2x * bw;
+        /* v - r2y w = v - (-(r1y w)) = v + r1y w, and v + r2x w = v - r1x w, exactly */
+        const v2d vb2x = lanes_lo(c23, d23) + r1y * bwb, vb2y = lanes_hi(c23, d23) - r1x * bwb;
+        const v2d vr2x = lanes_lo(c01, d01) + r1y * bw, vr2y = lanes_hi(c01, d01) - r1x * bw;
         vbn = (vb2x - vb1x) * nx + (vb2y - vb1y) * ny;
         vrx = vr2x - vr1x;
         vry = vr2y - vr1y;
@@ -651,9 +887,10 @@ HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_
     jy = nx * djt + ny * djn;
     {
         /* each body's fields and their changes, lane by lane: a -= (bx, by), (jx, jy) and
-         * i_inv (r1 x b, r1 x j); b (read from br, written to bw) += the same with r2 */
+         * i_inv (r1 x b, r1 x j); b (read from br, written to bw) += the same with r2, where
+         * i_inv (r2 x j) = i_inv (-(r1x jy) - -(r1y jx)) = -(i_inv (r1 x j)) exactly (rounding
+         * commutes with negation), so b's w, wb change by -ca, -cab */
         const v2d ca = i_inv * (r1x * jy - r1y * jx), cab = i_inv * (r1x * by - r1y * bx);
-        const v2d cb = i_inv * (r2x * jy - r2y * jx), cbb = i_inv * (r2x * by - r2y * bx);
         *(v2d *)&A0->vx = *(const v2d *)&A0->vx - lanes_lo(jx, jy);
         *(v2d *)&A0->vbx = *(const v2d *)&A0->vbx - lanes_lo(bx, by);
         *(v2d *)&A0->w = *(const v2d *)&A0->w - lanes_lo(ca, cab);
@@ -662,44 +899,38 @@ HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_
         *(v2d *)&A1->w = *(const v2d *)&A1->w - lanes_hi(ca, cab);
         *(v2d *)&W0->vx = *(const v2d *)&B0->vx + lanes_lo(jx, jy);
         *(v2d *)&W0->vbx = *(const v2d *)&B0->vbx + lanes_lo(bx, by);
-        *(v2d *)&W0->w = *(const v2d *)&B0->w + lanes_lo(cb, cbb);
+        *(v2d *)&W0->w = *(const v2d *)&B0->w - lanes_lo(ca, cab);
         *(v2d *)&W1->vx = *(const v2d *)&B1->vx + lanes_hi(jx, jy);
         *(v2d *)&W1->vbx = *(const v2d *)&B1->vbx + lanes_hi(bx, by);
-        *(v2d *)&W1->w = *(const v2d *)&B1->w + lanes_hi(cb, cbb);
+        *(v2d *)&W1->w = *(const v2d *)&B1->w - lanes_hi(ca, cab);
     }
 }
 
-/* s->pairs' fields from their contacts (after the warm start). */
-static void pairs_fill(ksim_arena *s)
+/* Lane j of pair p from its contact (after the contact's warm start), or the empty lane. */
+HOT void pair_fill(ksim_arena *s, pair_t *p, int j)
 {
-    int q, j, n = s->n;
-    for (q = 0; q < s->n_pairs; q++) {
-        pair_t *p = s->pairs + q;
-        for (j = 0; j < 2; j++) {
-            int k = p->k[j];
-            if (k >= 0) {
-                const contact_t *c = s->contacts + k;
-                p->nx[j] = c->nx;
-                p->ny[j] = c->ny;
-                p->nmass[j] = c->nmass;
-                p->tmass[j] = c->tmass;
-                p->bias[j] = c->bias;
-                p->jbias[j] = c->jbias;
-                p->jn[j] = c->jn;
-                p->jt[j] = c->jt;
-                p->bounce[j] = c->bounce;
-                p->mu[j] = c->b >= 0 ? s->mu_rr : s->mu_rw;
-                p->a[j] = c->a * (int)sizeof(body_t);
-                p->br[j] = (c->b >= 0 ? c->b : ZERO_BODY(n)) * (int)sizeof(body_t);
-                p->bw[j] = (c->b >= 0 ? c->b : SCRATCH_BODY(n)) * (int)sizeof(body_t);
-            } else {
-                p->nx[j] = p->ny[j] = p->nmass[j] = p->tmass[j] = p->bias[j] = 0.0;
-                p->jbias[j] = p->jn[j] = p->jt[j] = p->bounce[j] = p->mu[j] = 0.0;
-                p->a[j] = DUMMY_BODY(n) * (int)sizeof(body_t);
-                p->br[j] = ZERO_BODY(n) * (int)sizeof(body_t);
-                p->bw[j] = SCRATCH_BODY(n) * (int)sizeof(body_t);
-            }
-        }
+    int k = p->k[j], n = s->n;
+    if (k >= 0) {
+        const contact_t *c = s->contacts + k;
+        p->nx[j] = c->nx;
+        p->ny[j] = c->ny;
+        p->nmass[j] = c->nmass;
+        p->tmass[j] = c->tmass;
+        p->bias[j] = c->bias;
+        p->jbias[j] = c->jbias;
+        p->jn[j] = c->jn;
+        p->jt[j] = c->jt;
+        p->bounce[j] = c->bounce;
+        p->mu[j] = c->b >= 0 ? s->mu_rr : s->mu_rw;
+        p->a[j] = c->a * (int)sizeof(body_t);
+        p->br[j] = (c->b >= 0 ? c->b : ZERO_BODY(n)) * (int)sizeof(body_t);
+        p->bw[j] = (c->b >= 0 ? c->b : SCRATCH_BODY(n)) * (int)sizeof(body_t);
+    } else {
+        p->nx[j] = p->ny[j] = p->nmass[j] = p->tmass[j] = p->bias[j] = 0.0;
+        p->jbias[j] = p->jn[j] = p->jt[j] = p->bounce[j] = p->mu[j] = 0.0;
+        p->a[j] = DUMMY_BODY(n) * (int)sizeof(body_t);
+        p->br[j] = ZERO_BODY(n) * (int)sizeof(body_t);
+        p->bw[j] = SCRATCH_BODY(n) * (int)sizeof(body_t);
     }
 }
 #endif
@@ -761,50 +992,44 @@ HOT void solve(body_t *restrict v, contact_t *restrict c, double i_inv, double r
 }
 #endif
 
-/* The contacts in waves, for the solver's sake, chunk by chunk: collide()'s order is cut into
- * chunks of WAVE_CHUNK consecutive contacts, and within a chunk contact k's wave is one more
- * than the latest wave of an earlier contact of the chunk sharing a robot with it, so no two
- * contacts of a wave share a robot; each chunk's contacts are stably sorted by wave.  A
- * robot's contacts keep their order (a chunk's come after the earlier chunks', and within a
- * chunk each comes in a later wave than the one before it), and contacts of different robots
- * commute (solve() reads and writes only its two bodies and itself), so every iteration
- * computes exactly what it computes in collide()'s order, bit for bit; but consecutive
- * solves no longer wait for each other's results, which lets the processor overlap them.
- * Chunks keep the bodies a wave touches near each other: in a swarm a chunk's contacts are
- * those of a hundred or so robots of neighbouring indices, whose bodies stay in cache through
- * the chunk's waves, where waves over the whole list would visit every body in every wave.
+/* The order the contacts are solved in (s->order: indices into s->contacts), in waves, chunk
+ * by chunk: collide()'s order is cut into chunks of WAVE_CHUNK consecutive contacts, and
+ * within a chunk contact k's wave is one more than the latest wave of an earlier contact of
+ * the chunk sharing a robot with it, so no two contacts of a wave share a robot; each chunk's
+ * contacts are stably sorted by wave.  A robot's contacts keep their order (a chunk's come
+ * after the earlier chunks', and within a chunk each comes in a later wave than the one
+ * before it), and contacts of different robots commute (solve() reads and writes only its two
+ * bodies and itself), so every iteration computes exactly what it computes in collide()'s
+ * order, bit for bit; but consecutive solves no longer wait for each other's results, which
+ * lets the processor overlap them.  Chunks keep the bodies a wave touches near each other: in
+ * a swarm a chunk's contacts are those of a hundred or so robots of neighbouring indices,
+ * whose bodies stay in cache through the chunk's waves, where waves over the whole list would
+ * visit every body in every wave.  Integer work on s->ab only: the contacts are not moved.
  * The robots' wave counters are left at zero for the next step. */
 #define WAVE_CHUNK 64
-#ifdef KSIM_PAIRS
-/* The next pair: contacts k0 and k1 of the wave order (k1 < 0: none), fields filled later. */
-static void pair_lanes(ksim_arena *s, int k0, int k1)
-{
-    pair_t *p = s->pairs + s->n_pairs++;
-    p->k[0] = k0;
-    p->k[1] = k1;
-}
-#endif
 static void reorder(ksim_arena *s)
 {
     int k, k0, k1, w, a, b, m = s->n_contacts, n_waves;
-    int *wave_of = s->wave_of, *start = s->wave_start, *last = s->last_wave;
-    contact_t *c = s->contacts, *c2 = s->contacts2;
-    contact_aux_t *x = s->aux, *x2 = s->aux2;
+    int *wave_of = s->wave_of, *start = s->wave_start, *last = s->last_wave, *order = s->order;
+    const int *ab = s->ab;
 #ifdef KSIM_NO_WAVES
     m = 0; /* the reference build of tests/test_csim_layout.py: collide()'s order */
 #endif
 #ifdef KSIM_PAIRS
-    s->n_pairs = 0;
+    s->paired = m >= 2;
 #endif
     if (m < 2) {
+        for (k = 0; k < s->n_contacts; k++) {
+            order[k] = k;
+        }
         return;
     }
     for (k0 = 0; k0 < m; k0 = k1) {
         k1 = m - k0 > WAVE_CHUNK ? k0 + WAVE_CHUNK : m;
         n_waves = 0;
         for (k = k0; k < k1; k++) {
-            a = c[k].a;
-            b = c[k].b;
+            a = ab[2 * k];
+            b = ab[2 * k + 1];
             w = last[a];
             if (b >= 0 && last[b] > w) {
                 w = last[b];
@@ -818,14 +1043,15 @@ static void reorder(ksim_arena *s)
             n_waves = w > n_waves ? w : n_waves;
         }
         for (k = k0; k < k1; k++) {
-            last[c[k].a] = 0;
-            if (c[k].b >= 0) {
-                last[c[k].b] = 0;
+            last[ab[2 * k]] = 0;
+            if (ab[2 * k + 1] >= 0) {
+                last[ab[2 * k + 1]] = 0;
             }
         }
         if (n_waves == k1 - k0) { /* one long chain: the order stays */
-            memcpy(c2 + k0, c + k0, sizeof *c * (size_t)(k1 - k0));
-            memcpy(x2 + k0, x + k0, sizeof *x * (size_t)(k1 - k0));
+            for (k = k0; k < k1; k++) {
+                order[k] = k;
+            }
             continue;
         }
         memset(start, 0, sizeof(int) * ((size_t)n_waves + 2));
@@ -837,28 +1063,37 @@ static void reorder(ksim_arena *s)
             start[w + 1] += start[w];
         }
         for (k = k0; k < k1; k++) {
-            int to = start[wave_of[k]]++;
-            c2[to] = c[k];
-            x2[to] = x[k];
+            order[start[wave_of[k]]++] = k;
         }
     }
-#ifdef KSIM_PAIRS
-    /* Consecutive contacts of the new order two by two where they share no robot (two of a
-     * wave never do; walls do not count, they do not move), else one alone. */
-    for (k = 0; k < m; k++) {
-        const contact_t *p = c2 + k, *q = c2 + k + 1;
-        if (k + 1 < m && p->a != q->a && p->a != q->b && p->b != q->a && (p->b < 0 || p->b != q->b)) {
-            pair_lanes(s, k, k + 1);
-            k++;
-        } else {
-            pair_lanes(s, k, -1);
-        }
+}
+
+/* Box2D's restitution (b2ContactSolver::InitializeVelocityConstraints) for contact c: from the
+ * velocities after the forces, before the warm start, a contact approaching faster than the
+ * threshold aims at separating at restitution x its approach speed. */
+static void bounce(ksim_arena *s, contact_t *c)
+{
+    double v1x, v1y, v2x = 0.0, v2y = 0.0, vn, r1x, r1y;
+    int a = c->a, b = c->b;
+    r1x = c->nx * s->r;
+    r1y = c->ny * s->r;
+    v1x = s->v[a].vx - r1y * s->v[a].w;
+    v1y = s->v[a].vy + r1x * s->v[a].w;
+    if (b >= 0) {
+        double r2x = -r1x, r2y = -r1y;
+        v2x = s->v[b].vx - r2y * s->v[b].w;
+        v2y = s->v[b].vy + r2x * s->v[b].w;
     }
-#endif
-    s->contacts = c2;
-    s->contacts2 = c;
-    s->aux = x2;
-    s->aux2 = x;
+    vn = (v2x - v1x) * c->nx + (v2y - v1y) * c->ny;
+    if (vn < -s->rest_threshold) {
+        c->bounce = -s->restitution * vn;
+    }
+}
+
+/* Chipmunk's warm start of contact c: its cached impulses, scaled by dt_coef, applied. */
+HOT void warm_start(ksim_arena *s, const contact_t *c, double dt_coef)
+{
+    apply(s, c, (c->nx * c->jn - c->ny * c->jt) * dt_coef, (c->nx * c->jt + c->ny * c->jn) * dt_coef);
 }
 
 /* One physics step with the forces and torques in fx, fy, t (then cleared). */
@@ -866,99 +1101,100 @@ static void phys_step(ksim_arena *s)
 {
     int i, k, n = s->n;
     double dt = s->dt, dt_coef;
-    contact_t *c;
     s->stamp++;
+    /* Positions from the velocities, then the forces into the velocities, robot by robot: the
+     * same operations on each value as a pass of each, since nothing between the two passes
+     * (grids, collide(), reorder()) reads a velocity or a force. */
     for (i = 0; i < n; i++) {
-        s->x[i] += (s->v[i].vx + s->v[i].vbx) * dt;
-        s->y[i] += (s->v[i].vy + s->v[i].vby) * dt;
-        s->a[i] += (s->v[i].w + s->v[i].wb) * dt;
-        s->v[i].vbx = 0.0;
-        s->v[i].vby = 0.0;
-        s->v[i].wb = 0.0;
-    }
-    grid_build(s);
-    collide(s);
-    reorder(s);
-    for (i = 0; i < n; i++) {
-        s->v[i].vx += s->fx[i] * dt;
-        s->v[i].vy += s->fy[i] * dt;
-        s->v[i].w += s->t[i] * s->i_inv * dt;
+        body_t *v = s->v + i;
+        s->x[i] += (v->vx + v->vbx) * dt;
+        s->y[i] += (v->vy + v->vby) * dt;
+        s->a[i] += (v->w + v->wb) * dt;
+        v->vbx = 0.0;
+        v->vby = 0.0;
+        v->wb = 0.0;
+        v->vx += s->fx[i] * dt;
+        v->vy += s->fy[i] * dt;
+        v->w += s->t[i] * s->i_inv * dt;
         s->fx[i] = 0.0;
         s->fy[i] = 0.0;
         s->t[i] = 0.0;
     }
-    if (s->restitution > 0.0) {
-        /* Box2D (b2ContactSolver::InitializeVelocityConstraints): from the velocities after the
-         * forces, before the warm start, a contact approaching faster than the threshold aims at
-         * separating at restitution x its approach speed. */
-        for (k = 0; k < s->n_contacts; k++) {
-            double v1x, v1y, v2x = 0.0, v2y = 0.0, vn, r1x, r1y;
-            int a, b;
-            c = s->contacts + k;
-            a = c->a;
-            b = c->b;
-            r1x = c->nx * s->r;
-            r1y = c->ny * s->r;
-            v1x = s->v[a].vx - r1y * s->v[a].w;
-            v1y = s->v[a].vy + r1x * s->v[a].w;
-            if (b >= 0) {
-                double r2x = -r1x, r2y = -r1y;
-                v2x = s->v[b].vx - r2y * s->v[b].w;
-                v2y = s->v[b].vy + r2x * s->v[b].w;
-            }
-            vn = (v2x - v1x) * c->nx + (v2y - v1y) * c->ny;
-            if (vn < -s->rest_threshold) {
-                c->bounce = -s->restitution * vn;
-            }
-        }
-    }
+    grid_build(s);
+    collide(s);
+    reorder(s);
     dt_coef = s->prev_dt == 0.0 ? 0.0 : dt / s->prev_dt;
     s->prev_dt = dt;
-    for (k = 0; k < s->n_contacts; k++) {
-        c = s->contacts + k;
-        if (s->aux[k].warm) {
-            apply(s, c, (c->nx * c->jn - c->ny * c->jt) * dt_coef, (c->nx * c->jt + c->ny * c->jn) * dt_coef);
-        }
-    }
     s->contact_steps += s->n_contacts;
+    /* The bounces, the warm starts, the iterations, the impulses back to the cache; each pass
+     * visits the contacts in s->order. */
     {
         /* locals: the solver's stores cannot alias them */
         body_t *v = s->v;
         contact_t *cs = s->contacts;
-        const int m = s->n_contacts, iters = s->iters;
+        const int *order = s->order, m = s->n_contacts, iters = s->iters;
         const double i_inv = s->i_inv, r = s->r, mu_rr = s->mu_rr, mu_rw = s->mu_rw;
+        if (s->restitution > 0.0) {
+            for (k = 0; k < m; k++) {
+                bounce(s, cs + order[k]);
+            }
+        }
 #ifdef KSIM_PAIRS
-        if (s->n_pairs > 0) {
+        if (s->paired) {
             pair_t *ps = s->pairs;
-            const int np = s->n_pairs;
-            int q, j;
-            pairs_fill(s);
-            for (i = 0; i < iters; i++) {
-                for (q = 0; q < np; q++) {
-                    solve2(v, ps + q, i_inv, r);
+            const int *ab = s->ab;
+            int j, np = 0;
+            /* Consecutive contacts of the order two by two where they share no robot (two of a
+             * wave never do; walls do not count, they do not move), else one alone; the warm
+             * starts in the order (lane 0, then lane 1), each lane filled after its own. */
+            for (k = 0; k < m; k++) {
+                pair_t *p = ps + np++;
+                const int *e = ab + 2 * order[k];
+                p->k[0] = order[k];
+                p->k[1] = -1;
+                if (k + 1 < m) {
+                    const int *o = ab + 2 * order[k + 1];
+                    if (e[0] != o[0] && e[0] != o[1] && e[1] != o[0] && (e[1] < 0 || e[1] != o[1])) {
+                        p->k[1] = order[++k];
+                    }
+                }
+                for (j = 0; j < 2; j++) {
+                    if (p->k[j] >= 0 && s->aux[p->k[j]].warm) {
+                        warm_start(s, cs + p->k[j], dt_coef);
+                    }
+                    pair_fill(s, p, j);
                 }
             }
-            for (q = 0; q < np; q++) {
+            for (k = 0; k < iters; k++) {
+                for (i = 0; i < np; i++) {
+                    solve2(v, ps + i, i_inv, r);
+                }
+            }
+            for (i = 0; i < np; i++) {
                 for (j = 0; j < 2; j++) {
-                    if (ps[q].k[j] >= 0) {
-                        s->aux[ps[q].k[j]].slot->jn = ps[q].jn[j];
-                        s->aux[ps[q].k[j]].slot->jt = ps[q].jt[j];
+                    if (ps[i].k[j] >= 0) {
+                        s->aux[ps[i].k[j]].slot->jn = ps[i].jn[j];
+                        s->aux[ps[i].k[j]].slot->jt = ps[i].jt[j];
                     }
                 }
             }
             return;
         }
 #endif
-        for (i = 0; i < iters; i++) {
-            for (k = 0; k < m; k++) {
-                solve(v, cs + k, i_inv, r, mu_rr, mu_rw);
+        for (k = 0; k < m; k++) {
+            if (s->aux[order[k]].warm) {
+                warm_start(s, cs + order[k], dt_coef);
             }
         }
-    }
-    for (k = 0; k < s->n_contacts; k++) {
-        c = s->contacts + k;
-        s->aux[k].slot->jn = c->jn;
-        s->aux[k].slot->jt = c->jt;
+        for (i = 0; i < iters; i++) {
+            for (k = 0; k < m; k++) {
+                solve(v, cs + order[k], i_inv, r, mu_rr, mu_rw);
+            }
+        }
+        for (k = 0; k < m; k++) {
+            s->aux[order[k]].slot->jn = cs[order[k]].jn;
+            s->aux[order[k]].slot->jt = cs[order[k]].jt;
+        }
     }
 }
 
@@ -1010,7 +1246,7 @@ void ksim_arena_get(const ksim_arena *s, double *state)
 
 int ksim_arena_contacts(const ksim_arena *s)
 {
-    return s->n_contacts;
+    return s->oom || s->touch.oom ? -1 : s->n_contacts;
 }
 
 void ksim_arena_free(ksim_arena *s)
@@ -1631,6 +1867,9 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         phys_step(s);
     }
     counts[2] = s->contact_steps;
+    if (s->oom || s->touch.oom) {
+        status = 2; /* the contacts or their list could not grow */
+    }
 done:
     free(zbuf);
     free(heard_id);
