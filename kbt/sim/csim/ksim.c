@@ -1054,7 +1054,8 @@ enum { M_OFF, M_LEFT, M_RIGHT, M_FORWARD };
 
 typedef struct {
     /* what a robot heard since its last tick */
-    double hops_f, dist_f, hops_n, dist_n, dens;
+    double hops_f, hops_n, dist_f, dist_n; /* in take_offers' order: the hop counts, then their distances */
+    double dens;
     int any, sig, n_heard;
 } inbox_t;
 
@@ -1176,28 +1177,35 @@ static void recv_init(const double *P)
     g_recv.reach = (int)ceil(sqrt(P[P_RANGE2]) / P[P_CELL]);
 }
 
-/* An inbox's best offer so far, hd[0] hops at distance hd[1] (inbox_t's hops_f, dist_f or
- * hops_n, dist_n): the offer of h hops at distance dist replaces it if it has fewer hops, or
- * as many and a shorter distance (unless the first heard wins ties).  The choice is a bit
- * mask, not a branch: which offer wins is data, not a pattern a predictor learns. */
-#ifdef KSIM_V2D
-typedef long long v2l __attribute__((vector_size(16), aligned(8)));
-HOT void take_offer(double *hd, double h, double dist, int ties_first)
+/* An inbox's best offers so far: hd[0], hd[1] the hop counts (inbox_t's hops_f, hops_n) and
+ * hd[2], hd[3] their distances (dist_f, dist_n).  Each gradient's offer of h hops at distance
+ * dist replaces its best if it has fewer hops, or as many and a shorter distance (unless the
+ * first heard wins ties).  The choice is a bit mask, not a branch: which offer wins is data,
+ * not a pattern a predictor learns.  The vector version decides both gradients at once, food's
+ * in lane 0 and nest's in lane 1: a lane's compare is the scalar compare (false for NaN, as
+ * C's < and == are), and a lane takes all of its offer's bits or none, so each gradient's
+ * result is exactly the scalar version's. */
+#if defined(KSIM_V2D) && defined(__SSE2__)
+/* SSE2's own and/andnot/or: GCC turns the vector extension's select into scalar moves */
+#define KSIM_OFFERS2 1
+HOT void take_offers(double *hd, __m128d h, __m128d dist, __m128d tie_ok)
 {
-    const v2d cur = *(const v2d *)hd, off = {h, dist};
-    const long long better = (h < cur[0]) | (!ties_first & (h == cur[0]) & (dist < cur[1]));
-    const v2l m = {-better, -better};
-    *(v2d *)hd = (v2d)(((v2l)off & m) | ((v2l)cur & ~m));
-}
-#else
-HOT void take_offer(double *hd, double h, double dist, int ties_first)
-{
-    const double bh = hd[0], bd = hd[1];
-    const int better = (h < bh) | (!ties_first & (h == bh) & (dist < bd));
-    hd[0] = better ? h : bh;
-    hd[1] = better ? dist : bd;
+    const __m128d cur_h = _mm_loadu_pd(hd), cur_d = _mm_loadu_pd(hd + 2);
+    const __m128d m = _mm_or_pd(_mm_cmplt_pd(h, cur_h),
+                                _mm_and_pd(_mm_and_pd(_mm_cmpeq_pd(h, cur_h), _mm_cmplt_pd(dist, cur_d)), tie_ok));
+    const __m128d new_h = _mm_or_pd(_mm_and_pd(m, h), _mm_andnot_pd(m, cur_h));
+    const __m128d new_d = _mm_or_pd(_mm_and_pd(m, dist), _mm_andnot_pd(m, cur_d));
+    _mm_storeu_pd(hd, new_h);
+    _mm_storeu_pd(hd + 2, new_d);
 }
 #endif
+HOT void take_offer(double *hd, int lane, double h, double dist, int ties_first)
+{
+    const double bh = hd[lane], bd = hd[2 + lane];
+    const int better = (h < bh) | (!ties_first & (h == bh) & (dist < bd));
+    hd[lane] = better ? h : bh;
+    hd[2 + lane] = better ? dist : bd;
+}
 
 /* Robot `me` broadcasts: each robot in range receives with probability P_RECEPT.  Returns how
  * many received it. */
@@ -1210,6 +1218,11 @@ static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int s
     /* the sender's state and the parameters in locals: the inbox stores cannot alias them */
     const double dist_f = sr->dist_f, dist_n = sr->dist_n, dist_res = P[P_DIST_RES];
     const int sig = sr->sig, ties_first = P[P_TIES_FIRST] != 0.0;
+#ifdef KSIM_OFFERS2
+    /* the offers as take_offers reads them: dfn + d is dist_f + d and dist_n + d, lane by lane */
+    const __m128d hfn = _mm_set_pd(hn, hf), dfn = _mm_set_pd(dist_n, dist_f);
+    const __m128d tie_ok = _mm_cmpeq_pd(_mm_set1_pd(P[P_TIES_FIRST]), _mm_setzero_pd()); /* all ones: the shorter wins ties */
+#endif
     uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0);
     uint64_t thr = g_recv.thr;
     const sgrid_t *g = &s->msg;
@@ -1288,8 +1301,12 @@ static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int s
                 b->any = 1;
                 b->sig |= sig; /* sig is 0 or 1 */
                 /* the better offers, chosen without branches (which offer wins is data, not pattern) */
-                take_offer(&b->hops_f, hf, dist_f + d, ties_first);
-                take_offer(&b->hops_n, hn, dist_n + d, ties_first);
+#ifdef KSIM_OFFERS2
+                take_offers(&b->hops_f, hfn, _mm_add_pd(dfn, _mm_set1_pd(d)), tie_ok);
+#else
+                take_offer(&b->hops_f, 0, hf, dist_f + d, ties_first);
+                take_offer(&b->hops_f, 1, hn, dist_n + d, ties_first);
+#endif
             }
         }
     }
