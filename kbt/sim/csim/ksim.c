@@ -215,6 +215,9 @@ static int sgrid_init(sgrid_t *g, double cell, double hw, double hh, int n)
     g->sel = malloc(sizeof(int) * ((size_t)n + 1));
     g->sd2 = malloc(sizeof(double) * ((size_t)n + 1));
     g->flat = (double)n * n <= 5.0 * g->gx * g->gy; /* about where a sender's scan of all costs the sort */
+    if (g->px && g->py) { /* place n: read by scan_row's last pair, never counted */
+        g->px[n] = g->py[n] = 0.0;
+    }
     return !g->start || !g->idx || !g->cell_of || !g->px || !g->py || !g->sel || !g->sd2;
 }
 
@@ -1188,6 +1191,7 @@ static void recv_init(const double *P)
 #if defined(KSIM_V2D) && defined(__SSE2__)
 /* SSE2's own and/andnot/or: GCC turns the vector extension's select into scalar moves */
 #define KSIM_OFFERS2 1
+#define KSIM_MSG_SSE2 1
 HOT void take_offers(double *hd, __m128d h, __m128d dist, __m128d tie_ok)
 {
     const __m128d cur_h = _mm_loadu_pd(hd), cur_d = _mm_loadu_pd(hd + 2);
@@ -1207,6 +1211,40 @@ HOT void take_offer(double *hd, int lane, double h, double dist, int ties_first)
     hd[2 + lane] = better ? dist : bd;
 }
 
+/* The robots of places k0 .. k1 - 1 of the message grid within range2 of (x, y), appended to
+ * sel (their places) and sd2 (their squared distances) from sel[m]: the new m.  Without a
+ * branch per robot (about a third of them are in range).  The SSE2 version takes two robots
+ * a lane each, the same subtractions, products and sum per lane, and cmpngt is !(d2 > range2),
+ * as the scalar test is; the pair's second lane past k1 (the next cell's robot, or the grid's
+ * padding at place n) counts for nothing. */
+HOT int scan_row(const double *px, const double *py, int k0, int k1, double x, double y, double range2, int *sel,
+                 double *sd2, int m)
+{
+    int kk;
+#ifdef KSIM_MSG_SSE2
+    const __m128d X = _mm_set1_pd(x), Y = _mm_set1_pd(y), R2 = _mm_set1_pd(range2);
+    for (kk = k0; kk < k1; kk += 2) {
+        const __m128d ddx = _mm_sub_pd(_mm_loadu_pd(px + kk), X), ddy = _mm_sub_pd(_mm_loadu_pd(py + kk), Y);
+        const __m128d d2 = _mm_add_pd(_mm_mul_pd(ddx, ddx), _mm_mul_pd(ddy, ddy));
+        const int in = _mm_movemask_pd(_mm_cmpngt_pd(d2, R2)) & (kk + 1 < k1 ? 3 : 1);
+        sel[m] = kk;
+        _mm_store_sd(sd2 + m, d2);
+        m += in & 1;
+        sel[m] = kk + 1;
+        _mm_storeh_pd(sd2 + m, d2);
+        m += in >> 1;
+    }
+#else
+    for (kk = k0; kk < k1; kk++) {
+        const double ddx = px[kk] - x, ddy = py[kk] - y, d2 = ddx * ddx + ddy * ddy;
+        sel[m] = kk;
+        sd2[m] = d2;
+        m += !(d2 > range2);
+    }
+#endif
+    return m;
+}
+
 /* Robot `me` broadcasts: each robot in range receives with probability P_RECEPT.  Returns how
  * many received it. */
 static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int step, uint64_t key,
@@ -1214,14 +1252,16 @@ static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int s
 {
     const robot_t *sr = rob + me;
     double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2];
-    double ddx, ddy, d2, d, hf = sr->hops_f, hn = sr->hops_n;
+    double d2, d, hf = sr->hops_f, hn = sr->hops_n;
     /* the sender's state and the parameters in locals: the inbox stores cannot alias them */
     const double dist_f = sr->dist_f, dist_n = sr->dist_n, dist_res = P[P_DIST_RES];
-    const int sig = sr->sig, ties_first = P[P_TIES_FIRST] != 0.0;
+    const int sig = sr->sig;
 #ifdef KSIM_OFFERS2
     /* the offers as take_offers reads them: dfn + d is dist_f + d and dist_n + d, lane by lane */
     const __m128d hfn = _mm_set_pd(hn, hf), dfn = _mm_set_pd(dist_n, dist_f);
     const __m128d tie_ok = _mm_cmpeq_pd(_mm_set1_pd(P[P_TIES_FIRST]), _mm_setzero_pd()); /* all ones: the shorter wins ties */
+#else
+    const int ties_first = P[P_TIES_FIRST] != 0.0;
 #endif
     uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0);
     uint64_t thr = g_recv.thr;
@@ -1230,85 +1270,69 @@ static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int s
     const int *idx = g->idx, *start = g->start;
     int *sel = g->sel;
     double *sd2 = g->sd2;
-    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, t, k, kk, k0, k1, m, q, reach, heard = 0;
+    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, t, k, m = 0, q, reach, heard = 0;
     inbox_t *b;
-    /* Which robots of a row of cells hear does not depend on the order they are visited in:
-     * each receiver's inbox takes the senders in the order they send. */
+    /* The robots in range, row of cells by row, then their receptions: which robots hear does not
+     * depend on the order they are visited in, and each receiver's inbox takes the senders in the
+     * order they send. */
     reach = g_recv.reach;
-    for (dy = -reach; dy <= reach; dy++) {
-        int row = cy + dy, c0 = cx - reach, c1 = cx + reach;
-        if (g->flat) { /* one pass over every robot: those in range are the same */
-            if (dy > -reach) {
-                break;
-            }
-            k0 = 0;
-            k1 = s->n;
-        } else {
+    if (g->flat) { /* one pass over every robot: those in range are the same */
+        m = scan_row(px, py, 0, s->n, x, y, range2, sel, sd2, 0);
+    } else {
+        for (dy = -reach; dy <= reach; dy++) {
+            int row = cy + dy, c0 = cx - reach, c1 = cx + reach;
             if (row < 0 || row >= g->gy) {
                 continue;
             }
             c0 = c0 < 0 ? 0 : c0;
             c1 = c1 >= gx ? gx - 1 : c1;
-            k0 = start[row * gx + c0];
-            k1 = start[row * gx + c1 + 1];
+            m = scan_row(px, py, start[row * gx + c0], start[row * gx + c1 + 1], x, y, range2, sel, sd2, m);
         }
-        /* the row's robots in range, without a branch per robot (about a third of them are) */
-        m = 0;
-        for (kk = k0; kk < k1; kk++) {
-            ddx = px[kk] - x;
-            ddy = py[kk] - y;
-            d2 = ddx * ddx + ddy * ddy;
-            sel[m] = kk;
-            sd2[m] = d2;
-            m += !(d2 > range2);
+    }
+    for (q = 0; q < m; q++) {
+        d2 = sd2[q];
+        t = idx[sel[q]];
+        if (t == me) {
+            continue;
         }
-        for (q = 0; q < m; q++) {
-            {
-                d2 = sd2[q];
-                t = idx[sel[q]];
-                if (t == me) {
-                    continue;
-                }
-                if (!((mix64(h0 + (uint64_t)(t + 1) * GOLDEN) >> 11) < thr)) {
-                    continue;
-                }
-                d = sqrt_sd(d2);
-                if (dist_res > 0.0) {
-                    d = floor(d / dist_res) * dist_res;
-                }
-                b = inbox + t;
-                if (dedup) {
-                    /* a sender may be heard twice between ticks: density counts it once, at its latest distance */
-                    int32_t *ids = heard_id + (size_t)t * cap;
-                    double *ds = heard_d + (size_t)t * cap;
-                    for (k = 0; k < b->n_heard && ids[k] != me; k++) {
-                    }
-                    if (k == b->n_heard) {
-                        if (k < cap) {
-                            ids[k] = me;
-                            ds[k] = d;
-                            b->n_heard++;
-                        }
-                    } else {
-                        ds[k] = d;
-                    }
-                } else {
-                    double dd = d > 1e-6 ? d : 1e-6;
-                    b->dens += 1.0 / (KSIM_PI * dd * dd);
+        if (!((mix64(h0 + (uint64_t)(t + 1) * GOLDEN) >> 11) < thr)) {
+            continue;
+        }
+        d = sqrt_sd(d2);
+        if (dist_res > 0.0) {
+            d = floor(d / dist_res) * dist_res;
+        }
+        b = inbox + t;
+        if (dedup) {
+            /* a sender may be heard twice between ticks: density counts it once, at its latest distance */
+            int32_t *ids = heard_id + (size_t)t * cap;
+            double *ds = heard_d + (size_t)t * cap;
+            for (k = 0; k < b->n_heard && ids[k] != me; k++) {
+            }
+            if (k == b->n_heard) {
+                if (k < cap) {
+                    ids[k] = me;
+                    ds[k] = d;
                     b->n_heard++;
                 }
-                heard++;
-                b->any = 1;
-                b->sig |= sig; /* sig is 0 or 1 */
-                /* the better offers, chosen without branches (which offer wins is data, not pattern) */
-#ifdef KSIM_OFFERS2
-                take_offers(&b->hops_f, hfn, _mm_add_pd(dfn, _mm_set1_pd(d)), tie_ok);
-#else
-                take_offer(&b->hops_f, 0, hf, dist_f + d, ties_first);
-                take_offer(&b->hops_f, 1, hn, dist_n + d, ties_first);
-#endif
+            } else {
+                ds[k] = d;
             }
+        } else {
+            double dd = d > 1e-6 ? d : 1e-6;
+            b->dens += 1.0 / (KSIM_PI * dd * dd);
+            b->n_heard++;
         }
+        heard++;
+        b->any = 1;
+        b->sig |= sig; /* sig is 0 or 1 */
+        /* the better offers, chosen without branches (which offer wins is data, not pattern) */
+#ifdef KSIM_OFFERS2
+        take_offers(&b->hops_f, hfn, _mm_add_pd(dfn, _mm_set1_pd(d)), tie_ok);
+#else
+        take_offer(&b->hops_f, 0, hf, dist_f + d, ties_first);
+        take_offer(&b->hops_f, 1, hn, dist_n + d, ties_first);
+#endif
     }
     return heard;
 }
