@@ -965,7 +965,7 @@ static void phys_step(ksim_arena *s)
     }
 }
 
-static void drive(ksim_arena *s, int i, double gvx, double gvy, double gw)
+HOT void drive(ksim_arena *s, int i, double gvx, double gvy, double gw)
 {
     s->fx[i] = (gvx - s->v[i].vx) * s->damp;
     s->fy[i] = (gvy - s->v[i].vy) * s->damp;
@@ -1139,7 +1139,7 @@ static void gradient(int in_region, int any, double in_hops, double in_dist, int
 #define TC(k) (1.0 / ((k) * ((k) - 1.0)))
 
 /* The heading vector at angle a, rotated from the last one (kbt/sim/_kernels.py follow_heading). */
-static void follow_heading(motion_t *rb, double a, double *c, double *s)
+HOT void follow_heading(motion_t *rb, double a, double *c, double *s)
 {
     double d = a - rb->angle, cd, sd, d2, c0, s0;
     if (d == 0.0) {
@@ -1337,6 +1337,22 @@ static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int s
     return heard;
 }
 
+/* Robot i's drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),
+ * turning about a point `offset` behind the centre; noise z (two normals) and bias only while
+ * moving. */
+HOT void drive_robot(ksim_arena *s, motion_t *mt, int i, const float *z, const double *v_cmd, const double *w_cmd,
+                     double sig_v, double sig_w, double offset, double dt)
+{
+    double v = 0.0, w = 0.0, c, sn, side;
+    if (mt->motor != M_OFF) {
+        v = v_cmd[mt->motor] + sig_v * (double)z[0] + mt->bias_v;
+        w = w_cmd[mt->motor] + sig_w * (double)z[1] + mt->bias_w;
+    }
+    follow_heading(mt, s->a[i] + s->v[i].w * dt, &c, &sn);
+    side = offset * w;
+    drive(s, i, v * c - side * sn, v * sn + side * c, w);
+}
+
 /* A run; its motion noise from `noise` (ksim_run's array) or, when that is NULL, drawn step by
  * step from `noise_rng` (ksim_run_seeded), 2n float normals a step in the array's order. */
 static int run_core(const double *P, int n, const double *xy, const double *heading, const int32_t *phase,
@@ -1504,14 +1520,27 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             ticking = due_tick;
             n_ticking = n_due;
         }
-        /* Region samples due now (8 Hz on the 10 Hz clock: the latest state). */
+        if (!noise) {
+            krng_normal_f_fill(noise_rng, zbuf, 2L * n); /* this step's noise (its stream draws nothing else) */
+        }
+        /* Region samples due now (8 Hz on the 10 Hz clock: the latest state).  In the same pass the
+         * drive of the robots not ticking now: their motors are the last tick's, and drive() writes
+         * only the forces phys_step reads (so any robot's drive may come anywhere before it).  The
+         * robots ticking now (phase g: those in ticking[]) drive after their tick. */
         for (i = 0; i < n && !clock_mode; i++) {
-            while (mot[i].sense_next == step) {
-                motion_t *mt = mot + i;
+            motion_t *mt = mot + i;
+            while (mt->sense_next == step) {
+                /* (int)floor(v) is (int)v for v >= 0: truncation is floor there */
+                double v;
                 sense[i * mw + mt->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
                 mt->sense_ptr = (mt->sense_ptr + 1) % mw;
                 mt->sense_k++;
-                mt->sense_next = mt->phase + (int)floor(mt->sense_k * P[P_SENSE_RATIO] + 1e-9);
+                v = mt->sense_k * P[P_SENSE_RATIO] + 1e-9;
+                mt->sense_next = mt->phase + (v >= 0.0 ? (int)v : (int)floor(v));
+            }
+            if (mt->phase != g) {
+                drive_robot(s, mt, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
+                            sig_w, offset, dt);
             }
         }
         /* The robots whose control phase is now: blackboard, tick, motors. */
@@ -1643,6 +1672,10 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             mot[r].angle = a;
             mot[r].cos_a = cos(a);
             mot[r].sin_a = sin(a);
+            if (!clock_mode) {
+                drive_robot(s, mot + r, r, noise ? noise + ((size_t)step * n + r) * 2 : zbuf + 2 * r, v_cmd, w_cmd,
+                            sig_v, sig_w, offset, dt);
+            }
         }
         /* Broadcasts: a robot's first message follows its first tick. */
         p = step % ms;
@@ -1652,22 +1685,10 @@ static int run_core(const double *P, int n, const double *xy, const double *head
                 counts[3] += send(s, rob, inbox, r, step, key, P, dedup, heard_id, heard_d, cap);
             }
         }
-        /* Drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),
-         * turning about a point P_OFFSET behind the centre; noise and bias only while moving. */
-        if (!noise) {
-            krng_normal_f_fill(noise_rng, zbuf, 2L * n);
-        }
-        for (i = 0; i < n; i++) {
-            motion_t *mt = mot + i;
-            double v = 0.0, w = 0.0, c, sn, side;
-            if (mt->motor != M_OFF) {
-                const float *z = noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i;
-                v = v_cmd[mt->motor] + sig_v * (double)z[0] + mt->bias_v;
-                w = w_cmd[mt->motor] + sig_w * (double)z[1] + mt->bias_w;
-            }
-            follow_heading(mt, s->a[i] + s->v[i].w * dt, &c, &sn);
-            side = offset * w;
-            drive(s, i, v * c - side * sn, v * sn + side * c, w);
+        /* kilobox's clock: every robot's drive, after all ticks */
+        for (i = 0; i < n && clock_mode; i++) {
+            drive_robot(s, mot + i, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
+                        sig_w, offset, dt);
         }
         phys_step(s);
     }
