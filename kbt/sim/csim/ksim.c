@@ -1059,7 +1059,9 @@ typedef struct {
     /* what a robot heard since its last tick */
     double hops_f, hops_n, dist_f, dist_n; /* in take_offers' order: the hop counts, then their distances */
     double dens;
-    int any, sig, n_heard;
+    /* n_heard > 0: heard anything (a reception always counts its sender: a first one finds
+     * n_heard 0 < cap) */
+    int sig, n_heard;
 } inbox_t;
 
 /* What every step reads of every robot (the region sampler's and the drive's), apart from the
@@ -1111,7 +1113,6 @@ static void clear_inbox(inbox_t *b, int window)
     b->hops_n = NO_HOPS;
     b->dist_n = INFINITY;
     b->dens = 0.0;
-    b->any = 0;
     b->sig = 0;
     b->n_heard = 0;
     (void)window;
@@ -1324,7 +1325,6 @@ static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int s
             b->n_heard++;
         }
         heard++;
-        b->any = 1;
         b->sig |= sig; /* sig is 0 or 1 */
         /* the better offers, chosen without branches (which offer wins is data, not pattern) */
 #ifdef KSIM_OFFERS2
@@ -1598,8 +1598,8 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             rb->carry = carry;
             hf = rb->hops_f;
             hn = rb->hops_n;
-            gradient(in_food, b->any, b->hops_f, b->dist_f, hop_limit, far, keep, &hf, &df);
-            gradient(in_nest, b->any, b->hops_n, b->dist_n, hop_limit, far, keep, &hn, &dn);
+            gradient(in_food, b->n_heard > 0, b->hops_f, b->dist_f, hop_limit, far, keep, &hf, &df);
+            gradient(in_nest, b->n_heard > 0, b->hops_n, b->dist_n, hop_limit, far, keep, &hn, &dn);
             rb->hops_f = hf;
             rb->hops_n = hn;
             rb->dist_f = df;
