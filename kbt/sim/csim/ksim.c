@@ -1216,24 +1216,32 @@ HOT void take_offer(double *hd, int lane, double h, double dist, int ties_first)
  * sel (their places) and sd2 (their squared distances) from sel[m]: the new m.  Without a
  * branch per robot (about a third of them are in range).  The SSE2 version takes two robots
  * a lane each, the same subtractions, products and sum per lane, and cmpngt is !(d2 > range2),
- * as the scalar test is; the pair's second lane past k1 (the next cell's robot, or the grid's
- * padding at place n) counts for nothing. */
+ * as the scalar test is; an odd count's last robot alone (it counts for nothing when the count
+ * is even: place k1 is then read, the next cell's robot or the grid's padding at place n). */
 HOT int scan_row(const double *px, const double *py, int k0, int k1, double x, double y, double range2, int *sel,
                  double *sd2, int m)
 {
     int kk;
 #ifdef KSIM_MSG_SSE2
     const __m128d X = _mm_set1_pd(x), Y = _mm_set1_pd(y), R2 = _mm_set1_pd(range2);
-    for (kk = k0; kk < k1; kk += 2) {
+    const int odd = (k1 - k0) & 1, last = k1 - odd;
+    for (kk = k0; kk < last; kk += 2) {
         const __m128d ddx = _mm_sub_pd(_mm_loadu_pd(px + kk), X), ddy = _mm_sub_pd(_mm_loadu_pd(py + kk), Y);
         const __m128d d2 = _mm_add_pd(_mm_mul_pd(ddx, ddx), _mm_mul_pd(ddy, ddy));
-        const int in = _mm_movemask_pd(_mm_cmpngt_pd(d2, R2)) & (kk + 1 < k1 ? 3 : 1);
+        const int in = _mm_movemask_pd(_mm_cmpngt_pd(d2, R2));
         sel[m] = kk;
         _mm_store_sd(sd2 + m, d2);
         m += in & 1;
         sel[m] = kk + 1;
         _mm_storeh_pd(sd2 + m, d2);
         m += in >> 1;
+    }
+    {
+        const __m128d ddx = _mm_sub_sd(_mm_load_sd(px + last), X), ddy = _mm_sub_sd(_mm_load_sd(py + last), Y);
+        const __m128d d2 = _mm_add_sd(_mm_mul_sd(ddx, ddx), _mm_mul_sd(ddy, ddy));
+        sel[m] = last;
+        _mm_store_sd(sd2 + m, d2);
+        m += _mm_movemask_pd(_mm_cmpngt_sd(d2, R2)) & odd;
     }
 #else
     for (kk = k0; kk < k1; kk++) {
