@@ -1154,10 +1154,27 @@ HOT void follow_heading(motion_t *rb, double a, double *c, double *s)
         sd = sin(d);
     } else {
         d2 = d * d;
+#ifdef KSIM_V2D
+        {
+            /* both series at once, cos's in lane 0 and sin's in lane 1: level by level from the
+             * innermost, each lane's 1.0 - d2 * TC(k) * (inner) as the scalar expressions below
+             * compute it ((d2 * TC(k)) * inner, then the difference) */
+            const v2d D2 = SPLAT(d2), ONE = SPLAT(1.0);
+            v2d v = ONE - D2 * (v2d){TC(12), TC(13)};
+            v = ONE - D2 * (v2d){TC(10), TC(11)} * v;
+            v = ONE - D2 * (v2d){TC(8), TC(9)} * v;
+            v = ONE - D2 * (v2d){TC(6), TC(7)} * v;
+            v = ONE - D2 * (v2d){TC(4), TC(5)} * v;
+            v = ONE - D2 * (v2d){TC(2), TC(3)} * v;
+            cd = v[0];
+            sd = d * v[1];
+        }
+#else
         cd = 1.0 - d2 * TC(2) * (1.0 - d2 * TC(4) * (1.0 - d2 * TC(6) * (1.0 - d2 * TC(8) * (
                  1.0 - d2 * TC(10) * (1.0 - d2 * TC(12))))));
         sd = d * (1.0 - d2 * TC(3) * (1.0 - d2 * TC(5) * (1.0 - d2 * TC(7) * (1.0 - d2 * TC(9) * (
                  1.0 - d2 * TC(11) * (1.0 - d2 * TC(13)))))));
+#endif
     }
     c0 = rb->cos_a;
     s0 = rb->sin_a;
