@@ -1271,52 +1271,27 @@ HOT int scan_row(const double *px, const double *py, int k0, int k1, double x, d
     return m;
 }
 
-/* Robot `me` broadcasts: each robot in range receives with probability P_RECEPT.  Returns how
- * many received it. */
-static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int step, uint64_t key,
-                 const double *P, int dedup, int32_t *heard_id, double *heard_d, int cap)
-{
-    const robot_t *sr = rob + me;
-    double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2];
-    double d2, d, hf = sr->hops_f, hn = sr->hops_n;
-    /* the sender's state and the parameters in locals: the inbox stores cannot alias them */
-    const double dist_f = sr->dist_f, dist_n = sr->dist_n, dist_res = P[P_DIST_RES];
-    const int sig = sr->sig;
+/* A message's offers: the sender's hop counts, distances and signal. */
+typedef struct {
+    double hf, hn, dist_f, dist_n;
+    int sig, ties_first;
 #ifdef KSIM_OFFERS2
-    /* the offers as take_offers reads them: dfn + d is dist_f + d and dist_n + d, lane by lane */
-    const __m128d hfn = _mm_set_pd(hn, hf), dfn = _mm_set_pd(dist_n, dist_f);
-    const __m128d tie_ok = _mm_cmpeq_pd(_mm_set1_pd(P[P_TIES_FIRST]), _mm_setzero_pd()); /* all ones: the shorter wins ties */
-#else
-    const int ties_first = P[P_TIES_FIRST] != 0.0;
+    __m128d hfn, dfn, tie_ok; /* as take_offers reads them: dfn + d is dist_f + d and dist_n + d, lane by lane */
 #endif
-    uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0);
-    uint64_t thr = g_recv.thr;
-    const sgrid_t *g = &s->msg;
-    const double *px = g->px, *py = g->py;
-    const int *idx = g->idx, *start = g->start;
-    int *sel = g->sel;
-    double *sd2 = g->sd2;
-    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, t, k, m = 0, q, reach, heard = 0;
+} offer_t;
+
+/* The receptions of robot me's message among its m robots in range (their grid places sel[q]
+ * and squared distances sd2[q]): each receives with probability P_RECEPT (its draw against
+ * thr), in this order.  Returns how many received.  send() calls it with constant `dedup` and
+ * `quantize` (dist_res > 0) where it can, so that the compiler drops their tests. */
+HOT int receive(inbox_t *inbox, const int *idx, const int *sel, const double *sd2, int m, int me, uint64_t h0,
+                uint64_t thr, const offer_t *o, int quantize, double dist_res, int dedup, int32_t *heard_id,
+                double *heard_d, int cap)
+{
+    int q, t, k, heard = 0;
+    double d;
     inbox_t *b;
-    /* The robots in range, row of cells by row, then their receptions: which robots hear does not
-     * depend on the order they are visited in, and each receiver's inbox takes the senders in the
-     * order they send. */
-    reach = g_recv.reach;
-    if (g->flat) { /* one pass over every robot: those in range are the same */
-        m = scan_row(px, py, 0, s->n, x, y, range2, sel, sd2, 0);
-    } else {
-        for (dy = -reach; dy <= reach; dy++) {
-            int row = cy + dy, c0 = cx - reach, c1 = cx + reach;
-            if (row < 0 || row >= g->gy) {
-                continue;
-            }
-            c0 = c0 < 0 ? 0 : c0;
-            c1 = c1 >= gx ? gx - 1 : c1;
-            m = scan_row(px, py, start[row * gx + c0], start[row * gx + c1 + 1], x, y, range2, sel, sd2, m);
-        }
-    }
     for (q = 0; q < m; q++) {
-        d2 = sd2[q];
         t = idx[sel[q]];
         if (t == me) {
             continue;
@@ -1324,8 +1299,8 @@ static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int s
         if (!((mix64(h0 + (uint64_t)(t + 1) * GOLDEN) >> 11) < thr)) {
             continue;
         }
-        d = sqrt_sd(d2);
-        if (dist_res > 0.0) {
+        d = sqrt_sd(sd2[q]);
+        if (quantize) {
             d = floor(d / dist_res) * dist_res;
         }
         b = inbox + t;
@@ -1350,16 +1325,66 @@ static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int s
             b->n_heard++;
         }
         heard++;
-        b->sig |= sig; /* sig is 0 or 1 */
+        b->sig |= o->sig; /* sig is 0 or 1 */
         /* the better offers, chosen without branches (which offer wins is data, not pattern) */
 #ifdef KSIM_OFFERS2
-        take_offers(&b->hops_f, hfn, _mm_add_pd(dfn, _mm_set1_pd(d)), tie_ok);
+        take_offers(&b->hops_f, o->hfn, _mm_add_pd(o->dfn, _mm_set1_pd(d)), o->tie_ok);
 #else
-        take_offer(&b->hops_f, 0, hf, dist_f + d, ties_first);
-        take_offer(&b->hops_f, 1, hn, dist_n + d, ties_first);
+        take_offer(&b->hops_f, 0, o->hf, o->dist_f + d, o->ties_first);
+        take_offer(&b->hops_f, 1, o->hn, o->dist_n + d, o->ties_first);
 #endif
     }
     return heard;
+}
+
+/* Robot `me` broadcasts: each robot in range receives with probability P_RECEPT.  Returns how
+ * many received it. */
+static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int step, uint64_t key,
+                 const double *P, int dedup, int32_t *heard_id, double *heard_d, int cap)
+{
+    const robot_t *sr = rob + me;
+    const double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2], dist_res = P[P_DIST_RES];
+    offer_t o;
+    const uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0), thr = g_recv.thr;
+    const sgrid_t *g = &s->msg;
+    const double *px = g->px, *py = g->py;
+    const int *start = g->start;
+    int *sel = g->sel;
+    double *sd2 = g->sd2;
+    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, m = 0, reach = g_recv.reach;
+    /* the sender's state and the parameters in locals: the inbox stores cannot alias them */
+    o.hf = sr->hops_f;
+    o.hn = sr->hops_n;
+    o.dist_f = sr->dist_f;
+    o.dist_n = sr->dist_n;
+    o.sig = sr->sig;
+    o.ties_first = P[P_TIES_FIRST] != 0.0;
+#ifdef KSIM_OFFERS2
+    o.hfn = _mm_set_pd(o.hn, o.hf);
+    o.dfn = _mm_set_pd(o.dist_n, o.dist_f);
+    o.tie_ok = _mm_cmpeq_pd(_mm_set1_pd(P[P_TIES_FIRST]), _mm_setzero_pd()); /* all ones: the shorter wins ties */
+#endif
+    /* The robots in range, row of cells by row, then their receptions: which robots hear does not
+     * depend on the order they are visited in, and each receiver's inbox takes the senders in the
+     * order they send. */
+    if (g->flat) { /* one pass over every robot: those in range are the same */
+        m = scan_row(px, py, 0, s->n, x, y, range2, sel, sd2, 0);
+    } else {
+        for (dy = -reach; dy <= reach; dy++) {
+            int row = cy + dy, c0 = cx - reach, c1 = cx + reach;
+            if (row < 0 || row >= g->gy) {
+                continue;
+            }
+            c0 = c0 < 0 ? 0 : c0;
+            c1 = c1 >= gx ? gx - 1 : c1;
+            m = scan_row(px, py, start[row * gx + c0], start[row * gx + c1 + 1], x, y, range2, sel, sd2, m);
+        }
+    }
+    if (!dedup && !(dist_res > 0.0)) { /* the paper's model */
+        return receive(inbox, g->idx, sel, sd2, m, me, h0, thr, &o, 0, dist_res, 0, heard_id, heard_d, cap);
+    }
+    return receive(inbox, g->idx, sel, sd2, m, me, h0, thr, &o, dist_res > 0.0, dist_res, dedup, heard_id, heard_d,
+                   cap);
 }
 
 /* Robot i's drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),
