@@ -1069,19 +1069,24 @@ typedef struct {
 typedef struct {
     double angle, cos_a, sin_a, bias_v, bias_w;
     int motor, sense_next;
-    /* the region sampler's: the robot's phase (robot_t's), its samples so far, the window's next place */
+    /* the robot's control phase, and the region sampler's: its samples so far, the window's next place */
     int phase, sense_k, sense_ptr, pad;
 } motion_t;
 
+/* What a tick reads and writes of the robot, and a send reads: 64 bytes, one cache line (rob_mem's
+ * alignment). */
 typedef struct {
-    int phase, carry, hops_f, hops_n, sig, hist_ptr, ticks;
+    int carry, hops_f, hops_n, sig, hist_ptr, ticks;
     double dist_f, dist_n, avg_f, avg_n, avg_d;
-    /* the kilobot clock (P_KILOTICK > 0): rate, offset, last send's local time, last
-     * sample's and last tick's kilo tick counts, what is due this step (1 send, 2 sample) */
+} robot_t;
+
+/* The kilobot clock (P_KILOTICK > 0): rate, offset, last send's local time, last sample's and
+ * last tick's kilo tick counts, what is due this step (1 send, 2 sample). */
+typedef struct {
     double rate, offs, last_msg;
     long last_sense_k, last_tick_k;
     int due;
-} robot_t;
+} kclock_t;
 
 /* bt.c's draw hook: the draw of the probm at byte offset `node` for the robot ticking. */
 static struct {
@@ -1419,7 +1424,9 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     double far = P[P_FAR], dt = P[P_DT], offset = P[P_OFFSET], sig_v = P[P_SIG_V], sig_w = P[P_SIG_W];
     double v_cmd[4], w_cmd[4];
     ksim_arena *s = arena_new(P, n);
-    robot_t *rob = calloc((size_t)n, sizeof(robot_t));
+    char *rob_mem = calloc((size_t)n * sizeof(robot_t) + 64, 1);
+    robot_t *rob = rob_mem ? (robot_t *)(rob_mem + (64 - (uintptr_t)rob_mem % 64) % 64) : NULL;
+    kclock_t *clk = calloc((size_t)n + 1, sizeof(kclock_t));
     /* motion_t is 64 bytes: one cache line each, from a 64-byte boundary */
     char *mot_mem = calloc((size_t)n * sizeof(motion_t) + 64, 1);
     motion_t *mot = mot_mem ? (motion_t *)(mot_mem + (64 - (uintptr_t)mot_mem % 64) % 64) : NULL;
@@ -1436,7 +1443,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     float *zbuf = noise ? NULL : malloc(sizeof(float) * 2 * ((size_t)n + 1)); /* this step's noise */
     int32_t *heard_id = NULL;
     double *heard_d = NULL;
-    int i, j, r, step, p, q;
+    int i, j, r, step, p, q, max_phase = 0;
     v_cmd[0] = 0.0;
     v_cmd[1] = v_cmd[2] = P[P_TURN_FWD];
     v_cmd[3] = P[P_FWD];
@@ -1456,7 +1463,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         heard_id = malloc(sizeof(int32_t) * (size_t)n * cap);
         heard_d = malloc(sizeof(double) * (size_t)n * cap);
     }
-    if (!s || !rob || !mot || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
+    if (!s || !rob || !clk || !mot || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
         !due_tick || (!noise && !zbuf) ||
         (dedup && (!heard_id || !heard_d))) {
         status = 2;
@@ -1470,7 +1477,6 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         s->x[i] = xy[2 * i];
         s->y[i] = xy[2 * i + 1];
         s->a[i] = heading[i];
-        rb->phase = phase[i];
         mt->bias_v = bias[2 * i];
         mt->bias_w = bias[2 * i + 1];
         rb->hops_f = rb->hops_n = hop_limit;
@@ -1478,11 +1484,12 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         rb->avg_f = rb->avg_n = far;
         rb->avg_d = init_dens;
         if (clock_mode) {
-            rb->rate = clock[2 * i];
-            rb->offs = clock[2 * i + 1];
+            clk[i].rate = clock[2 * i];
+            clk[i].offs = clock[2 * i + 1];
         }
-        mt->sense_next = rb->phase;
-        mt->phase = rb->phase;
+        mt->sense_next = phase[i];
+        mt->phase = phase[i];
+        max_phase = phase[i] > max_phase ? phase[i] : max_phase;
         mt->angle = heading[i];
         mt->cos_a = cos(heading[i]);
         mt->sin_a = sin(heading[i]);
@@ -1508,7 +1515,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     for (p = 0; p < ts; p++) {
         start[p] = q;
         for (i = 0; i < n; i++) {
-            if (rob[i].phase == p) {
+            if (mot[i].phase == p) {
                 order[q++] = i;
             }
         }
@@ -1519,7 +1526,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     for (p = 0; p < ms; p++) {
         sstart[p] = q;
         for (i = 0; i < n; i++) {
-            if (rob[i].phase % ms == p) {
+            if (mot[i].phase % ms == p) {
                 sorder[q++] = i;
             }
         }
@@ -1538,7 +1545,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
              * then samples, then ticks. */
             n_due = 0;
             for (i = 0; i < n; i++) {
-                robot_t *rb = rob + i;
+                kclock_t *rb = clk + i;
                 double L = ((step + 1) * dt + rb->offs) * rb->rate;
                 long K = (long)floor(L / kilotick);
                 rb->due = 0;
@@ -1556,13 +1563,12 @@ static int run_core(const double *P, int n, const double *xy, const double *head
                 }
             }
             for (i = 0; i < n; i++) {
-                if (rob[i].due & 1) {
+                if (clk[i].due & 1) {
                     counts[3] += send(s, rob, inbox, i, step, key, P, dedup, heard_id, heard_d, cap);
                 }
             }
             for (i = 0; i < n; i++) {
-                robot_t *rb = rob + i;
-                if (rb->due & 2) {
+                if (clk[i].due & 2) {
                     sense[i * mw + mot[i].sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
                     mot[i].sense_ptr = (mot[i].sense_ptr + 1) % mw;
                 }
@@ -1614,8 +1620,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
                 PREFETCH(trees + (size_t)r2 * image_len + image_len - 1);
                 PREFETCH(hist + (size_t)r2 * 3 * sw);
                 PREFETCH(hist + (size_t)r2 * 3 * sw + 3 * sw - 1);
-                PREFETCH(rob + r2);
-                PREFETCH((const char *)(rob + r2) + sizeof(robot_t) - 1);
+                PREFETCH(rob + r2); /* one cache line */
                 PREFETCH(inbox + r2);
                 PREFETCH(sense + (size_t)r2 * mw);
                 PREFETCH(bbs + (size_t)r2 * BT_ENTRIES);
@@ -1731,7 +1736,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         p = step % ms;
         for (q = clock_mode ? 0 : sstart[p]; q < (clock_mode ? 0 : sstart[p + 1]); q++) {
             r = sorder[q];
-            if (step >= rob[r].phase) {
+            if (step > max_phase || step >= mot[r].phase) {
                 counts[3] += send(s, rob, inbox, r, step, key, P, dedup, heard_id, heard_d, cap);
             }
         }
@@ -1757,7 +1762,8 @@ done:
     free(hist);
     free(sense);
     free(inbox);
-    free(rob);
+    free(rob_mem);
+    free(clk);
     free(mot_mem);
     arena_free(s);
     return status;
