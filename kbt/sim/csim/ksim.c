@@ -1570,7 +1570,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             for (i = 0; i < n; i++) {
                 if (clk[i].due & 2) {
                     sense[i * mw + mot[i].sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
-                    mot[i].sense_ptr = (mot[i].sense_ptr + 1) % mw;
+                    mot[i].sense_ptr = mot[i].sense_ptr + 1 == mw ? 0 : mot[i].sense_ptr + 1; /* (ptr + 1) % mw */
                 }
             }
             ticking = due_tick;
@@ -1589,7 +1589,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
                 /* (int)floor(v) is (int)v for v >= 0: truncation is floor there */
                 double v;
                 sense[i * mw + mt->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
-                mt->sense_ptr = (mt->sense_ptr + 1) % mw;
+                mt->sense_ptr = mt->sense_ptr + 1 == mw ? 0 : mt->sense_ptr + 1; /* (ptr + 1) % mw: 0 <= ptr < mw */
                 mt->sense_k++;
                 v = mt->sense_k * P[P_SENSE_RATIO] + 1e-9;
                 mt->sense_next = mt->phase + (v >= 0.0 ? (int)v : (int)floor(v));
@@ -1674,7 +1674,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             hist[(r * 3 + 0) * sw + p] = df;
             hist[(r * 3 + 1) * sw + p] = dn;
             hist[(r * 3 + 2) * sw + p] = dens;
-            rb->hist_ptr = (p + 1) % sw;
+            rb->hist_ptr = p + 1 == sw ? 0 : p + 1; /* (p + 1) % sw: 0 <= p < sw */
             for (j = 0; j < sw; j++) {
                 sf += hist[(r * 3 + 0) * sw + j];
                 sn += hist[(r * 3 + 1) * sw + j];
