@@ -311,8 +311,15 @@ static ksim_arena *arena_new(const double *P, int n)
 static int cell_at(double cell, int gx, int gy, double hw, double hh, double x, double y)
 {
     /* truncation is floor for the cells inside; below zero both clamp to cell 0 */
+#if defined(KSIM_V2D) && defined(__SSE2__)
+    /* both quotients in one SSE2 division: lane by lane the same sums and quotients, and
+     * cvttpd2dq truncates as the (int) casts' cvttsd2si do (INT_MIN alike out of range) */
+    const __m128i q = _mm_cvttpd_epi32(_mm_div_pd(_mm_add_pd(_mm_set_pd(y, x), _mm_set_pd(hh, hw)), _mm_set1_pd(cell)));
+    int cx = _mm_cvtsi128_si32(q), cy = _mm_cvtsi128_si32(_mm_shuffle_epi32(q, 1));
+#else
     int cx = (int)((x + hw) / cell);
     int cy = (int)((y + hh) / cell);
+#endif
     cx = cx < 0 ? 0 : cx >= gx ? gx - 1 : cx;
     cy = cy < 0 ? 0 : cy >= gy ? gy - 1 : cy;
     return cy * gx + cx;
