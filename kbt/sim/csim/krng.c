@@ -57,7 +57,8 @@ static void step(krng_t *g)
     mul_add(&g->hi, &g->lo, MUL_HI, MUL_LO, g->inc_hi, g->inc_lo);
 }
 
-uint64_t krng_next64(krng_t *g)
+/* PCG64's output (XSL RR) after a step; inline in the 32-bit draws that the noise takes */
+static inline uint64_t next64(krng_t *g)
 {
     uint64_t x;
     unsigned rot;
@@ -67,6 +68,11 @@ uint64_t krng_next64(krng_t *g)
     return (x >> rot) | (x << ((64u - rot) & 63u));
 }
 
+uint64_t krng_next64(krng_t *g)
+{
+    return next64(g);
+}
+
 static inline uint32_t next32(krng_t *g)
 {
     uint64_t v;
@@ -74,7 +80,7 @@ static inline uint32_t next32(krng_t *g)
         g->has32 = 0;
         return g->buf32;
     }
-    v = krng_next64(g);
+    v = next64(g);
     g->has32 = 1;
     g->buf32 = (uint32_t)(v >> 32);
     return (uint32_t)v;
