@@ -1042,7 +1042,7 @@ static uint64_t mix64(uint64_t z)
     return z ^ (z >> 31);
 }
 
-static uint64_t hash_draw(uint64_t key, uint64_t stream, uint64_t a, uint64_t b, uint64_t c)
+HOT uint64_t hash_draw(uint64_t key, uint64_t stream, uint64_t a, uint64_t b, uint64_t c)
 {
     uint64_t h = mix64(key ^ (stream * GOLDEN));
     h = mix64(h ^ a);
