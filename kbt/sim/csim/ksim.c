@@ -263,6 +263,9 @@ static int sgrid_init(sgrid_t *g, double cell, double hw, double hh, int n)
     g->sel = malloc(sizeof(int) * ((size_t)n + 1));
     g->sd2 = malloc(sizeof(double) * ((size_t)n + 1));
     g->flat = (double)n * n <= 5.0 * g->gx * g->gy; /* about where a sender's scan of all costs the sort */
+    if (g->px && g->py) { /* place n: read by scan_row's last pair, never counted */
+        g->px[n] = g->py[n] = 0.0;
+    }
     return !g->start || !g->idx || !g->cell_of || !g->px || !g->py || !g->sel || !g->sd2;
 }
 
@@ -356,8 +359,15 @@ static ksim_arena *arena_new(const double *P, int n)
 static int cell_at(double cell, int gx, int gy, double hw, double hh, double x, double y)
 {
     /* truncation is floor for the cells inside; below zero both clamp to cell 0 */
+#if defined(KSIM_V2D) && defined(__SSE2__)
+    /* both quotients in one SSE2 division: lane by lane the same sums and quotients, and
+     * cvttpd2dq truncates as the (int) casts' cvttsd2si do (INT_MIN alike out of range) */
+    const __m128i q = _mm_cvttpd_epi32(_mm_div_pd(_mm_add_pd(_mm_set_pd(y, x), _mm_set_pd(hh, hw)), _mm_set1_pd(cell)));
+    int cx = _mm_cvtsi128_si32(q), cy = _mm_cvtsi128_si32(_mm_shuffle_epi32(q, 1));
+#else
     int cx = (int)((x + hw) / cell);
     int cy = (int)((y + hh) / cell);
+#endif
     cx = cx < 0 ? 0 : cx >= gx ? gx - 1 : cx;
     cy = cy < 0 ? 0 : cy >= gy ? gy - 1 : cy;
     return cy * gx + cx;
@@ -1198,7 +1208,7 @@ static void phys_step(ksim_arena *s)
     }
 }
 
-static void drive(ksim_arena *s, int i, double gvx, double gvy, double gw)
+HOT void drive(ksim_arena *s, int i, double gvx, double gvy, double gw)
 {
     s->fx[i] = (gvx - s->v[i].vx) * s->damp;
     s->fy[i] = (gvy - s->v[i].vy) * s->damp;
@@ -1268,7 +1278,7 @@ static uint64_t mix64(uint64_t z)
     return z ^ (z >> 31);
 }
 
-static uint64_t hash_draw(uint64_t key, uint64_t stream, uint64_t a, uint64_t b, uint64_t c)
+HOT uint64_t hash_draw(uint64_t key, uint64_t stream, uint64_t a, uint64_t b, uint64_t c)
 {
     uint64_t h = mix64(key ^ (stream * GOLDEN));
     h = mix64(h ^ a);
@@ -1290,8 +1300,11 @@ enum { M_OFF, M_LEFT, M_RIGHT, M_FORWARD };
 
 typedef struct {
     /* what a robot heard since its last tick */
-    double hops_f, dist_f, hops_n, dist_n, dens;
-    int any, sig, n_heard;
+    double hops_f, hops_n, dist_f, dist_n; /* in take_offers' order: the hop counts, then their distances */
+    double dens;
+    /* n_heard > 0: heard anything (a reception always counts its sender: a first one finds
+     * n_heard 0 < cap) */
+    int sig, n_heard;
 } inbox_t;
 
 /* What every step reads of every robot (the region sampler's and the drive's), apart from the
@@ -1299,19 +1312,24 @@ typedef struct {
 typedef struct {
     double angle, cos_a, sin_a, bias_v, bias_w;
     int motor, sense_next;
-    /* the region sampler's: the robot's phase (robot_t's), its samples so far, the window's next place */
+    /* the robot's control phase, and the region sampler's: its samples so far, the window's next place */
     int phase, sense_k, sense_ptr, pad;
 } motion_t;
 
+/* What a tick reads and writes of the robot, and a send reads: 64 bytes, one cache line (rob_mem's
+ * alignment). */
 typedef struct {
-    int phase, carry, hops_f, hops_n, sig, hist_ptr, ticks;
+    int carry, hops_f, hops_n, sig, hist_ptr, ticks;
     double dist_f, dist_n, avg_f, avg_n, avg_d;
-    /* the kilobot clock (P_KILOTICK > 0): rate, offset, last send's local time, last
-     * sample's and last tick's kilo tick counts, what is due this step (1 send, 2 sample) */
+} robot_t;
+
+/* The kilobot clock (P_KILOTICK > 0): rate, offset, last send's local time, last sample's and
+ * last tick's kilo tick counts, what is due this step (1 send, 2 sample). */
+typedef struct {
     double rate, offs, last_msg;
     long last_sense_k, last_tick_k;
     int due;
-} robot_t;
+} kclock_t;
 
 /* bt.c's draw hook: the draw of the probm at byte offset `node` for the robot ticking. */
 static struct {
@@ -1343,7 +1361,6 @@ static void clear_inbox(inbox_t *b, int window)
     b->hops_n = NO_HOPS;
     b->dist_n = INFINITY;
     b->dens = 0.0;
-    b->any = 0;
     b->sig = 0;
     b->n_heard = 0;
     (void)window;
@@ -1371,7 +1388,7 @@ static void gradient(int in_region, int any, double in_hops, double in_dist, int
 #define TC(k) (1.0 / ((k) * ((k) - 1.0)))
 
 /* The heading vector at angle a, rotated from the last one (kbt/sim/_kernels.py follow_heading). */
-static void follow_heading(motion_t *rb, double a, double *c, double *s)
+HOT void follow_heading(motion_t *rb, double a, double *c, double *s)
 {
     double d = a - rb->angle, cd, sd, d2, c0, s0;
     if (d == 0.0) {
@@ -1385,10 +1402,27 @@ static void follow_heading(motion_t *rb, double a, double *c, double *s)
         sd = sin(d);
     } else {
         d2 = d * d;
+#ifdef KSIM_V2D
+        {
+            /* both series at once, cos's in lane 0 and sin's in lane 1: level by level from the
+             * innermost, each lane's 1.0 - d2 * TC(k) * (inner) as the scalar expressions below
+             * compute it ((d2 * TC(k)) * inner, then the difference) */
+            const v2d D2 = SPLAT(d2), ONE = SPLAT(1.0);
+            v2d v = ONE - D2 * (v2d){TC(12), TC(13)};
+            v = ONE - D2 * (v2d){TC(10), TC(11)} * v;
+            v = ONE - D2 * (v2d){TC(8), TC(9)} * v;
+            v = ONE - D2 * (v2d){TC(6), TC(7)} * v;
+            v = ONE - D2 * (v2d){TC(4), TC(5)} * v;
+            v = ONE - D2 * (v2d){TC(2), TC(3)} * v;
+            cd = v[0];
+            sd = d * v[1];
+        }
+#else
         cd = 1.0 - d2 * TC(2) * (1.0 - d2 * TC(4) * (1.0 - d2 * TC(6) * (1.0 - d2 * TC(8) * (
                  1.0 - d2 * TC(10) * (1.0 - d2 * TC(12))))));
         sd = d * (1.0 - d2 * TC(3) * (1.0 - d2 * TC(5) * (1.0 - d2 * TC(7) * (1.0 - d2 * TC(9) * (
                  1.0 - d2 * TC(11) * (1.0 - d2 * TC(13)))))));
+#endif
     }
     c0 = rb->cos_a;
     s0 = rb->sin_a;
@@ -1412,28 +1446,144 @@ static void recv_init(const double *P)
     g_recv.reach = (int)ceil(sqrt(P[P_RANGE2]) / P[P_CELL]);
 }
 
-/* An inbox's best offer so far, hd[0] hops at distance hd[1] (inbox_t's hops_f, dist_f or
- * hops_n, dist_n): the offer of h hops at distance dist replaces it if it has fewer hops, or
- * as many and a shorter distance (unless the first heard wins ties).  The choice is a bit
- * mask, not a branch: which offer wins is data, not a pattern a predictor learns. */
-#ifdef KSIM_V2D
-typedef long long v2l __attribute__((vector_size(16), aligned(8)));
-HOT void take_offer(double *hd, double h, double dist, int ties_first)
+/* An inbox's best offers so far: hd[0], hd[1] the hop counts (inbox_t's hops_f, hops_n) and
+ * hd[2], hd[3] their distances (dist_f, dist_n).  Each gradient's offer of h hops at distance
+ * dist replaces its best if it has fewer hops, or as many and a shorter distance (unless the
+ * first heard wins ties).  The choice is a bit mask, not a branch: which offer wins is data,
+ * not a pattern a predictor learns.  The vector version decides both gradients at once, food's
+ * in lane 0 and nest's in lane 1: a lane's compare is the scalar compare (false for NaN, as
+ * C's < and == are), and a lane takes all of its offer's bits or none, so each gradient's
+ * result is exactly the scalar version's. */
+#if defined(KSIM_V2D) && defined(__SSE2__)
+/* SSE2's own and/andnot/or: GCC turns the vector extension's select into scalar moves */
+#define KSIM_OFFERS2 1
+#define KSIM_MSG_SSE2 1
+HOT void take_offers(double *hd, __m128d h, __m128d dist, __m128d tie_ok)
 {
-    const v2d cur = *(const v2d *)hd, off = {h, dist};
-    const long long better = (h < cur[0]) | (!ties_first & (h == cur[0]) & (dist < cur[1]));
-    const v2l m = {-better, -better};
-    *(v2d *)hd = (v2d)(((v2l)off & m) | ((v2l)cur & ~m));
-}
-#else
-HOT void take_offer(double *hd, double h, double dist, int ties_first)
-{
-    const double bh = hd[0], bd = hd[1];
-    const int better = (h < bh) | (!ties_first & (h == bh) & (dist < bd));
-    hd[0] = better ? h : bh;
-    hd[1] = better ? dist : bd;
+    const __m128d cur_h = _mm_loadu_pd(hd), cur_d = _mm_loadu_pd(hd + 2);
+    const __m128d m = _mm_or_pd(_mm_cmplt_pd(h, cur_h),
+                                _mm_and_pd(_mm_and_pd(_mm_cmpeq_pd(h, cur_h), _mm_cmplt_pd(dist, cur_d)), tie_ok));
+    const __m128d new_h = _mm_or_pd(_mm_and_pd(m, h), _mm_andnot_pd(m, cur_h));
+    const __m128d new_d = _mm_or_pd(_mm_and_pd(m, dist), _mm_andnot_pd(m, cur_d));
+    _mm_storeu_pd(hd, new_h);
+    _mm_storeu_pd(hd + 2, new_d);
 }
 #endif
+HOT void take_offer(double *hd, int lane, double h, double dist, int ties_first)
+{
+    const double bh = hd[lane], bd = hd[2 + lane];
+    const int better = (h < bh) | (!ties_first & (h == bh) & (dist < bd));
+    hd[lane] = better ? h : bh;
+    hd[2 + lane] = better ? dist : bd;
+}
+
+/* The robots of places k0 .. k1 - 1 of the message grid within range2 of (x, y), appended to
+ * sel (their places) and sd2 (their squared distances) from sel[m]: the new m.  Without a
+ * branch per robot (about a third of them are in range).  The SSE2 version takes two robots
+ * a lane each, the same subtractions, products and sum per lane, and cmpngt is !(d2 > range2),
+ * as the scalar test is; an odd count's last robot alone (it counts for nothing when the count
+ * is even: place k1 is then read, the next cell's robot or the grid's padding at place n). */
+HOT int scan_row(const double *px, const double *py, int k0, int k1, double x, double y, double range2, int *sel,
+                 double *sd2, int m)
+{
+    int kk;
+#ifdef KSIM_MSG_SSE2
+    const __m128d X = _mm_set1_pd(x), Y = _mm_set1_pd(y), R2 = _mm_set1_pd(range2);
+    const int odd = (k1 - k0) & 1, last = k1 - odd;
+    for (kk = k0; kk < last; kk += 2) {
+        const __m128d ddx = _mm_sub_pd(_mm_loadu_pd(px + kk), X), ddy = _mm_sub_pd(_mm_loadu_pd(py + kk), Y);
+        const __m128d d2 = _mm_add_pd(_mm_mul_pd(ddx, ddx), _mm_mul_pd(ddy, ddy));
+        const int in = _mm_movemask_pd(_mm_cmpngt_pd(d2, R2));
+        sel[m] = kk;
+        _mm_store_sd(sd2 + m, d2);
+        m += in & 1;
+        sel[m] = kk + 1;
+        _mm_storeh_pd(sd2 + m, d2);
+        m += in >> 1;
+    }
+    {
+        const __m128d ddx = _mm_sub_sd(_mm_load_sd(px + last), X), ddy = _mm_sub_sd(_mm_load_sd(py + last), Y);
+        const __m128d d2 = _mm_add_sd(_mm_mul_sd(ddx, ddx), _mm_mul_sd(ddy, ddy));
+        sel[m] = last;
+        _mm_store_sd(sd2 + m, d2);
+        m += _mm_movemask_pd(_mm_cmpngt_sd(d2, R2)) & odd;
+    }
+#else
+    for (kk = k0; kk < k1; kk++) {
+        const double ddx = px[kk] - x, ddy = py[kk] - y, d2 = ddx * ddx + ddy * ddy;
+        sel[m] = kk;
+        sd2[m] = d2;
+        m += !(d2 > range2);
+    }
+#endif
+    return m;
+}
+
+/* A message's offers: the sender's hop counts, distances and signal. */
+typedef struct {
+    double hf, hn, dist_f, dist_n;
+    int sig, ties_first;
+#ifdef KSIM_OFFERS2
+    __m128d hfn, dfn, tie_ok; /* as take_offers reads them: dfn + d is dist_f + d and dist_n + d, lane by lane */
+#endif
+} offer_t;
+
+/* The receptions of robot me's message among its m robots in range (their grid places sel[q]
+ * and squared distances sd2[q]): each receives with probability P_RECEPT (its draw against
+ * thr), in this order.  Returns how many received.  send() calls it with constant `dedup` and
+ * `quantize` (dist_res > 0) where it can, so that the compiler drops their tests. */
+HOT int receive(inbox_t *inbox, const int *idx, const int *sel, const double *sd2, int m, int me, uint64_t h0,
+                uint64_t thr, const offer_t *o, int quantize, double dist_res, int dedup, int32_t *heard_id,
+                double *heard_d, int cap)
+{
+    int q, t, k, heard = 0;
+    double d;
+    inbox_t *b;
+    for (q = 0; q < m; q++) {
+        t = idx[sel[q]];
+        if (t == me) {
+            continue;
+        }
+        if (!((mix64(h0 + (uint64_t)(t + 1) * GOLDEN) >> 11) < thr)) {
+            continue;
+        }
+        d = sqrt_sd(sd2[q]);
+        if (quantize) {
+            d = floor(d / dist_res) * dist_res;
+        }
+        b = inbox + t;
+        if (dedup) {
+            /* a sender may be heard twice between ticks: density counts it once, at its latest distance */
+            int32_t *ids = heard_id + (size_t)t * cap;
+            double *ds = heard_d + (size_t)t * cap;
+            for (k = 0; k < b->n_heard && ids[k] != me; k++) {
+            }
+            if (k == b->n_heard) {
+                if (k < cap) {
+                    ids[k] = me;
+                    ds[k] = d;
+                    b->n_heard++;
+                }
+            } else {
+                ds[k] = d;
+            }
+        } else {
+            double dd = d > 1e-6 ? d : 1e-6;
+            b->dens += 1.0 / (KSIM_PI * dd * dd);
+            b->n_heard++;
+        }
+        heard++;
+        b->sig |= o->sig; /* sig is 0 or 1 */
+        /* the better offers, chosen without branches (which offer wins is data, not pattern) */
+#ifdef KSIM_OFFERS2
+        take_offers(&b->hops_f, o->hfn, _mm_add_pd(o->dfn, _mm_set1_pd(d)), o->tie_ok);
+#else
+        take_offer(&b->hops_f, 0, o->hf, o->dist_f + d, o->ties_first);
+        take_offer(&b->hops_f, 1, o->hn, o->dist_n + d, o->ties_first);
+#endif
+    }
+    return heard;
+}
 
 /* Robot `me` broadcasts: each robot in range receives with probability P_RECEPT.  Returns how
  * many received it. */
@@ -1441,95 +1591,64 @@ static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int s
                  const double *P, int dedup, int32_t *heard_id, double *heard_d, int cap)
 {
     const robot_t *sr = rob + me;
-    double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2];
-    double ddx, ddy, d2, d, hf = sr->hops_f, hn = sr->hops_n;
-    /* the sender's state and the parameters in locals: the inbox stores cannot alias them */
-    const double dist_f = sr->dist_f, dist_n = sr->dist_n, dist_res = P[P_DIST_RES];
-    const int sig = sr->sig, ties_first = P[P_TIES_FIRST] != 0.0;
-    uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0);
-    uint64_t thr = g_recv.thr;
+    const double x = s->x[me], y = s->y[me], range2 = P[P_RANGE2], dist_res = P[P_DIST_RES];
+    offer_t o;
+    const uint64_t h0 = hash_draw(key, S_MESSAGE, (uint64_t)step, (uint64_t)me, 0), thr = g_recv.thr;
     const sgrid_t *g = &s->msg;
     const double *px = g->px, *py = g->py;
-    const int *idx = g->idx, *start = g->start;
+    const int *start = g->start;
     int *sel = g->sel;
     double *sd2 = g->sd2;
-    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, t, k, kk, k0, k1, m, q, reach, heard = 0;
-    inbox_t *b;
-    /* Which robots of a row of cells hear does not depend on the order they are visited in:
-     * each receiver's inbox takes the senders in the order they send. */
-    reach = g_recv.reach;
-    for (dy = -reach; dy <= reach; dy++) {
-        int row = cy + dy, c0 = cx - reach, c1 = cx + reach;
-        if (g->flat) { /* one pass over every robot: those in range are the same */
-            if (dy > -reach) {
-                break;
-            }
-            k0 = 0;
-            k1 = s->n;
-        } else {
+    int gx = g->gx, c = g->cell_of[me], cx = c % gx, cy = c / gx, dy, m = 0, reach = g_recv.reach;
+    /* the sender's state and the parameters in locals: the inbox stores cannot alias them */
+    o.hf = sr->hops_f;
+    o.hn = sr->hops_n;
+    o.dist_f = sr->dist_f;
+    o.dist_n = sr->dist_n;
+    o.sig = sr->sig;
+    o.ties_first = P[P_TIES_FIRST] != 0.0;
+#ifdef KSIM_OFFERS2
+    o.hfn = _mm_set_pd(o.hn, o.hf);
+    o.dfn = _mm_set_pd(o.dist_n, o.dist_f);
+    o.tie_ok = _mm_cmpeq_pd(_mm_set1_pd(P[P_TIES_FIRST]), _mm_setzero_pd()); /* all ones: the shorter wins ties */
+#endif
+    /* The robots in range, row of cells by row, then their receptions: which robots hear does not
+     * depend on the order they are visited in, and each receiver's inbox takes the senders in the
+     * order they send. */
+    if (g->flat) { /* one pass over every robot: those in range are the same */
+        m = scan_row(px, py, 0, s->n, x, y, range2, sel, sd2, 0);
+    } else {
+        for (dy = -reach; dy <= reach; dy++) {
+            int row = cy + dy, c0 = cx - reach, c1 = cx + reach;
             if (row < 0 || row >= g->gy) {
                 continue;
             }
             c0 = c0 < 0 ? 0 : c0;
             c1 = c1 >= gx ? gx - 1 : c1;
-            k0 = start[row * gx + c0];
-            k1 = start[row * gx + c1 + 1];
-        }
-        /* the row's robots in range, without a branch per robot (about a third of them are) */
-        m = 0;
-        for (kk = k0; kk < k1; kk++) {
-            ddx = px[kk] - x;
-            ddy = py[kk] - y;
-            d2 = ddx * ddx + ddy * ddy;
-            sel[m] = kk;
-            sd2[m] = d2;
-            m += !(d2 > range2);
-        }
-        for (q = 0; q < m; q++) {
-            {
-                d2 = sd2[q];
-                t = idx[sel[q]];
-                if (t == me) {
-                    continue;
-                }
-                if (!((mix64(h0 + (uint64_t)(t + 1) * GOLDEN) >> 11) < thr)) {
-                    continue;
-                }
-                d = sqrt_sd(d2);
-                if (dist_res > 0.0) {
-                    d = floor(d / dist_res) * dist_res;
-                }
-                b = inbox + t;
-                if (dedup) {
-                    /* a sender may be heard twice between ticks: density counts it once, at its latest distance */
-                    int32_t *ids = heard_id + (size_t)t * cap;
-                    double *ds = heard_d + (size_t)t * cap;
-                    for (k = 0; k < b->n_heard && ids[k] != me; k++) {
-                    }
-                    if (k == b->n_heard) {
-                        if (k < cap) {
-                            ids[k] = me;
-                            ds[k] = d;
-                            b->n_heard++;
-                        }
-                    } else {
-                        ds[k] = d;
-                    }
-                } else {
-                    double dd = d > 1e-6 ? d : 1e-6;
-                    b->dens += 1.0 / (KSIM_PI * dd * dd);
-                    b->n_heard++;
-                }
-                heard++;
-                b->any = 1;
-                b->sig |= sig; /* sig is 0 or 1 */
-                /* the better offers, chosen without branches (which offer wins is data, not pattern) */
-                take_offer(&b->hops_f, hf, dist_f + d, ties_first);
-                take_offer(&b->hops_n, hn, dist_n + d, ties_first);
-            }
+            m = scan_row(px, py, start[row * gx + c0], start[row * gx + c1 + 1], x, y, range2, sel, sd2, m);
         }
     }
-    return heard;
+    if (!dedup && !(dist_res > 0.0)) { /* the paper's model */
+        return receive(inbox, g->idx, sel, sd2, m, me, h0, thr, &o, 0, dist_res, 0, heard_id, heard_d, cap);
+    }
+    return receive(inbox, g->idx, sel, sd2, m, me, h0, thr, &o, dist_res > 0.0, dist_res, dedup, heard_id, heard_d,
+                   cap);
+}
+
+/* Robot i's drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),
+ * turning about a point `offset` behind the centre; noise z (two normals) and bias only while
+ * moving. */
+HOT void drive_robot(ksim_arena *s, motion_t *mt, int i, const float *z, const double *v_cmd, const double *w_cmd,
+                     double sig_v, double sig_w, double offset, double dt)
+{
+    double v = 0.0, w = 0.0, c, sn, side;
+    if (mt->motor != M_OFF) {
+        v = v_cmd[mt->motor] + sig_v * (double)z[0] + mt->bias_v;
+        w = w_cmd[mt->motor] + sig_w * (double)z[1] + mt->bias_w;
+    }
+    follow_heading(mt, s->a[i] + s->v[i].w * dt, &c, &sn);
+    side = offset * w;
+    drive(s, i, v * c - side * sn, v * sn + side * c, w);
 }
 
 /* A run; its motion noise from `noise` (ksim_run's array) or, when that is NULL, drawn step by
@@ -1548,7 +1667,9 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     double far = P[P_FAR], dt = P[P_DT], offset = P[P_OFFSET], sig_v = P[P_SIG_V], sig_w = P[P_SIG_W];
     double v_cmd[4], w_cmd[4];
     ksim_arena *s = arena_new(P, n);
-    robot_t *rob = calloc((size_t)n, sizeof(robot_t));
+    char *rob_mem = calloc((size_t)n * sizeof(robot_t) + 64, 1);
+    robot_t *rob = rob_mem ? (robot_t *)(rob_mem + (64 - (uintptr_t)rob_mem % 64) % 64) : NULL;
+    kclock_t *clk = calloc((size_t)n + 1, sizeof(kclock_t));
     /* motion_t is 64 bytes: one cache line each, from a 64-byte boundary */
     char *mot_mem = calloc((size_t)n * sizeof(motion_t) + 64, 1);
     motion_t *mot = mot_mem ? (motion_t *)(mot_mem + (64 - (uintptr_t)mot_mem % 64) % 64) : NULL;
@@ -1565,7 +1686,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     float *zbuf = noise ? NULL : malloc(sizeof(float) * 2 * ((size_t)n + 1)); /* this step's noise */
     int32_t *heard_id = NULL;
     double *heard_d = NULL;
-    int i, j, r, step, p, q;
+    int i, j, r, step, p, q, max_phase = 0;
     v_cmd[0] = 0.0;
     v_cmd[1] = v_cmd[2] = P[P_TURN_FWD];
     v_cmd[3] = P[P_FWD];
@@ -1585,7 +1706,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         heard_id = malloc(sizeof(int32_t) * (size_t)n * cap);
         heard_d = malloc(sizeof(double) * (size_t)n * cap);
     }
-    if (!s || !rob || !mot || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
+    if (!s || !rob || !clk || !mot || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
         !due_tick || (!noise && !zbuf) ||
         (dedup && (!heard_id || !heard_d))) {
         status = 2;
@@ -1599,7 +1720,6 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         s->x[i] = xy[2 * i];
         s->y[i] = xy[2 * i + 1];
         s->a[i] = heading[i];
-        rb->phase = phase[i];
         mt->bias_v = bias[2 * i];
         mt->bias_w = bias[2 * i + 1];
         rb->hops_f = rb->hops_n = hop_limit;
@@ -1607,11 +1727,12 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         rb->avg_f = rb->avg_n = far;
         rb->avg_d = init_dens;
         if (clock_mode) {
-            rb->rate = clock[2 * i];
-            rb->offs = clock[2 * i + 1];
+            clk[i].rate = clock[2 * i];
+            clk[i].offs = clock[2 * i + 1];
         }
-        mt->sense_next = rb->phase;
-        mt->phase = rb->phase;
+        mt->sense_next = phase[i];
+        mt->phase = phase[i];
+        max_phase = phase[i] > max_phase ? phase[i] : max_phase;
         mt->angle = heading[i];
         mt->cos_a = cos(heading[i]);
         mt->sin_a = sin(heading[i]);
@@ -1637,7 +1758,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     for (p = 0; p < ts; p++) {
         start[p] = q;
         for (i = 0; i < n; i++) {
-            if (rob[i].phase == p) {
+            if (mot[i].phase == p) {
                 order[q++] = i;
             }
         }
@@ -1648,7 +1769,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     for (p = 0; p < ms; p++) {
         sstart[p] = q;
         for (i = 0; i < n; i++) {
-            if (rob[i].phase % ms == p) {
+            if (mot[i].phase % ms == p) {
                 sorder[q++] = i;
             }
         }
@@ -1667,7 +1788,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
              * then samples, then ticks. */
             n_due = 0;
             for (i = 0; i < n; i++) {
-                robot_t *rb = rob + i;
+                kclock_t *rb = clk + i;
                 double L = ((step + 1) * dt + rb->offs) * rb->rate;
                 long K = (long)floor(L / kilotick);
                 rb->due = 0;
@@ -1685,28 +1806,40 @@ static int run_core(const double *P, int n, const double *xy, const double *head
                 }
             }
             for (i = 0; i < n; i++) {
-                if (rob[i].due & 1) {
+                if (clk[i].due & 1) {
                     counts[3] += send(s, rob, inbox, i, step, key, P, dedup, heard_id, heard_d, cap);
                 }
             }
             for (i = 0; i < n; i++) {
-                robot_t *rb = rob + i;
-                if (rb->due & 2) {
+                if (clk[i].due & 2) {
                     sense[i * mw + mot[i].sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
-                    mot[i].sense_ptr = (mot[i].sense_ptr + 1) % mw;
+                    mot[i].sense_ptr = mot[i].sense_ptr + 1 == mw ? 0 : mot[i].sense_ptr + 1; /* (ptr + 1) % mw */
                 }
             }
             ticking = due_tick;
             n_ticking = n_due;
         }
-        /* Region samples due now (8 Hz on the 10 Hz clock: the latest state). */
+        if (!noise) {
+            krng_normal_f_fill(noise_rng, zbuf, 2L * n); /* this step's noise (its stream draws nothing else) */
+        }
+        /* Region samples due now (8 Hz on the 10 Hz clock: the latest state).  In the same pass the
+         * drive of the robots not ticking now: their motors are the last tick's, and drive() writes
+         * only the forces phys_step reads (so any robot's drive may come anywhere before it).  The
+         * robots ticking now (phase g: those in ticking[]) drive after their tick. */
         for (i = 0; i < n && !clock_mode; i++) {
-            while (mot[i].sense_next == step) {
-                motion_t *mt = mot + i;
+            motion_t *mt = mot + i;
+            while (mt->sense_next == step) {
+                /* (int)floor(v) is (int)v for v >= 0: truncation is floor there */
+                double v;
                 sense[i * mw + mt->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
-                mt->sense_ptr = (mt->sense_ptr + 1) % mw;
+                mt->sense_ptr = mt->sense_ptr + 1 == mw ? 0 : mt->sense_ptr + 1; /* (ptr + 1) % mw: 0 <= ptr < mw */
                 mt->sense_k++;
-                mt->sense_next = mt->phase + (int)floor(mt->sense_k * P[P_SENSE_RATIO] + 1e-9);
+                v = mt->sense_k * P[P_SENSE_RATIO] + 1e-9;
+                mt->sense_next = mt->phase + (v >= 0.0 ? (int)v : (int)floor(v));
+            }
+            if (mt->phase != g) {
+                drive_robot(s, mt, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
+                            sig_w, offset, dt);
             }
         }
         /* The robots whose control phase is now: blackboard, tick, motors. */
@@ -1730,8 +1863,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
                 PREFETCH(trees + (size_t)r2 * image_len + image_len - 1);
                 PREFETCH(hist + (size_t)r2 * 3 * sw);
                 PREFETCH(hist + (size_t)r2 * 3 * sw + 3 * sw - 1);
-                PREFETCH(rob + r2);
-                PREFETCH((const char *)(rob + r2) + sizeof(robot_t) - 1);
+                PREFETCH(rob + r2); /* one cache line */
                 PREFETCH(inbox + r2);
                 PREFETCH(sense + (size_t)r2 * mw);
                 PREFETCH(bbs + (size_t)r2 * BT_ENTRIES);
@@ -1764,8 +1896,8 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             rb->carry = carry;
             hf = rb->hops_f;
             hn = rb->hops_n;
-            gradient(in_food, b->any, b->hops_f, b->dist_f, hop_limit, far, keep, &hf, &df);
-            gradient(in_nest, b->any, b->hops_n, b->dist_n, hop_limit, far, keep, &hn, &dn);
+            gradient(in_food, b->n_heard > 0, b->hops_f, b->dist_f, hop_limit, far, keep, &hf, &df);
+            gradient(in_nest, b->n_heard > 0, b->hops_n, b->dist_n, hop_limit, far, keep, &hn, &dn);
             rb->hops_f = hf;
             rb->hops_n = hn;
             rb->dist_f = df;
@@ -1785,7 +1917,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             hist[(r * 3 + 0) * sw + p] = df;
             hist[(r * 3 + 1) * sw + p] = dn;
             hist[(r * 3 + 2) * sw + p] = dens;
-            rb->hist_ptr = (p + 1) % sw;
+            rb->hist_ptr = p + 1 == sw ? 0 : p + 1; /* (p + 1) % sw: 0 <= p < sw */
             for (j = 0; j < sw; j++) {
                 sf += hist[(r * 3 + 0) * sw + j];
                 sn += hist[(r * 3 + 1) * sw + j];
@@ -1838,31 +1970,23 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             mot[r].angle = a;
             mot[r].cos_a = cos(a);
             mot[r].sin_a = sin(a);
+            if (!clock_mode) {
+                drive_robot(s, mot + r, r, noise ? noise + ((size_t)step * n + r) * 2 : zbuf + 2 * r, v_cmd, w_cmd,
+                            sig_v, sig_w, offset, dt);
+            }
         }
         /* Broadcasts: a robot's first message follows its first tick. */
         p = step % ms;
         for (q = clock_mode ? 0 : sstart[p]; q < (clock_mode ? 0 : sstart[p + 1]); q++) {
             r = sorder[q];
-            if (step >= rob[r].phase) {
+            if (step > max_phase || step >= mot[r].phase) {
                 counts[3] += send(s, rob, inbox, r, step, key, P, dedup, heard_id, heard_d, cap);
             }
         }
-        /* Drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),
-         * turning about a point P_OFFSET behind the centre; noise and bias only while moving. */
-        if (!noise) {
-            krng_normal_f_fill(noise_rng, zbuf, 2L * n);
-        }
-        for (i = 0; i < n; i++) {
-            motion_t *mt = mot + i;
-            double v = 0.0, w = 0.0, c, sn, side;
-            if (mt->motor != M_OFF) {
-                const float *z = noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i;
-                v = v_cmd[mt->motor] + sig_v * (double)z[0] + mt->bias_v;
-                w = w_cmd[mt->motor] + sig_w * (double)z[1] + mt->bias_w;
-            }
-            follow_heading(mt, s->a[i] + s->v[i].w * dt, &c, &sn);
-            side = offset * w;
-            drive(s, i, v * c - side * sn, v * sn + side * c, w);
+        /* kilobox's clock: every robot's drive, after all ticks */
+        for (i = 0; i < n && clock_mode; i++) {
+            drive_robot(s, mot + i, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
+                        sig_w, offset, dt);
         }
         phys_step(s);
     }
@@ -1884,7 +2008,8 @@ done:
     free(hist);
     free(sense);
     free(inbox);
-    free(rob);
+    free(rob_mem);
+    free(clk);
     free(mot_mem);
     arena_free(s);
     return status;
