@@ -624,6 +624,20 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     c->bounce = 0.0;
 }
 
+/* The contact of robots i < j, at (ddx, ddy) = x_j - x_i, d2 its square length, touching. */
+HOT void touch_pair(ksim_arena *s, int i, int j, double ddx, double ddy, double d2)
+{
+    double r = s->r, d = sqrt_sd(d2), nx, ny;
+    if (d != 0.0) {
+        nx = ddx * (1.0 / d);
+        ny = ddy * (1.0 / d);
+    } else {
+        nx = 1.0;
+        ny = 0.0;
+    }
+    add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
+}
+
 /* Contacts at the current positions: robot i's walls, then its partners above it. */
 static void collide(ksim_arena *s)
 {
@@ -694,18 +708,8 @@ static void collide(ksim_arena *s)
                         ddx = x[j] - xi;
                         ddy = y[j] - yi;
                         d2 = ddx * ddx + ddy * ddy;
-                        if (d2 < md2) {
-                            d = sqrt_sd(d2);
-                            if (d != 0.0) {
-                                nx = ddx * (1.0 / d);
-                                ny = ddy * (1.0 / d);
-                            } else {
-                                nx = 1.0;
-                                ny = 0.0;
-                            }
-                            if (room(s, 1)) {
-                                add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
-                            }
+                        if (d2 < md2 && room(s, 1)) {
+                            touch_pair(s, i, j, ddx, ddy, d2);
                         }
                     }
                 }
@@ -734,16 +738,7 @@ static void collide(ksim_arena *s)
                 j = pj[hit[q]];
                 ddx = x[j] - xi;
                 ddy = y[j] - yi;
-                d2 = ddx * ddx + ddy * ddy;
-                d = sqrt_sd(d2);
-                if (d != 0.0) {
-                    nx = ddx * (1.0 / d);
-                    ny = ddy * (1.0 / d);
-                } else {
-                    nx = 1.0;
-                    ny = 0.0;
-                }
-                add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
+                touch_pair(s, i, j, ddx, ddy, ddx * ddx + ddy * ddy);
             }
             h = h1;
         }
