@@ -6,7 +6,9 @@ An entry holds the tree `kbt.parse.parse_tree` returned for a text, and is used 
 that text: its name is a hash of the text and of everything the parse depends on (the grammar,
 the sources of kbt's parser and node modules, lark's version, Python's version).  So an entry is
 never stale: any change to those makes a new name, and old entries are pruned.  Only trees that
-parsed are cached; an error always comes from the real parser, with its file:line:col.
+parsed are cached; an error always comes from the real parser, with its file:line:col.  Entries
+are marshal data (`_encode`), not pickles: marshal is built in, where loading _pickle costs a
+start-up about a millisecond; reading one makes only kbt.nodes' dataclasses and enums.
 
 Entries are written to a temporary file and moved into place (concurrent processes see a whole
 entry or none); an entry that cannot be read, or holds anything but kbt's nodes, is a miss and is
@@ -16,7 +18,9 @@ parsed again; an unwritable cache only costs the time.  Set KBT_TREE_CACHE=0 to 
 from __future__ import annotations
 
 import contextlib
+import enum
 import functools
+import marshal
 import os
 import sys
 from importlib import resources
@@ -25,7 +29,7 @@ from pathlib import Path
 from .cache import cache_dir, remembered_digest, sha256
 from .nodes import Node
 
-FORMAT = 1  # of the entries: bump on any change to what they hold
+FORMAT = 2  # of the entries: bump on any change to what they hold
 KEEP = 256  # entries left after pruning...
 PRUNE_AT = 512  # ...which happens when a new entry makes this many
 # What a parse's result depends on, besides the grammar and lark (kbt/parse.py imports these).
@@ -89,27 +93,83 @@ def entry_path(text: str) -> Path | None:
     if salt is None:
         return None
     key = sha256(salt + text.encode("utf-8", "surrogatepass")).hexdigest()
-    return _folder() / f"{key[:32]}.pickle"
+    return _folder() / f"{key[:32]}.marshal"
 
 
-def _unpickle(data: bytes) -> object:
-    try:  # the C unpickler alone: pickle.py (2 ms of start-up: its Python pickler) is not needed to read
-        import _pickle as pickle
-    except ImportError:  # pragma: no cover (other Pythons)
-        import pickle
+def _encode(obj: object) -> object:
+    """`obj` (a tree, or one of its fields' values) as marshal can write it; TypeError for anything else.
 
+    A node is the list [class name, field values...], an enum member [class name, value] (lists
+    appear nowhere else), a tuple the tuple of its items encoded; None, bools, ints, floats and strings
+    are themselves."""
+    kind = type(obj)
+    if kind in _PLAIN:
+        return obj
+    if kind is tuple:
+        return tuple(_encode(x) for x in obj)
     from . import nodes
 
-    class _NodesOnly(pickle.Unpickler):
-        def find_class(self, module: str, name: str):
-            obj = getattr(nodes, name, None) if module == "kbt.nodes" else None
-            if not isinstance(obj, type):
-                raise pickle.UnpicklingError(f"not a kbt node: {module}.{name}")
+    if getattr(nodes, kind.__name__, None) is kind:
+        fields = getattr(kind, "__dataclass_fields__", None)
+        if fields is not None:
+            return [kind.__name__, *(_encode(getattr(obj, f)) for f in fields)]
+        if isinstance(obj, enum.Enum):
+            return [kind.__name__, obj.value]
+    raise TypeError(f"not a tree's value: {kind.__name__}")
+
+
+_PLAIN = frozenset((type(None), bool, int, float, str))
+
+
+def _decoder():
+    """The inverse of `_encode`: nodes made as unpickling makes a slotted frozen dataclass (a bare
+    instance, each field set with object.__setattr__), enum members as Class(value); a class that
+    is not one of kbt.nodes' dataclasses or enums, or a wrong field count, raises ValueError."""
+    from . import nodes
+
+    plain = _PLAIN
+    new, setattr_ = object.__new__, object.__setattr__
+    classes: dict[str, tuple] = {}
+
+    def cls_of(name: object) -> tuple:
+        hit = classes.get(name) if type(name) is str else None
+        if hit is None:
+            obj = getattr(nodes, name, None) if type(name) is str else None
+            if not isinstance(obj, type) or obj.__module__ != "kbt.nodes":
+                raise ValueError(f"not a kbt node: {name!r}")
+            fields = getattr(obj, "__dataclass_fields__", None)
+            if fields is not None:
+                hit = (obj, tuple(fields))
+            elif issubclass(obj, enum.Enum):
+                hit = (obj, None)
+            else:
+                raise ValueError(f"not a kbt node: {name!r}")
+            classes[name] = hit
+        return hit
+
+    def decode(x: object) -> object:
+        kind = type(x)
+        if kind is tuple:
+            return tuple(decode(v) for v in x)
+        if kind is list:
+            if not x:
+                raise ValueError("an empty list")
+            cls, names = cls_of(x[0])
+            if names is None:
+                if len(x) != 2:
+                    raise ValueError("an enum member is [class, value]")
+                return cls(x[1])
+            if len(x) != len(names) + 1:
+                raise ValueError(f"{x[0]}: {len(x) - 1} fields, not {len(names)}")
+            obj = new(cls)
+            for name, v in zip(names, x[1:]):
+                setattr_(obj, name, decode(v))
             return obj
+        if kind in plain:
+            return x
+        raise ValueError(f"not a tree's value: {kind.__name__}")
 
-    import io
-
-    return _NodesOnly(io.BytesIO(data)).load()
+    return decode
 
 
 def load(text: str) -> Node | None:
@@ -118,8 +178,7 @@ def load(text: str) -> Node | None:
     if path is None:
         return None
     try:
-        data = path.read_bytes()
-        node = _unpickle(data)
+        node = _decoder()(marshal.loads(path.read_bytes()))
     except Exception:  # noqa: BLE001 (missing, truncated, garbage: parse again)
         return None
     if not isinstance(node, Node):
@@ -134,12 +193,11 @@ def store(text: str, node: Node) -> None:
     path = entry_path(text)
     if path is None:
         return
-    import pickle
     import tempfile
 
     try:
-        data = pickle.dumps(node, protocol=pickle.HIGHEST_PROTOCOL)
-    except RecursionError:
+        data = marshal.dumps(_encode(node))
+    except (RecursionError, TypeError, ValueError):
         return
     tmp = None
     try:
@@ -161,7 +219,7 @@ def store(text: str, node: Node) -> None:
 def _prune(folder: Path) -> None:
     """Past PRUNE_AT entries, remove all but the KEEP most recently used."""
     with os.scandir(folder) as it:
-        found = [e for e in it if e.name.endswith(".pickle")]
+        found = [e for e in it if e.name.endswith(".marshal")]
     if len(found) < PRUNE_AT:
         return
     dated = []

@@ -8,6 +8,7 @@ on (the grammar, kbt's parser and node sources, lark) means a new entry, never a
 from __future__ import annotations
 
 import dataclasses
+import marshal
 import os
 import pickle
 import random
@@ -48,7 +49,7 @@ def cache(tmp_path, monkeypatch):
 
 
 def entries(folder: Path) -> list[Path]:
-    return sorted(folder.glob("*.pickle")) if folder.exists() else []
+    return sorted(folder.glob("*.marshal")) if folder.exists() else []
 
 
 def _no_parser(*args, **kwargs):
@@ -146,7 +147,14 @@ def test_the_key_covers_everything_a_parse_depends_on(cache, tmp_path, monkeypat
     pickle.dumps({"a": 1}), pickle.dumps("mf()"),  # a pickle, but not a tree
     pickle.dumps(os.system),  # a pickle naming a function outside kbt.nodes: refused, never called
     b"cos\nsystem\n(S'echo owned > owned.txt'\ntR.",
-], ids=["empty", "garbage", "truncated", "dict", "str", "function", "call"])
+    # marshal, as the entries are, but not a tree of kbt's nodes
+    marshal.dumps({"a": 1}), marshal.dumps("mf()"), marshal.dumps(["system", "echo owned > owned.txt"]),
+    marshal.dumps(["Node"]), marshal.dumps(["field", 1]), marshal.dumps(["Move"]), marshal.dumps(["Move", 1, 2]),
+    marshal.dumps([]), marshal.dumps(["Seq", [["Fixed", ["Status", 7]]]]), marshal.dumps(["Seq", ({"x": 1},)]),
+    marshal.dumps(["Seq", (["Move", 0],)])[:-3], marshal.dumps(["Status", 1]), marshal.dumps(compile("1", "", "eval")),
+], ids=["empty", "garbage", "truncated", "dict", "str", "function", "call", "m-dict", "m-str", "m-os-name",
+        "m-base", "m-function", "m-no-field", "m-extra-field", "m-empty", "m-bad-enum", "m-dict-inside",
+        "m-truncated", "m-not-node", "m-code"])
 def test_a_bad_entry_is_parsed_again_and_rewritten(cache, tmp_path, monkeypatch, content):
     monkeypatch.chdir(tmp_path)
     tree = tmp_path / "t.bt"
@@ -335,3 +343,34 @@ def test_a_source_changed_after_its_digest_was_remembered_changes_the_key(cache,
     target.write_bytes(data)
     treecache._salt.cache_clear()
     assert treecache.entry_path("mf()") == before
+
+
+@pytest.mark.parametrize("text", _texts()[::3])
+def test_an_entry_decodes_to_what_pickle_round_trips(cache, text):
+    # the entries are marshal, not pickle (no _pickle to import at start-up): the oracle is pickle's copy
+    tree = parse.parse_tree(text)
+    want = dump(pickle.loads(pickle.dumps(tree, protocol=pickle.HIGHEST_PROTOCOL)))
+    treecache.store(text, tree)
+    got = treecache.load(text)
+    assert got is not tree and got == tree and dump(got) == want
+
+
+def test_values_keep_their_types_through_an_entry(cache):
+    from kbt.nodes import Const, Entry, Fixed, Seq, Set, Status
+
+    tree = Seq((Fixed(Status.SUCCESS), Set(1, -0.0), Set(2, 1e300), Set(3, True), Prob((0.25, 3), (Fixed(Status(0)),
+               Fixed(Status.RUNNING)), tag=2**70)))
+    assert Const(1.5) != Entry(1)
+    treecache.store("x", tree)
+    got = treecache.load("x")
+    assert dump(got) == dump(tree)
+    assert got.children[2].value == 1e300 and got.children[3].value is True
+    assert str(got.children[1].value) == "-0.0" and got.children[4].tag == 2**70
+
+
+def test_a_tree_marshal_cannot_hold_is_not_cached(cache):
+    from kbt.nodes import Fixed, Seq
+
+    odd = Seq([Fixed(0)])  # a list: not a tree's value
+    treecache.store("y", odd)
+    assert treecache.load("y") is None and entries(cache) == []
