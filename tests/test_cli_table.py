@@ -246,3 +246,29 @@ def test_a_file_name_is_printed_as_it_is_not_read_as_markup(tmp_path, short_worl
                         short_world], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-500:]
     assert "x[/]y :smile: [b].bt: 2 runs, seed 0" in r.stdout
+
+
+_BLANKS = [" ", "\t", "\n", "\r", "\x0b", "\x0c", "\x1c", "\x85", "\xa0", "\u2003", "\u3000"]
+
+
+def _random_texts():
+    rng = random.Random(5)
+    alphabet = [*_BLANKS, "a", "b", "~", "[", "é", "\x00", "\x7f", "\u200b", "x"]
+    yield from ["", " ", "   ", "a", " a", "a ", "  a  b  ", "ab cd\t\nef"]
+    for _ in range(400):
+        yield "".join(rng.choice(alphabet) for _ in range(rng.randrange(0, 14)))
+
+
+def test_words_are_the_regular_expression_s_matches():
+    # the oracle: the regular expression _words replaces (for any text, not just the printable ones it gets)
+    import re
+
+    for text in _random_texts():
+        assert list(kt._words(text)) == [(m.start(), m.group()) for m in re.finditer(r"\s*\S+\s*", text)], repr(text)
+
+
+def test_printable_is_the_ascii_range_space_to_tilde():
+    import re
+
+    for text in [*_random_texts(), *(chr(c) for c in range(0, 300))]:
+        assert kt._printable(text) == bool(re.fullmatch(r"[ -~]*", text)), repr(text)

@@ -14,12 +14,32 @@ from __future__ import annotations
 import builtins
 import itertools
 import os
-import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
-_PRINTABLE = re.compile(r"[ -~]*")  # printable ASCII: one character, one cell
-_WORD = re.compile(r"\s*\S+\s*")  # a word with the blanks around it, as rich's word wrap splits lines
+
+def _printable(s: str) -> bool:
+    """Printable ASCII only (' ' to '~'): one character, one cell.  (String tests, not a regular
+    expression: compiling one costs a plain `kbt sim` 0.2 ms of start-up.)"""
+    return s.isascii() and s.isprintable()
+
+
+def _words(text: str) -> Iterator[tuple[int, str]]:
+    """Each word of `text` with the blanks around it, and where it starts, as rich's word wrap splits lines:
+    the matches of the regular expression \\s*\\S+\\s* (\\s: what str.isspace calls a blank), by hand."""
+    i, n = 0, len(text)
+    while True:
+        j = i
+        while j < n and text[j].isspace():
+            j += 1
+        if j == n:
+            return
+        while j < n and not text[j].isspace():
+            j += 1
+        while j < n and text[j].isspace():
+            j += 1
+        yield i, text[i:j]
+        i = j
 
 
 def plain_stdout() -> bool:
@@ -62,8 +82,7 @@ def _wrap(text: str, width: int) -> list[str]:
     """`text` word-wrapped to `width` columns as rich wraps it, blanks kept (a word longer than a line is cut)."""
     breaks: list[int] = []
     used = 0  # columns taken on the current line
-    for m in _WORD.finditer(text):
-        start, word = m.start(), m.group()
+    for start, word in _words(text):
         length = len(word.rstrip())
         if length <= width - used:
             used += len(word)
@@ -97,7 +116,7 @@ def render(title: str, caption: str, headers: Sequence[str], right: Sequence[boo
     cells = [list(headers), *(list(r) for r in rows)]
     if width is None or any(len(r) != len(headers) for r in cells):
         return None
-    if not all(_PRINTABLE.fullmatch(s) for s in (title, caption, *(c for r in cells for c in r))):
+    if not all(_printable(s) for s in (title, caption, *(c for r in cells for c in r))):
         return None
     if any("[" in c or ":" in c for r in cells for c in r):
         return None  # rich reads cells as markup and emoji codes
