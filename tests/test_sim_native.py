@@ -73,6 +73,32 @@ def test_run_result_depends_only_on_tree_world_seed_and_index():
     assert simulate(FIG5, dataclasses.replace(KBT, batch=3), 7, [3])[0] == alone  # batch is pymunk's only
 
 
+def test_a_tree_draws_from_its_own_tags_whatever_equal_tree_ran_before():
+    # Prob.tag takes no part in ==: two equal trees with other tags draw from other streams, and the
+    # image the core gets (remembered per tree) must be each one's own, not the first equal tree's
+    from kbt.sim import native
+
+    base = probm_tree()
+    probs = [n for n in walk(base) if isinstance(n, Prob)]
+    swapped = {id(p): dataclasses.replace(p, tag=len(probs) + 7 - i) for i, p in enumerate(probs)}
+
+    def retag(n):
+        n = swapped.get(id(n), n)
+        kids = getattr(n, "children", ())
+        if hasattr(n, "child"):
+            return dataclasses.replace(n, child=retag(n.child))
+        return dataclasses.replace(n, children=tuple(retag(c) for c in kids)) if kids else n
+
+    other = retag(base)
+    assert other == base and [n.tag for n in walk(other) if isinstance(n, Prob)] != \
+        [n.tag for n in walk(base) if isinstance(n, Prob)]
+    native._tree_image_of.cache_clear()
+    alone = list(native._tree_image(other)[1])
+    native._tree_image_of.cache_clear()
+    native._tree_image(base)
+    assert list(native._tree_image(other)[1]) == alone != list(native._tree_image(base)[1])
+
+
 def test_recorded_runs_are_bit_identical_and_recording_changes_nothing():
     a = simulate(FIG5, KBT, 2, [0, 1], record=True)
     b = simulate_many(FIG5, KBT, 2, [1, 0], workers=2, record=True)[::-1]

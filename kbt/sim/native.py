@@ -35,7 +35,7 @@ from pathlib import Path
 
 from ..cache import cache_dir, remembered_digest, sha256
 from ..errors import UsageError
-from ..nodes import N_ENTRIES, Node
+from ..nodes import N_ENTRIES, Node, Prob, walk
 from .world import World
 
 HERE = Path(__file__).resolve().parent
@@ -336,9 +336,16 @@ def params(w: World) -> ctypes.Array:
     return P
 
 
-@functools.lru_cache(maxsize=64)
 def _tree_image(tree: Node) -> tuple[bytes, ctypes.Array, int, float]:
-    """The tree's memory image, the draw stream of each byte offset (int32s), the stream count, and k."""
+    """The tree's memory image, the draw stream of each byte offset (int32s), the stream count, and k.
+
+    Remembered by the tree and its probm tags: a tree equals another with other tags (Prob.tag takes
+    no part in ==), and the draw streams are the tags'."""
+    return _tree_image_of(tree, tuple(n.tag for n in walk(tree) if isinstance(n, Prob)))
+
+
+@functools.lru_cache(maxsize=64)
+def _tree_image_of(tree: Node, tags: tuple) -> tuple[bytes, ctypes.Array, int, float]:
     from ..encode import ImageError, encode, probm_offsets
     from ..resources import resources
 
