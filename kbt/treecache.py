@@ -7,7 +7,7 @@ that text: its name is a hash of the text and of everything the parse depends on
 the sources of kbt's parser and node modules, lark's version, Python's version).  So an entry is
 never stale: any change to those makes a new name, and old entries are pruned.  Only trees that
 parsed are cached; an error always comes from the real parser, with its file:line:col.  Entries
-are marshal data (`_encode`), not pickles: marshal is built in, where loading _pickle costs a
+are marshal data (`_encode`; with the tree's C memory image, for `kbt sim`), not pickles: marshal is built in, where loading _pickle costs a
 start-up about a millisecond; reading one makes only kbt.nodes' dataclasses and enums.
 
 Entries are written to a temporary file and moved into place (concurrent processes see a whole
@@ -33,7 +33,8 @@ FORMAT = 2  # of the entries: bump on any change to what they hold
 KEEP = 256  # entries left after pruning...
 PRUNE_AT = 512  # ...which happens when a new entry makes this many
 # What a parse's result depends on, besides the grammar and lark (kbt/parse.py imports these).
-_SOURCES = ("parse.py", "nodes.py", "lines.py", "format.py", "errors.py", "treecache.py", "fastclass.py")
+_SOURCES = ("parse.py", "nodes.py", "lines.py", "format.py", "errors.py", "treecache.py", "fastclass.py",
+            "encode.py")  # (encode.py: an entry also holds the tree's C memory image)
 
 
 def grammar_path() -> Path:
@@ -173,19 +174,53 @@ def _decoder():
 
 
 def load(text: str) -> Node | None:
-    """The cached tree of `text`, or None (no entry, an unreadable or foreign one, or the cache off)."""
+    """The cached tree of `text`, or None (no entry, an unreadable or foreign one, or the cache off).
+
+    Its C memory image, kept in the entry, is then `image_of(tree)`."""
     path = entry_path(text)
     if path is None:
         return None
     try:
-        node = _decoder()(marshal.loads(path.read_bytes()))
+        tree, image = marshal.loads(path.read_bytes())
+        node = _decoder()(tree)
     except Exception:  # noqa: BLE001 (missing, truncated, garbage: parse again)
         return None
-    if not isinstance(node, Node):
+    if not isinstance(node, Node) or not _is_image(image):
         return None
+    if image is not None:
+        _images[id(node)] = (node, image)  # (the node kept alive: its id stays its own)
     with contextlib.suppress(OSError):
         os.utime(path)  # recently used: pruned last
     return node
+
+
+# Trees read from the cache -> (the tree, (its memory image, its probm offsets -> draw keys)), by identity:
+# an equal tree may have other probm tags, hence other draw keys.
+_images: dict[int, tuple[Node, tuple[bytes, dict[int, int]]]] = {}
+
+
+def image_of(tree: Node) -> tuple[bytes, dict[int, int]] | None:
+    """kbt.encode's `encode(tree)` and `probm_offsets(tree)`, as the cache entry `tree` was read from
+    holds them; None for any other tree (or one without an image)."""
+    hit = _images.get(id(tree))
+    return hit[1] if hit is not None and hit[0] is tree else None
+
+
+def _image(node: Node) -> tuple[bytes, dict[int, int]] | None:
+    from .encode import ImageError, encode, probm_offsets
+
+    try:
+        return encode(node), probm_offsets(node)
+    except ImageError:  # (the error is raised again where the image is wanted)
+        return None
+
+
+def _is_image(image: object) -> bool:
+    if image is None:
+        return True
+    if type(image) is not tuple or len(image) != 2 or type(image[0]) is not bytes or type(image[1]) is not dict:
+        return False
+    return all(type(k) is int and type(v) is int for k, v in image[1].items())
 
 
 def store(text: str, node: Node) -> None:
@@ -196,7 +231,7 @@ def store(text: str, node: Node) -> None:
     import tempfile
 
     try:
-        data = marshal.dumps(_encode(node))
+        data = marshal.dumps((_encode(node), _image(node)))
     except (RecursionError, TypeError, ValueError):
         return
     tmp = None

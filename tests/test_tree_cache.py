@@ -147,14 +147,14 @@ def test_the_key_covers_everything_a_parse_depends_on(cache, tmp_path, monkeypat
     pickle.dumps({"a": 1}), pickle.dumps("mf()"),  # a pickle, but not a tree
     pickle.dumps(os.system),  # a pickle naming a function outside kbt.nodes: refused, never called
     b"cos\nsystem\n(S'echo owned > owned.txt'\ntR.",
-    # marshal, as the entries are, but not a tree of kbt's nodes
-    marshal.dumps({"a": 1}), marshal.dumps("mf()"), marshal.dumps(["system", "echo owned > owned.txt"]),
-    marshal.dumps(["Node"]), marshal.dumps(["field", 1]), marshal.dumps(["Move"]), marshal.dumps(["Move", 1, 2]),
-    marshal.dumps([]), marshal.dumps(["Seq", [["Fixed", ["Status", 7]]]]), marshal.dumps(["Seq", ({"x": 1},)]),
-    marshal.dumps(["Seq", (["Move", 0],)])[:-3], marshal.dumps(["Status", 1]), marshal.dumps(compile("1", "", "eval")),
+    # marshal, as the entries are ((tree, image)), but not a tree of kbt's nodes
+    *(marshal.dumps((t, None)) for t in [
+        {"a": 1}, "mf()", ["system", "echo owned > owned.txt"], ["Node"], ["field", 1], ["Move"], ["Move", 1, 2], [],
+        ["Seq", [["Fixed", ["Status", 7]]]], ["Seq", ({"x": 1},)], ["Status", 1], compile("1", "", "eval")]),
+    marshal.dumps((["Seq", (["Move", 0],)], None))[:-3], marshal.dumps(["Move", 0]),
 ], ids=["empty", "garbage", "truncated", "dict", "str", "function", "call", "m-dict", "m-str", "m-os-name",
-        "m-base", "m-function", "m-no-field", "m-extra-field", "m-empty", "m-bad-enum", "m-dict-inside",
-        "m-truncated", "m-not-node", "m-code"])
+        "m-base", "m-function", "m-no-field", "m-extra-field", "m-empty", "m-bad-enum", "m-dict-inside", "m-not-node",
+        "m-code", "m-truncated", "m-no-image"])
 def test_a_bad_entry_is_parsed_again_and_rewritten(cache, tmp_path, monkeypatch, content):
     monkeypatch.chdir(tmp_path)
     tree = tmp_path / "t.bt"
@@ -374,3 +374,50 @@ def test_a_tree_marshal_cannot_hold_is_not_cached(cache):
     odd = Seq([Fixed(0)])  # a list: not a tree's value
     treecache.store("y", odd)
     assert treecache.load("y") is None and entries(cache) == []
+
+
+@pytest.mark.parametrize("text", _texts()[::2])
+def test_an_entry_s_image_is_what_encode_makes_of_its_tree(cache, text):
+    from kbt.encode import ImageError, encode, probm_offsets
+
+    tree = parse.parse_tree(text)
+    treecache.store(text, tree)
+    got = treecache.load(text)
+    try:
+        want = (encode(tree), probm_offsets(tree))
+    except ImageError:
+        want = None
+    assert treecache.image_of(got) == want
+    assert treecache.image_of(tree) is None  # only the tree read from the entry, by identity
+
+
+def test_the_core_gets_the_entry_s_image(cache, tmp_path, monkeypatch):
+    from kbt import encode
+    from kbt.sim import native
+
+    path = tmp_path / "t.bt"
+    path.write_text(TREES[0].read_text())
+    first = read_tree(str(path))
+    native._tree_image_of.cache_clear()
+    fresh = native._tree_image(first)
+    second = read_tree(str(path))  # from the cache: its image too
+    assert treecache.image_of(second) is not None
+    monkeypatch.setattr(encode, "encode", _no_parser)
+    monkeypatch.setattr(encode, "probm_offsets", _no_parser)
+    native._tree_image_of.cache_clear()
+    cached = native._tree_image(second)
+    assert (cached[0], list(cached[1]), cached[2:]) == (fresh[0], list(fresh[1]), fresh[2:])
+
+
+@pytest.mark.parametrize("image", [b"x", (b"x",), (b"x", {1: 2}, 3), ("x", {}), (b"x", [1]), (b"x", {1: "2"}),
+                                   (b"x", {1.0: 2}), [b"x", {}]])
+def test_an_entry_with_a_malformed_image_is_parsed_again(cache, tmp_path, image):
+    tree = tmp_path / "t.bt"
+    tree.write_text("probm2(0.5, mf(), ml())\n")
+    want = dump(read_tree(str(tree)))
+    (entry,) = entries(cache)
+    encoded, _ = marshal.loads(entry.read_bytes())
+    entry.write_bytes(marshal.dumps((encoded, image)))
+    assert treecache.load(tree.read_text()) is None
+    assert dump(read_tree(str(tree))) == want
+    assert treecache.image_of(treecache.load(tree.read_text())) is not None  # rewritten

@@ -346,15 +346,21 @@ def _tree_image(tree: Node) -> tuple[bytes, ctypes.Array, int, float]:
 
 @functools.lru_cache(maxsize=64)
 def _tree_image_of(tree: Node, tags: tuple) -> tuple[bytes, ctypes.Array, int, float]:
-    from ..encode import ImageError, encode, probm_offsets
     from ..resources import resources
 
-    try:
-        image = encode(tree)
-    except ImageError as err:
-        raise UsageError(f"the tree has no C memory image, which physics = \"kbt\" ticks: {err}") from None
+    cache = sys.modules.get("kbt.treecache")  # (not loaded: no tree was read from it)
+    known = cache.image_of(tree) if cache is not None else None  # a tree read from it: its entry holds the image
+    if known is not None:
+        image, offs = known
+    else:
+        from ..encode import ImageError, encode, probm_offsets
+
+        try:
+            image = encode(tree)
+        except ImageError as err:
+            raise UsageError(f"the tree has no C memory image, which physics = \"kbt\" ticks: {err}") from None
+        offs = probm_offsets(tree)
     key_of = (ctypes.c_int32 * max(len(image), 1))(*([-1] * len(image)))
-    offs = probm_offsets(tree)
     for off, k in offs.items():
         key_of[off] = k
     return image, key_of, (max(offs.values()) + 1 if offs else 0), resources(tree).k
