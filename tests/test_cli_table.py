@@ -270,5 +270,5 @@ def test_words_are_the_regular_expression_s_matches():
 def test_printable_is_the_ascii_range_space_to_tilde():
     import re
 
-    for text in [*_random_texts(), *(chr(c) for c in range(0, 300))]:
+    for text in [*_random_texts(), *(chr(c) for c in range(300))]:
         assert kt._printable(text) == bool(re.fullmatch(r"[ -~]*", text)), repr(text)

@@ -148,3 +148,28 @@ print(A.__doc__, str(signature(A)), again is sys.modules['inspect'], held.getmod
     r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True)
     assert r.stdout.split() == ["A(x:", "int,", "y:", "str", "=", "'a')", "(x:", "int,", "y:", "str", "=", "'a')",
                                 "->", "None", "True", "True", "True", "True"]
+
+
+def test_a_plain_kbt_sim_from_warm_caches_loads_no_unpickler_encoder_or_presets(tmp_path):
+    # the tree cache's entry holds the tree (marshal, not pickle) and its memory image (no kbt.encode);
+    # the parameters each engine models are kbt.sim.modelled's (no presets: a dataclass and its worlds)
+    probe = ("import runpy, sys\nsys.argv = ['kbt', *sys.argv[1:]]\nimport kbt.cli.simrun as s\n"
+             "s._exit_done = lambda: sys.exit(0)\n"
+             "try:\n    runpy.run_module('kbt', run_name='__main__')\n"
+             "except SystemExit as e:\n    code = e.code\n"
+             "print('LOADED', code, sorted(m for m in ('_pickle', 'pickle', 'kbt.encode', 'kbt.sim.presets', 'lark')"
+             " if m in sys.modules))")
+    import uuid
+
+    tree = tmp_path / "t.bt"  # a text of its own (kbt's own cache: the core is built there once)
+    tree.write_text(Path("trees/paper_fig5.bt").read_text() + f"# {uuid.uuid4()}\n")
+    runs = [subprocess.run([sys.executable, "-c", probe, "sim", str(tree), "--runs", "1"], capture_output=True,
+                           text=True, timeout=120, check=False) for _ in range(2)]
+    from kbt import treecache
+
+    entry = treecache.entry_path(tree.read_text())
+    if entry is None or not entry.exists():
+        pytest.skip("kbt's cache directory is not writable here")
+    cold, warm = (r.stdout.strip().splitlines()[-1] for r in runs)
+    assert "'lark'" in cold and cold.startswith("LOADED 0"), (cold, runs[0].stderr[-500:])  # parsed, then cached
+    assert warm == "LOADED 0 []", (warm, runs[1].stderr[-500:])
