@@ -207,11 +207,11 @@ def image_of(tree: Node) -> tuple[bytes, dict[int, int]] | None:
 
 
 def _image(node: Node) -> tuple[bytes, dict[int, int]] | None:
-    from .encode import ImageError, encode, probm_offsets
+    from .encode import encode, probm_offsets
 
     try:
         return encode(node), probm_offsets(node)
-    except ImageError:  # (the error is raised again where the image is wanted)
+    except Exception:  # noqa: BLE001 (ImageError, or any other: raised again where the image is wanted)
         return None
 
 
