@@ -421,3 +421,17 @@ def test_an_entry_with_a_malformed_image_is_parsed_again(cache, tmp_path, image)
     assert treecache.load(tree.read_text()) is None
     assert dump(read_tree(str(tree))) == want
     assert treecache.image_of(treecache.load(tree.read_text())) is not None  # rewritten
+
+
+@pytest.mark.parametrize("error", ["ImageError", "RuntimeError"])
+def test_a_tree_without_an_image_is_cached_without_one(cache, monkeypatch, error):
+    from kbt import encode
+
+    def fail(tree):
+        raise encode.ImageError("no image") if error == "ImageError" else RuntimeError("encode's own bug")
+
+    monkeypatch.setattr(encode, "encode", fail)
+    tree = parse.parse_tree("seqm2(mf(), ml())")
+    treecache.store("seqm2(mf(), ml())", tree)
+    got = treecache.load("seqm2(mf(), ml())")
+    assert got == tree and treecache.image_of(got) is None
