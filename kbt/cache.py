@@ -31,6 +31,23 @@ FRESH_NS = 2_000_000_000
 
 
 def cache_dir() -> Path:
+    """$KBT_CACHE_DIR, else $XDG_CACHE_HOME/kbt, else ~/.cache/kbt."""
+    env = os.environ
+    key = (env.get("KBT_CACHE_DIR"), env.get("XDG_CACHE_HOME"), env.get("HOME"))
+    hit = _cache_dirs.get(key)
+    if hit is None:
+        hit = _cache_dir()
+        if key[2] is not None:  # (a function of these three: Path.home() is $HOME when it is set)
+            if len(_cache_dirs) >= 16:
+                _cache_dirs.clear()
+            _cache_dirs[key] = hit
+    return hit
+
+
+_cache_dirs: dict[tuple, Path] = {}  # cache_dir() by its environment: a start asks a few times (75 us each)
+
+
+def _cache_dir() -> Path:
     if os.environ.get("KBT_CACHE_DIR"):
         return Path(os.environ["KBT_CACHE_DIR"])
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")

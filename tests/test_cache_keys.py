@@ -136,3 +136,36 @@ def test_the_profile_guided_and_the_plain_core_have_their_own_keys(sources, monk
     monkeypatch.delenv("KBT_PGO")
     assert native.core_key() == oracle()
     assert (native.core_key() != guided) == gcc
+
+
+def test_cache_dir_follows_its_environment_when_remembered(monkeypatch, tmp_path):
+    # remembered by KBT_CACHE_DIR, XDG_CACHE_HOME and HOME: any change to them is seen at once
+    import itertools
+
+    from kbt import cache
+
+    combos = list(itertools.product([None, "", str(tmp_path / "k")], [None, "", str(tmp_path / "x")],
+                                    [None, str(tmp_path / "h1"), str(tmp_path / "h2")]))
+    want = {}
+    for combo in combos:
+        for name, value in zip(("KBT_CACHE_DIR", "XDG_CACHE_HOME", "HOME"), combo):
+            if value is None:
+                monkeypatch.delenv(name, raising=False)
+            else:
+                monkeypatch.setenv(name, value)
+        try:
+            want[combo] = cache._cache_dir()
+        except RuntimeError:  # (no HOME and no passwd entry: Path.home() cannot say)
+            want[combo] = None
+    for combo in [*combos, *reversed(combos), *combos]:
+        for name, value in zip(("KBT_CACHE_DIR", "XDG_CACHE_HOME", "HOME"), combo):
+            if value is None:
+                monkeypatch.delenv(name, raising=False)
+            else:
+                monkeypatch.setenv(name, value)
+        if want[combo] is not None:
+            assert cache.cache_dir() == want[combo], combo
+    monkeypatch.setenv("HOME", str(tmp_path / "h1"))
+    monkeypatch.delenv("KBT_CACHE_DIR", raising=False)
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    assert cache.cache_dir() == tmp_path / "h1" / ".cache" / "kbt"

@@ -299,3 +299,7 @@ def test_a_heap_of_robots_has_every_overlapping_pair_as_a_contact(sd):
     touching = int(np.triu(dx * dx + dy * dy < 4.0 * r * r, 1).sum())
     assert touching > 0
     assert arena.contacts == touching
+
+
+def test_simulate_s_default_world_is_the_paper_s():
+    assert simulate(FIG5, runs=[2]) == simulate(FIG5, World(), 0, [2]) != simulate(FIG5, KBT, 0, [2])

@@ -194,9 +194,12 @@ def iter_batches(tree: Node, world: World, seed: int, runs: Iterable[int], *,
         yield run_unit(tree, world, seed, unit, record)
 
 
-def simulate(tree: Node, world: World = World(), seed: int = 0, runs: Sequence[int] | None = None, *,  # noqa: B008
+def simulate(tree: Node, world: World | None = None, seed: int = 0, runs: Sequence[int] | None = None, *,
              record: bool = False) -> list[RunResult]:
-    """Simulate runs `runs` (default: range(world.runs)) of `tree`; results in the order of `runs`."""
+    """Simulate runs `runs` (default: range(world.runs)) of `tree` in `world` (default: the paper's,
+    World()); results in the order of `runs`."""
+    if world is None:  # (not a default World(): made at import, it cost every kbt start 0.3 ms)
+        world = World()
     wanted = _check_runs(range(world.runs) if runs is None else runs, seed)
     done: dict[int, RunResult] = {}
     for results in iter_batches(tree, world, seed, wanted, record=record):
