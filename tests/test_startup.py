@@ -152,7 +152,7 @@ print(A.__doc__, str(signature(A)), again is sys.modules['inspect'], held.getmod
 
 def test_a_plain_kbt_sim_from_warm_caches_loads_no_unpickler_encoder_or_presets(tmp_path):
     # the tree cache's entry holds the tree (marshal, not pickle) and its memory image (no kbt.encode);
-    # the parameters each engine models are kbt.sim.modelled's (no presets: a dataclass and its worlds)
+    # the parameters each engine models are kbt.sim.world's (no presets: a dataclass and its worlds)
     probe = ("import runpy, sys\nsys.argv = ['kbt', *sys.argv[1:]]\nimport kbt.cli.simrun as s\n"
              "s._exit_done = lambda: sys.exit(0)\n"
              "try:\n    runpy.run_module('kbt', run_name='__main__')\n"

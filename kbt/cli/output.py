@@ -49,7 +49,7 @@ def stdout_console():
 
 def warn_not_simulated(world, controller: str = "model") -> None:
     """Say on stderr which of the world's parameters this engine does not model yet (they are ignored)."""
-    from kbt.sim.modelled import not_simulated
+    from kbt.sim.world import not_simulated
 
     missing = not_simulated(world, controller)
     if missing:

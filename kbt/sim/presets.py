@@ -14,8 +14,8 @@ from typing import Any
 
 from ..fastclass import dataclass
 
-# (the parameters each engine models, in kbt.sim.modelled: a plain `kbt sim` asks without loading the presets)
-from .modelled import FIRMWARE_SIMULATES, KILOBOX_PARAMETERS, NOT_SIMULATED, not_simulated  # noqa: F401
+# (the parameters each engine models, in kbt.sim.world: a plain `kbt sim` asks without loading the presets)
+from .world import FIRMWARE_SIMULATES, KILOBOX_PARAMETERS, NOT_SIMULATED, not_simulated  # noqa: F401
 
 
 @dataclass(frozen=True)
