@@ -340,8 +340,18 @@ def _tree_image(tree: Node) -> tuple[bytes, ctypes.Array, int, float]:
     """The tree's memory image, the draw stream of each byte offset (int32s), the stream count, and k.
 
     Remembered by the tree and its probm tags: a tree equals another with other tags (Prob.tag takes
-    no part in ==), and the draw streams are the tags'."""
-    return _tree_image_of(tree, tuple(n.tag for n in walk(tree) if isinstance(n, Prob)))
+    no part in ==), and the draw streams are the tags'.  The last tree's, by identity (each run of a
+    batch asks again): without walking it for its tags."""
+    global _last_image
+    last = _last_image  # (one tuple, replaced whole: threads see a tree and its own image)
+    if last[0] is tree:
+        return last[1]
+    image = _tree_image_of(tree, tuple(n.tag for n in walk(tree) if isinstance(n, Prob)))
+    _last_image = (tree, image)
+    return image
+
+
+_last_image: tuple = (None, None)  # (tree, its _tree_image) (frozen: the same object, the same tags)
 
 
 @functools.lru_cache(maxsize=64)
