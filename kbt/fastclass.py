@@ -6,9 +6,7 @@ quarters of the millisecond a frozen dataclass costs to create, and `kbt sim` cr
 before it simulates.  `dataclass` here is dataclasses' own decorator, run while dataclasses'
 `exec` takes the code compiled from each text from a cache (`dataclasses-*.marshal` in kbt's cache
 folder, one file per Python build): the same text compiled the same way is the same code, so
-the classes are exactly those dataclasses makes.  The file maps each text to its code's own marshal
-bytes, unmarshalled only when a class asks for that text: a process loads the code it uses, not
-every entry kbt's other commands (and other versions of kbt) have added.  A text not in the cache is compiled as exec
+the classes are exactly those dataclasses makes.  A text not in the cache is compiled as exec
 would compile it and added; an unreadable or foreign cache file is ignored (and rewritten); where
 dataclasses works otherwise (other Pythons), this is dataclasses.dataclass unchanged.
 """
@@ -30,47 +28,31 @@ SUPPORTED = sys.version_info[:2] in ((3, 10), (3, 11), (3, 12)) and hasattr(data
 MAX_ENTRIES = 4096  # beyond, the file keeps only what this process used
 
 _lock = threading.RLock()
-_codes: dict[str, CodeType | bytes] | None = None  # a text's code, or its marshal bytes until used
+_codes: dict[str, CodeType] | None = None
 _used: set[str] = set()
 _compile = compile
 
 
 def cache_path():
     build = sha256(f"{sys.version}\0{sys.implementation.cache_tag}\0{marshal.version}".encode()).hexdigest()[:16]
-    # ("lazy": text -> code's marshal bytes; the earlier files, text -> code, had no such word)
-    return cache_dir() / f"dataclasses-lazy-{sys.implementation.cache_tag}-{build}.marshal"
+    return cache_dir() / f"dataclasses-{sys.implementation.cache_tag}-{build}.marshal"
 
 
-def _load() -> dict[str, CodeType | bytes]:
+def _load() -> dict[str, CodeType]:
     try:
         codes = marshal.loads(cache_path().read_bytes())
     except Exception:  # noqa: BLE001 (missing, truncated, garbage: compile again)
         return {}
-    if not isinstance(codes, dict) or not all(type(k) is str and type(v) is bytes for k, v in codes.items()):
+    if not isinstance(codes, dict) or not all(type(k) is str and type(v) is CodeType for k, v in codes.items()):
         return {}
     return codes
 
 
-def _code(codes: dict[str, CodeType | bytes], source: str) -> CodeType | None:
-    """The cached code of `source` (unmarshalled on first use), or None: not cached, or unreadable."""
-    code = codes.get(source)
-    if type(code) is bytes:
-        try:
-            code = marshal.loads(code)
-        except Exception:  # noqa: BLE001 (truncated, garbage: compiled again)
-            code = None
-        if type(code) is not CodeType:
-            del codes[source]
-            return None
-        codes[source] = code
-    return code
-
-
-def _save(codes: dict[str, CodeType | bytes]) -> None:
+def _save(codes: dict[str, CodeType]) -> None:
     if len(codes) > MAX_ENTRIES:
         codes = {k: v for k, v in codes.items() if k in _used}
     try:
-        data = marshal.dumps({k: v if type(v) is bytes else marshal.dumps(v) for k, v in codes.items()})
+        data = marshal.dumps(codes)
     except ValueError:
         return
     store(cache_path(), data, prefix=".dataclasses-")
@@ -79,12 +61,12 @@ def _save(codes: dict[str, CodeType | bytes]) -> None:
 class _Exec:
     """builtins.exec for dataclasses' method texts, compiled code taken from (and added to) the cache."""
 
-    def __init__(self, codes: dict[str, CodeType | bytes]):
+    def __init__(self, codes: dict[str, CodeType]):
         self.codes, self.added = codes, False
 
     def __call__(self, source, globals=None, locals=None):
         if type(source) is str:
-            code = _code(self.codes, source)
+            code = self.codes.get(source)
             if code is None:
                 # as exec(text) compiles it in dataclasses (no __future__ flags of ours)
                 code = self.codes[source] = _compile(source, "<string>", "exec", dont_inherit=True)

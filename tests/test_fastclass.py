@@ -107,7 +107,7 @@ def test_a_second_process_takes_every_method_from_the_cache(fresh, monkeypatch):
     _check(_make())
     (path,) = fresh.glob("dataclasses-*.marshal")
     codes = marshal.loads(path.read_bytes())
-    assert codes and all(type(v) is bytes and type(marshal.loads(v)) is CodeType for v in codes.values())
+    assert codes and all(type(v) is CodeType for v in codes.values())
     assert any("def __init__(self,x:_type_x,y:_type_y=_dflt_y)" in k for k in codes)
     monkeypatch.setattr(fastclass, "_codes", None)  # another process
     monkeypatch.setattr(fastclass, "_compile", _no_compile)
@@ -115,47 +115,15 @@ def test_a_second_process_takes_every_method_from_the_cache(fresh, monkeypatch):
     assert not hasattr(dataclasses, "exec")  # put back: builtins.exec again
 
 
-def test_only_the_code_a_process_uses_is_unmarshalled(fresh, monkeypatch):
-    _check(_make())
-
-    @fastclass.dataclass(order=True)
-    class Other:
-        z: str
-
-    texts = set(fastclass._codes)
-    monkeypatch.setattr(fastclass, "_codes", None)  # another process, which makes Point only
-    monkeypatch.setattr(fastclass, "_compile", _no_compile)
-    _check(_make())
-    loaded = {k for k, v in fastclass._codes.items() if type(v) is CodeType}
-    assert set(fastclass._codes) == texts and loaded and loaded < texts
-    assert all(type(v) is bytes for k, v in fastclass._codes.items() if k not in loaded)
-    assert any("__lt__" in k for k in texts - loaded) and not any("__lt__" in k for k in loaded)
-
-
 @pytest.mark.parametrize("content", [b"", b"garbage", marshal.dumps([1, 2]), marshal.dumps({"a": "b"}),
-                                     marshal.dumps({1: compile("1", "x", "eval")}),
-                                     marshal.dumps({"a": compile("1", "x", "eval")})],
-                         ids=["empty", "garbage", "list", "not code", "not text", "code, not its bytes"])
+                                     marshal.dumps({1: compile("1", "x", "eval")})],
+                         ids=["empty", "garbage", "list", "not code", "not text"])
 def test_a_bad_cache_file_is_compiled_again_and_rewritten(fresh, monkeypatch, content):
     fresh.mkdir(parents=True)
     path = fastclass.cache_path()
     path.write_bytes(content)
     _check(_make())
     assert path.read_bytes() != content
-    monkeypatch.setattr(fastclass, "_codes", None)
-    monkeypatch.setattr(fastclass, "_compile", _no_compile)
-    _check(_make())
-
-
-def test_an_entry_that_is_not_code_is_compiled_again_and_rewritten(fresh, monkeypatch):
-    _check(_make())
-    path = fastclass.cache_path()
-    good = marshal.loads(path.read_bytes())
-    bad = {k: b"garbage" if i % 2 else marshal.dumps("not code") for i, k in enumerate(good)}
-    path.write_bytes(marshal.dumps(bad))
-    monkeypatch.setattr(fastclass, "_codes", None)
-    _check(_make())
-    assert marshal.loads(path.read_bytes()) == good
     monkeypatch.setattr(fastclass, "_codes", None)
     monkeypatch.setattr(fastclass, "_compile", _no_compile)
     _check(_make())
