@@ -186,3 +186,27 @@ def test_the_teardown_is_skipped_only_when_nothing_is_left_to_tear_down(monkeypa
     monkeypatch.setattr(threading, "active_count", lambda: 2)  # another thread: the full exit (which joins it)
     with pytest.raises(SystemExit):
         simrun._exit_done()
+
+
+@pytest.mark.parametrize("message", ["plain", "", "\x1b[31mred\x1b[0m text", "a\x1b[1;2mb", "lone \x1b escape",
+                                     "\x1b[", "x\x1b[?25ly", "\x1b]8;;link\x1b\\", "é \x1b[4mü\x1b[24m"])
+@pytest.mark.parametrize("tty", [False, True])
+def test_say_writes_what_click_echo_writes(monkeypatch, message, tty):
+    # kbt.cli.process.say is click.echo(err=True) without click: styles removed off a terminal
+    import io
+
+    import click
+
+    from kbt.cli.process import say
+
+    class Stream(io.StringIO):
+        def isatty(self):
+            return tty
+
+    outs = []
+    for write in (say, lambda m: click.echo(m, err=True)):
+        stream = Stream()
+        monkeypatch.setattr(sys, "stderr", stream)
+        write(message)
+        outs.append(stream.getvalue())
+    assert outs[0] == outs[1]

@@ -16,8 +16,9 @@ from kbt.errors import KbtError, StreamError, Terminated
 
 from .streams import catch_sigterm, flush_stdout, guard_streams, ignore_signals
 
-# click.echo removes these (ANSI styles) from what it writes to a stream that is not a terminal.
-_ANSI = re.compile(r"\033\[[0-?]*[ -/]*[@-~]")
+# click.echo removes these (ANSI styles) from what it writes to a stream that is not a terminal.  Each
+# starts with ESC: only a message holding one needs the expression (compiled then: 0.3 ms of a start).
+_ANSI = r"\033\[[0-?]*[ -/]*[@-~]"
 
 # What `report` turns into a message and an exit code.
 ERRORS = (KbtError, Terminated, MemoryError, BrokenPipeError, KeyboardInterrupt)
@@ -33,8 +34,8 @@ def say(message: str) -> None:
         tty = stream.isatty()
     except Exception:  # noqa: BLE001 (as click: a stream that cannot say is not a terminal)
         tty = False
-    if not tty:
-        out = _ANSI.sub("", out)
+    if not tty and "\033" in out:
+        out = re.sub(_ANSI, "", out)
     stream.write(out)
     stream.flush()
 
