@@ -254,7 +254,7 @@ def store(text: str, node: Node) -> None:
 def _prune(folder: Path) -> None:
     """Past PRUNE_AT entries, remove all but the KEEP most recently used."""
     with os.scandir(folder) as it:
-        found = [e for e in it if e.name.endswith(".marshal")]
+        found = [e for e in it if e.name.endswith((".marshal", ".pickle"))]  # (.pickle: the entries before FORMAT 2)
     if len(found) < PRUNE_AT:
         return
     dated = []

@@ -197,10 +197,13 @@ def test_pruning_keeps_the_most_recently_used(cache, monkeypatch):
         os.utime(path, (1000 + i, 1000 + i))  # distinct ages, oldest first
         assert len(entries(cache)) < 6
     used = texts[-3]
+    old = cache / "0123456789abcdef0123456789abcdef.pickle"  # an entry of the earlier format: pruned by its age too
+    old.write_bytes(b"x")
+    os.utime(old, (999, 999))
     assert treecache.load(used) is not None  # a hit counts as a use
     treecache.store("mf()", parse.parse_tree("mf()"))
     kept = [t for t in texts if treecache.entry_path(t).exists()]
-    assert used in kept and texts[0] not in kept
+    assert used in kept and texts[0] not in kept and not old.exists()
     assert not [p for p in cache.iterdir() if p.suffix == ".tmp"]
 
 
