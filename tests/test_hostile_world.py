@@ -203,3 +203,40 @@ def test_hostile_world_files_are_refused_by_kbt_sim_at_once(tmp_path):
         assert word in res.stderr and len(res.stderr.strip().splitlines()) == 1, res.stderr
     res = _kbt("sim", str(tree), "--runs", "1000000000000")
     assert res.returncode == 2 and "GiB" in res.stderr and "Traceback" not in res.stderr
+
+
+_LIMIT_PROBE = """
+import resource, sys
+from kbt.sim.world import address_space_limit
+soft = int(sys.argv[1])
+_, hard = resource.getrlimit(resource.RLIMIT_AS)
+if soft >= 0:
+    resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+got, (want, _) = address_space_limit(), resource.getrlimit(resource.RLIMIT_AS)
+print(got, None if want == resource.RLIM_INFINITY else want)
+"""
+
+
+@pytest.mark.parametrize("soft", [-1, 1 << 33, 1 << 34, (1 << 40) + 4096, 2**63 - 4096])
+def test_the_address_space_limit_is_getrlimit_s(soft):
+    # read from /proc/self/limits where it is there: the oracle is resource.getrlimit, in a process of its own
+    r = subprocess.run([sys.executable, "-c", _LIMIT_PROBE, str(soft)], capture_output=True, text=True, timeout=60,
+                       check=True)
+    got, want = r.stdout.split()
+    assert got == want
+    if soft >= 0:
+        assert want == str(soft)
+
+
+def test_the_address_space_limit_without_proc_is_getrlimit_s(monkeypatch):
+    import builtins
+    import resource
+
+    from kbt.sim import world
+
+    def no_proc(path, *args, **kwargs):
+        raise FileNotFoundError(2, "No such file or directory", path)
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    monkeypatch.setattr(builtins, "open", no_proc)
+    assert world.address_space_limit() == (None if soft == resource.RLIM_INFINITY else soft)

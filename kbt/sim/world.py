@@ -410,17 +410,39 @@ def memory_estimate(w: World, runs: int | None = None, record: bool = False) -> 
 def memory_limit() -> int:
     """The memory one kbt process may use: physical memory, or less under `ulimit -v`."""
     import os
-    import resource
 
     limit = 1 << 62
     try:
         limit = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError, AttributeError):
         pass
-    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
-    if soft != resource.RLIM_INFINITY and soft > 0:
+    soft = address_space_limit()
+    if soft is not None and soft > 0:
         limit = min(limit, soft - (300 << 20))  # what Python, numpy and pymunk take before the first batch
     return max(limit, 1 << 26)
+
+
+def address_space_limit() -> int | None:
+    """getrlimit(RLIMIT_AS)'s soft limit (`ulimit -v`), None for none.  Linux's /proc/self/limits shows
+    it (the kernel writes "unlimited" for RLIM_INFINITY): read there, importing `resource` (0.4 ms of a
+    start) is left to other systems, or to a file that does not say."""
+    try:
+        with open("/proc/self/limits", "rb") as f:
+            text = f.read()
+    except OSError:
+        text = b""
+    for line in text.splitlines():
+        if line.startswith(b"Max address space "):
+            soft = line[len(b"Max address space "):].split()[:1]
+            if soft == [b"unlimited"]:
+                return None
+            if soft and soft[0].isdigit():
+                return int(soft[0])
+            break
+    import resource
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    return None if soft == resource.RLIM_INFINITY else soft
 
 
 def _gib(n: int) -> str:
