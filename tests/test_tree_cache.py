@@ -8,6 +8,7 @@ on (the grammar, kbt's parser and node sources, lark) means a new entry, never a
 from __future__ import annotations
 
 import dataclasses
+import marshal
 import os
 import pickle
 import random
@@ -48,7 +49,7 @@ def cache(tmp_path, monkeypatch):
 
 
 def entries(folder: Path) -> list[Path]:
-    return sorted(folder.glob("*.pickle")) if folder.exists() else []
+    return sorted(folder.glob("*.marshal")) if folder.exists() else []
 
 
 def _no_parser(*args, **kwargs):
@@ -146,7 +147,14 @@ def test_the_key_covers_everything_a_parse_depends_on(cache, tmp_path, monkeypat
     pickle.dumps({"a": 1}), pickle.dumps("mf()"),  # a pickle, but not a tree
     pickle.dumps(os.system),  # a pickle naming a function outside kbt.nodes: refused, never called
     b"cos\nsystem\n(S'echo owned > owned.txt'\ntR.",
-], ids=["empty", "garbage", "truncated", "dict", "str", "function", "call"])
+    # marshal, as the entries are ((tree, image)), but not a tree of kbt's nodes
+    *(marshal.dumps((t, None)) for t in [
+        {"a": 1}, "mf()", ["system", "echo owned > owned.txt"], ["Node"], ["field", 1], ["Move"], ["Move", 1, 2], [],
+        ["Seq", [["Fixed", ["Status", 7]]]], ["Seq", ({"x": 1},)], ["Status", 1], compile("1", "", "eval")]),
+    marshal.dumps((["Seq", (["Move", 0],)], None))[:-3], marshal.dumps(["Move", 0]),
+], ids=["empty", "garbage", "truncated", "dict", "str", "function", "call", "m-dict", "m-str", "m-os-name",
+        "m-base", "m-function", "m-no-field", "m-extra-field", "m-empty", "m-bad-enum", "m-dict-inside", "m-not-node",
+        "m-code", "m-truncated", "m-no-image"])
 def test_a_bad_entry_is_parsed_again_and_rewritten(cache, tmp_path, monkeypatch, content):
     monkeypatch.chdir(tmp_path)
     tree = tmp_path / "t.bt"
@@ -189,10 +197,13 @@ def test_pruning_keeps_the_most_recently_used(cache, monkeypatch):
         os.utime(path, (1000 + i, 1000 + i))  # distinct ages, oldest first
         assert len(entries(cache)) < 6
     used = texts[-3]
+    old = cache / "0123456789abcdef0123456789abcdef.pickle"  # an entry of the earlier format: pruned by its age too
+    old.write_bytes(b"x")
+    os.utime(old, (999, 999))
     assert treecache.load(used) is not None  # a hit counts as a use
     treecache.store("mf()", parse.parse_tree("mf()"))
     kept = [t for t in texts if treecache.entry_path(t).exists()]
-    assert used in kept and texts[0] not in kept
+    assert used in kept and texts[0] not in kept and not old.exists()
     assert not [p for p in cache.iterdir() if p.suffix == ".tmp"]
 
 
@@ -335,3 +346,95 @@ def test_a_source_changed_after_its_digest_was_remembered_changes_the_key(cache,
     target.write_bytes(data)
     treecache._salt.cache_clear()
     assert treecache.entry_path("mf()") == before
+
+
+@pytest.mark.parametrize("text", _texts()[::3])
+def test_an_entry_decodes_to_what_pickle_round_trips(cache, text):
+    # the entries are marshal, not pickle (no _pickle to import at start-up): the oracle is pickle's copy
+    tree = parse.parse_tree(text)
+    want = dump(pickle.loads(pickle.dumps(tree, protocol=pickle.HIGHEST_PROTOCOL)))
+    treecache.store(text, tree)
+    got = treecache.load(text)
+    assert got is not tree and got == tree and dump(got) == want
+
+
+def test_values_keep_their_types_through_an_entry(cache):
+    from kbt.nodes import Const, Entry, Fixed, Seq, Set, Status
+
+    tree = Seq((Fixed(Status.SUCCESS), Set(1, -0.0), Set(2, 1e300), Set(3, True), Prob((0.25, 3), (Fixed(Status(0)),
+               Fixed(Status.RUNNING)), tag=2**70)))
+    assert Const(1.5) != Entry(1)
+    treecache.store("x", tree)
+    got = treecache.load("x")
+    assert dump(got) == dump(tree)
+    assert got.children[2].value == 1e300 and got.children[3].value is True
+    assert str(got.children[1].value) == "-0.0" and got.children[4].tag == 2**70
+
+
+def test_a_tree_marshal_cannot_hold_is_not_cached(cache):
+    from kbt.nodes import Fixed, Seq
+
+    odd = Seq([Fixed(0)])  # a list: not a tree's value
+    treecache.store("y", odd)
+    assert treecache.load("y") is None and entries(cache) == []
+
+
+@pytest.mark.parametrize("text", _texts()[::2])
+def test_an_entry_s_image_is_what_encode_makes_of_its_tree(cache, text):
+    from kbt.encode import ImageError, encode, probm_offsets
+
+    tree = parse.parse_tree(text)
+    treecache.store(text, tree)
+    got = treecache.load(text)
+    try:
+        want = (encode(tree), probm_offsets(tree))
+    except ImageError:
+        want = None
+    assert treecache.image_of(got) == want
+    assert treecache.image_of(tree) is None  # only the tree read from the entry, by identity
+
+
+def test_the_core_gets_the_entry_s_image(cache, tmp_path, monkeypatch):
+    from kbt import encode
+    from kbt.sim import native
+
+    path = tmp_path / "t.bt"
+    path.write_text(TREES[0].read_text())
+    first = read_tree(str(path))
+    native._tree_image_of.cache_clear()
+    fresh = native._tree_image(first)
+    second = read_tree(str(path))  # from the cache: its image too
+    assert treecache.image_of(second) is not None
+    monkeypatch.setattr(encode, "encode", _no_parser)
+    monkeypatch.setattr(encode, "probm_offsets", _no_parser)
+    native._tree_image_of.cache_clear()
+    cached = native._tree_image(second)
+    assert (cached[0], list(cached[1]), cached[2:]) == (fresh[0], list(fresh[1]), fresh[2:])
+
+
+@pytest.mark.parametrize("image", [b"x", (b"x",), (b"x", {1: 2}, 3), ("x", {}), (b"x", [1]), (b"x", {1: "2"}),
+                                   (b"x", {1.0: 2}), [b"x", {}]])
+def test_an_entry_with_a_malformed_image_is_parsed_again(cache, tmp_path, image):
+    tree = tmp_path / "t.bt"
+    tree.write_text("probm2(0.5, mf(), ml())\n")
+    want = dump(read_tree(str(tree)))
+    (entry,) = entries(cache)
+    encoded, _ = marshal.loads(entry.read_bytes())
+    entry.write_bytes(marshal.dumps((encoded, image)))
+    assert treecache.load(tree.read_text()) is None
+    assert dump(read_tree(str(tree))) == want
+    assert treecache.image_of(treecache.load(tree.read_text())) is not None  # rewritten
+
+
+@pytest.mark.parametrize("error", ["ImageError", "RuntimeError"])
+def test_a_tree_without_an_image_is_cached_without_one(cache, monkeypatch, error):
+    from kbt import encode
+
+    def fail(tree):
+        raise encode.ImageError("no image") if error == "ImageError" else RuntimeError("encode's own bug")
+
+    monkeypatch.setattr(encode, "encode", fail)
+    tree = parse.parse_tree("seqm2(mf(), ml())")
+    treecache.store("seqm2(mf(), ml())", tree)
+    got = treecache.load("seqm2(mf(), ml())")
+    assert got == tree and treecache.image_of(got) is None

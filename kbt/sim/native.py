@@ -35,7 +35,7 @@ from pathlib import Path
 
 from ..cache import cache_dir, remembered_digest, sha256
 from ..errors import UsageError
-from ..nodes import N_ENTRIES, Node
+from ..nodes import N_ENTRIES, Node, Prob, walk
 from .world import World
 
 HERE = Path(__file__).resolve().parent
@@ -336,18 +336,41 @@ def params(w: World) -> ctypes.Array:
     return P
 
 
-@functools.lru_cache(maxsize=64)
 def _tree_image(tree: Node) -> tuple[bytes, ctypes.Array, int, float]:
-    """The tree's memory image, the draw stream of each byte offset (int32s), the stream count, and k."""
-    from ..encode import ImageError, encode, probm_offsets
+    """The tree's memory image, the draw stream of each byte offset (int32s), the stream count, and k.
+
+    Remembered by the tree and its probm tags: a tree equals another with other tags (Prob.tag takes
+    no part in ==), and the draw streams are the tags'.  The last tree's, by identity (each run of a
+    batch asks again): without walking it for its tags."""
+    global _last_image
+    last = _last_image  # (one tuple, replaced whole: threads see a tree and its own image)
+    if last[0] is tree:
+        return last[1]
+    image = _tree_image_of(tree, tuple(n.tag for n in walk(tree) if isinstance(n, Prob)))
+    _last_image = (tree, image)
+    return image
+
+
+_last_image: tuple = (None, None)  # (tree, its _tree_image) (frozen: the same object, the same tags)
+
+
+@functools.lru_cache(maxsize=64)
+def _tree_image_of(tree: Node, tags: tuple) -> tuple[bytes, ctypes.Array, int, float]:
     from ..resources import resources
 
-    try:
-        image = encode(tree)
-    except ImageError as err:
-        raise UsageError(f"the tree has no C memory image, which physics = \"kbt\" ticks: {err}") from None
+    cache = sys.modules.get("kbt.treecache")  # (not loaded: no tree was read from it)
+    known = cache.image_of(tree) if cache is not None else None  # a tree read from it: its entry holds the image
+    if known is not None:
+        image, offs = known
+    else:
+        from ..encode import ImageError, encode, probm_offsets
+
+        try:
+            image = encode(tree)
+        except ImageError as err:
+            raise UsageError(f"the tree has no C memory image, which physics = \"kbt\" ticks: {err}") from None
+        offs = probm_offsets(tree)
     key_of = (ctypes.c_int32 * max(len(image), 1))(*([-1] * len(image)))
-    offs = probm_offsets(tree)
     for off, k in offs.items():
         key_of[off] = k
     return image, key_of, (max(offs.values()) + 1 if offs else 0), resources(tree).k

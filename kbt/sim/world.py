@@ -410,17 +410,39 @@ def memory_estimate(w: World, runs: int | None = None, record: bool = False) -> 
 def memory_limit() -> int:
     """The memory one kbt process may use: physical memory, or less under `ulimit -v`."""
     import os
-    import resource
 
     limit = 1 << 62
     try:
         limit = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError, AttributeError):
         pass
-    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
-    if soft != resource.RLIM_INFINITY and soft > 0:
+    soft = address_space_limit()
+    if soft is not None and soft > 0:
         limit = min(limit, soft - (300 << 20))  # what Python, numpy and pymunk take before the first batch
     return max(limit, 1 << 26)
+
+
+def address_space_limit() -> int | None:
+    """getrlimit(RLIMIT_AS)'s soft limit (`ulimit -v`), None for none.  Linux's /proc/self/limits shows
+    it (the kernel writes "unlimited" for RLIM_INFINITY): read there, importing `resource` (0.4 ms of a
+    start) is left to other systems, or to a file that does not say."""
+    try:
+        with open("/proc/self/limits", "rb") as f:
+            text = f.read()
+    except OSError:
+        text = b""
+    for line in text.splitlines():
+        if line.startswith(b"Max address space "):
+            soft = line[len(b"Max address space "):].split()[:1]
+            if soft == [b"unlimited"]:
+                return None
+            if soft and soft[0].isdigit():
+                return int(soft[0])
+            break
+    import resource
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    return None if soft == resource.RLIM_INFINITY else soft
 
 
 def _gib(n: int) -> str:
@@ -553,3 +575,42 @@ def _check_kilobox_relations(w: World, where: str) -> None:
         if w.clock_rate_sd > 0.2:
             raise UsageError(f"{where}world parameter 'clock_rate_sd' must be at most 0.2 (a clock that "
                              f"may run backwards), got {w.clock_rate_sd:g}")
+
+
+# ----------------------------------------------------------------------
+# What each engine models (kbt.sim.presets re-exports these: a plain `kbt sim` asks without loading presets).
+
+# World parameters an engine does not model (benchmarks/KILOBOX.md gives the
+# specification); a world that sets one of them away from its default runs on
+# that engine as if it had not.  kbt's engine (physics = "kbt") models all of
+# kilobox's; the pymunk reference none of them.
+KILOBOX_PARAMETERS: tuple[str, ...] = (
+    "start_poses", "kilotick", "control_kiloticks", "sensing_kiloticks", "clock_rate_sd", "clock_offset",
+    "region_filter", "initial_density", "distance_resolution", "gradient_ties", "hops_without_messages",
+    "restitution", "wall_radius",
+)
+NOT_SIMULATED: dict[str, tuple[str, ...]] = {"kbt": (), "pymunk": KILOBOX_PARAMETERS}
+# The firmware controller (kbt.firmware.sim) runs on kbt's physics (kbt.sim.native.Arena),
+# which has the walls and restitution, but keeps its own start, clocks, sensing and messages.
+FIRMWARE_SIMULATES: tuple[str, ...] = ("restitution", "wall_radius")
+
+
+def not_simulated(world, controller: str = "model") -> list[str]:
+    """The parameters of `world` that differ from their defaults but that its engine ignores.
+
+    control_kiloticks, sensing_kiloticks, clock_rate_sd and clock_offset only
+    act with kilotick > 0, so they count only then.
+    """
+    clock_only = {"control_kiloticks", "sensing_kiloticks", "clock_rate_sd", "clock_offset"}
+    ignored = NOT_SIMULATED.get(world.physics, KILOBOX_PARAMETERS)
+    if controller == "firmware":
+        kept = FIRMWARE_SIMULATES if world.physics == "kbt" else ()
+        ignored = tuple(p for p in KILOBOX_PARAMETERS if p not in kept)
+    out = []
+    for f in fields(world):
+        if f.name not in ignored or getattr(world, f.name) == f.default:
+            continue
+        if f.name in clock_only and world.kilotick == 0:
+            continue
+        out.append(f.name)
+    return out
