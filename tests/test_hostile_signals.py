@@ -71,9 +71,16 @@ def _wait_gone(pids, bound: float = HANG) -> list[int]:
 def _start_sim(tmp_path: Path, *extra: str, runs: int = 4000) -> tuple[subprocess.Popen, list[int]]:
     """A long `kbt sim --workers 2` (4000 runs: minutes on 2 cores), once both workers are simulating."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.Popen([sys.executable, "-m", "kbt", "sim", str(FIG5), "--runs", str(runs), "--workers", "2",
-                          *extra], cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                         start_new_session=True)
+    # As a terminal starts a foreground job: its signals at their default actions, whatever this test
+    # process inherited (a child starts with an ignored signal still ignored; a handler is reset).
+    held = {sig: signal.signal(sig, signal.SIG_DFL) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        p = subprocess.Popen([sys.executable, "-m", "kbt", "sim", str(FIG5), "--runs", str(runs), "--workers",
+                              "2", *extra], cwd=tmp_path, env=env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, start_new_session=True)
+    finally:
+        for sig, handler in held.items():
+            signal.signal(sig, handler)
     end = time.monotonic() + HANG
     while time.monotonic() < end and len(_workers(p.pid)) < 2:
         time.sleep(0.1)
