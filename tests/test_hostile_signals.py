@@ -72,7 +72,8 @@ def _start_sim(tmp_path: Path, *extra: str, runs: int = 4000) -> tuple[subproces
     """A long `kbt sim --workers 2` (4000 runs: minutes on 2 cores), once both workers are simulating."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     # As a terminal starts a foreground job: its signals at their default actions, whatever this test
-    # process inherited (a child starts with an ignored signal still ignored; a handler is reset).
+    # process inherited (a child starts with an ignored signal still ignored, a handler reset; a shell
+    # without job control starts a background job, such as `bash .ci/run &`, with SIGINT ignored).
     held = {sig: signal.signal(sig, signal.SIG_DFL) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         p = subprocess.Popen([sys.executable, "-m", "kbt", "sim", str(FIG5), "--runs", str(runs), "--workers",
