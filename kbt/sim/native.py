@@ -86,10 +86,10 @@ def _compiler() -> str:
     return cc
 
 
-def _compiler_identity() -> str:
+def _compiler_identity(cc: str | None = None) -> str:
     """$CC, and the compiler's file (the link followed) with its size and modification time: a new
     compiler (an upgrade, another CC) is another core."""
-    cc = _find_compiler()
+    cc = cc or _find_compiler()
     if cc is None:
         return f"{os.environ.get('CC', '')}\0(no compiler)"
     real = os.path.realpath(cc)
@@ -113,7 +113,8 @@ def core_key() -> str:
     """The hex digest the core's cache entry is named by: its sources, the flags, the compiler, the platform.
 
     Remembered by the sources' stat (kbt.cache.remembered_digest), so a start need not read and hash them."""
-    extra = "\0".join((" ".join(FLAGS), _compiler_identity(), _machine(), sys.platform, _pgo_mark()))
+    cc = _find_compiler()  # (a PATH search: once)
+    extra = "\0".join((" ".join(FLAGS), _compiler_identity(cc), _machine(), sys.platform, _pgo_mark(cc)))
 
     def compute() -> str:
         h = sha256()
@@ -144,8 +145,8 @@ def _pgo_wanted(cc: str | None) -> bool:
     return "gcc" in name and "clang" not in name
 
 
-def _pgo_mark() -> str:
-    return f"pgo{TRAIN_VERSION}" if _pgo_wanted(_find_compiler()) else "plain"
+def _pgo_mark(cc: str | None) -> str:
+    return f"pgo{TRAIN_VERSION}" if _pgo_wanted(cc) else "plain"
 
 
 def _compile(cc: str, extra: list[str], out: str) -> None:
