@@ -9,6 +9,7 @@
 #include "ksim.h"
 
 #include <math.h>
+#include <stddef.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -87,6 +88,14 @@ typedef double v2d __attribute__((vector_size(16), aligned(8)));
 #if defined(KSIM_V2D) && !defined(KSIM_NO_PAIRS) && !defined(KSIM_NO_WAVES)
 #define KSIM_PAIRS 1
 #endif
+/* In crowds, four contacts sharing no robot solved together in AVX's 256-bit lanes (solve4
+ * below), where the processor has AVX2 (asked at run time: the core is built for plain x86-64);
+ * -DKSIM_NO_QUADS solves them in pairs (tests/test_csim_layout.py compares the two). */
+#if defined(KSIM_PAIRS) && !defined(KSIM_NO_QUADS) && defined(__x86_64__) && defined(__GNUC__)
+#define KSIM_QUADS 1
+#include <immintrin.h>
+#include <limits.h>
+#endif
 
 /* A contact as the solver reads it.  The contact points are not kept: robot a's is n r (robot
  * and wall contacts alike), robot b's -n r (a wall's is never used: walls do not move). */
@@ -151,6 +160,16 @@ typedef struct {
     int a[2], br[2], bw[2], k[2]; /* bodies as byte offsets into s->v; k: the contact's place in s->contacts, -1 for none */
 } pair_t;
 #endif
+#ifdef KSIM_QUADS
+/* Four contacts sharing no robot as solve4 reads them: pair_t with four lanes (arrays of
+ * doubles, not vectors: code outside solve4 is built without AVX).  384 bytes, kept at
+ * multiples of 64 bytes (s->quads), so that no 32-byte field straddles two cache lines. */
+typedef struct {
+    double nx[4], ny[4], nmass[4], tmass[4], bias[4], jbias[4], jn[4], jt[4], bounce[4], mu[4];
+    int a[4], br[4], bw[4], k[4];
+} quad_t;
+#define QUADS_AT(mem) ((quad_t *)(((uintptr_t)(mem) + 63) & ~(uintptr_t)63))
+#endif
 /* Bodies after the robots' (s->v has n + 3): always zero, written by walls, the empty lanes'. */
 #define ZERO_BODY(n) (n)
 #define SCRATCH_BODY(n) ((n) + 1)
@@ -177,6 +196,14 @@ struct ksim_arena {
 #ifdef KSIM_PAIRS
     pair_t *pairs; /* the contacts two by two (phys_step()) */
     int paired;    /* 0: solve one by one in s->order */
+#endif
+#ifdef KSIM_QUADS
+    int has_avx2;       /* the processor runs solve4 */
+    int mark_stamp;     /* group4()'s last group number */
+    int *mark;          /* group4(): each robot's latest group number */
+    quad_t *quads;      /* the contacts four by four, in crowds (phys_step()): quads_mem aligned to 64 */
+    void *quads_mem;
+    int64_t quad_contacts; /* contacts solved in quads, summed over steps (tests: the path is taken) */
 #endif
 };
 
@@ -290,6 +317,10 @@ static void arena_free(ksim_arena *s)
 #ifdef KSIM_PAIRS
     free(s->pairs);
 #endif
+#ifdef KSIM_QUADS
+    free(s->mark);
+    free(s->quads_mem);
+#endif
     free(s);
 }
 
@@ -338,6 +369,14 @@ static ksim_arena *arena_new(const double *P, int n)
 #ifdef KSIM_PAIRS
     s->pairs = malloc(sizeof(pair_t) * (size_t)s->cap_contacts);
     bad |= !s->pairs;
+#endif
+#ifdef KSIM_QUADS
+    __builtin_cpu_init();
+    s->has_avx2 = __builtin_cpu_supports("avx2") ? 1 : 0;
+    s->mark = calloc((size_t)n + 1, sizeof(int));
+    s->quads_mem = malloc(sizeof(quad_t) * (size_t)s->cap_contacts + 64);
+    s->quads = QUADS_AT(s->quads_mem);
+    bad |= !s->mark || !s->quads_mem;
 #endif
     if (bad || !s->x || !s->v || !s->cache || !s->imp || !s->contacts || !s->aux || !s->ab || !s->order ||
         !s->wave_of || !s->wave_start || !s->last_wave) {
@@ -559,6 +598,10 @@ COLD int contacts_grow(ksim_arena *s)
     GROW(wave_start, sizeof(int) * (cap + 2))
 #ifdef KSIM_PAIRS
     GROW(pairs, sizeof(pair_t) * cap)
+#endif
+#ifdef KSIM_QUADS
+    GROW(quads_mem, sizeof(quad_t) * cap + 64)
+    s->quads = QUADS_AT(s->quads_mem);
 #endif
 #undef GROW
     if (!bad) {
@@ -1101,6 +1144,207 @@ HOT void warm_start(ksim_arena *s, const contact_t *c, double dt_coef)
     apply(s, c, (c->nx * c->jn - c->ny * c->jt) * dt_coef, (c->nx * c->jt + c->ny * c->jn) * dt_coef);
 }
 
+#ifdef KSIM_QUADS
+/* Lane j of quad q from its contact (after the contact's warm start), or the empty lane:
+ * pair_fill's lanes. */
+HOT void quad_fill(ksim_arena *s, quad_t *q, int j)
+{
+    int k = q->k[j], n = s->n;
+    if (k >= 0) {
+        const contact_t *c = s->contacts + k;
+        q->nx[j] = c->nx;
+        q->ny[j] = c->ny;
+        q->nmass[j] = c->nmass;
+        q->tmass[j] = c->tmass;
+        q->bias[j] = c->bias;
+        q->jbias[j] = c->jbias;
+        q->jn[j] = c->jn;
+        q->jt[j] = c->jt;
+        q->bounce[j] = c->bounce;
+        q->mu[j] = c->b >= 0 ? s->mu_rr : s->mu_rw;
+        q->a[j] = c->a * (int)sizeof(body_t);
+        q->br[j] = (c->b >= 0 ? c->b : ZERO_BODY(n)) * (int)sizeof(body_t);
+        q->bw[j] = (c->b >= 0 ? c->b : SCRATCH_BODY(n)) * (int)sizeof(body_t);
+    } else {
+        q->nx[j] = q->ny[j] = q->nmass[j] = q->tmass[j] = q->bias[j] = 0.0;
+        q->jbias[j] = q->jn[j] = q->jt[j] = q->bounce[j] = q->mu[j] = 0.0;
+        q->a[j] = DUMMY_BODY(n) * (int)sizeof(body_t);
+        q->br[j] = ZERO_BODY(n) * (int)sizeof(body_t);
+        q->bw[j] = SCRATCH_BODY(n) * (int)sizeof(body_t);
+    }
+}
+
+/* Quads only where contacts are many (at 25 robots, a dozen, quads would be mostly empty and
+ * the pairs stay as they are); a contact of the order joins a quad from up to QUAD_WINDOW
+ * places further on. */
+#define QUAD_MIN 64
+#define QUAD_WINDOW 32
+
+/* The contacts of s->order four by four into s->quads (their number returned), each quad's
+ * warm starts applied in its lanes' order and its lanes filled after them.  A quad is the
+ * first contact not yet in one, then each later contact within the window, in order, sharing
+ * no robot with the quad nor with any contact it is moved ahead of (walls do not count, they
+ * do not move): so every contact is moved ahead only of contacts it commutes with, each
+ * robot's contacts keep their order, and solving the quads in order computes exactly what
+ * solving s->order does, bit for bit.  (s->wave_of: which places are taken.) */
+static int group4(ksim_arena *s, double dt_coef)
+{
+    const int *order = s->order, *ab = s->ab;
+    const int m = s->n_contacts, n = s->n;
+    int *taken = s->wave_of, *mark = s->mark;
+    int k, t, j, lanes, g, nq = 0;
+    if (s->mark_stamp > INT_MAX - m - 1) {
+        memset(mark, 0, sizeof(int) * ((size_t)n + 1));
+        s->mark_stamp = 0;
+    }
+    memset(taken, 0, sizeof(int) * (size_t)m);
+    for (k = 0; k < m; k++) {
+        quad_t *q;
+        const int *e;
+        if (taken[k]) {
+            continue;
+        }
+        q = s->quads + nq++;
+        g = ++s->mark_stamp;
+        q->k[0] = order[k];
+        lanes = 1;
+        e = ab + 2 * order[k];
+        mark[e[0]] = g;
+        if (e[1] >= 0) {
+            mark[e[1]] = g;
+        }
+        for (t = k + 1; lanes < 4 && t < m && t <= k + QUAD_WINDOW; t++) {
+            /* without branches (whether a contact joins is a coin toss): a wall's robot b is
+             * mark[n], whose mark is never read */
+            const int c = order[t], a = ab[2 * c], b = ab[2 * c + 1], bn = b >= 0 ? b : n, tk = taken[t];
+            const int joins = !(tk | (mark[a] == g) | ((b >= 0) & (mark[bn] == g)));
+            mark[a] = tk ? mark[a] : g;
+            mark[bn] = tk ? mark[bn] : g;
+            q->k[lanes] = c; /* kept if it joins */
+            taken[t] = tk | joins;
+            lanes += joins;
+        }
+        for (j = lanes; j < 4; j++) {
+            q->k[j] = -1;
+        }
+        for (j = 0; j < 4; j++) {
+            if (q->k[j] >= 0 && s->aux[q->k[j]].warm) {
+                warm_start(s, s->contacts + q->k[j], dt_coef);
+            }
+            quad_fill(s, q, j);
+        }
+    }
+    return nq;
+}
+
+#define AVX2 __attribute__((target("avx2")))
+#define QBODY(off) ((body_t *)((char *)v + (off)))
+/* The (x, y) fields at byte offset f of bodies b[0..3], as x = the four x's, y = the four y's. */
+static inline __attribute__((always_inline)) AVX2 void gather4(body_t *const *b, size_t f, __m256d *x, __m256d *y)
+{
+    const __m256d lo = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd((const double *)((char *)b[0] + f))),
+                                            _mm_loadu_pd((const double *)((char *)b[2] + f)), 1);
+    const __m256d hi = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd((const double *)((char *)b[1] + f))),
+                                            _mm_loadu_pd((const double *)((char *)b[3] + f)), 1);
+    *x = _mm256_unpacklo_pd(lo, hi); /* (b0 x, b1 x, b2 x, b3 x) */
+    *y = _mm256_unpackhi_pd(lo, hi);
+}
+
+/* Bodies b[0..3]'s (x, y) at byte offset f changed by lane j of dx, dy: OP (_mm_add_pd or
+ * _mm_sub_pd) of body src[j]'s pair and it, written to body b[j]. */
+#define UPDATE4(b, src, f, dx, dy, OP)                                                                \
+    do {                                                                                              \
+        const __m256d lo_ = _mm256_unpacklo_pd(dx, dy), hi_ = _mm256_unpackhi_pd(dx, dy);             \
+        _mm_storeu_pd(FIELD(b[0], f), OP(_mm_loadu_pd(FIELD(src[0], f)), _mm256_castpd256_pd128(lo_)));  \
+        _mm_storeu_pd(FIELD(b[1], f), OP(_mm_loadu_pd(FIELD(src[1], f)), _mm256_castpd256_pd128(hi_)));  \
+        _mm_storeu_pd(FIELD(b[2], f), OP(_mm_loadu_pd(FIELD(src[2], f)), _mm256_extractf128_pd(lo_, 1))); \
+        _mm_storeu_pd(FIELD(b[3], f), OP(_mm_loadu_pd(FIELD(src[3], f)), _mm256_extractf128_pd(hi_, 1))); \
+    } while (0)
+#define FIELD(body, f) ((double *)((char *)(body) + (f)))
+
+/* solve2 on four contacts at once, one in each lane: each lane's operations are solve2's (and
+ * so the scalar solve()'s), in its order (AVX's lane-wise + - * and vmaxpd / vminpd are SSE2's
+ * on each lane; no FMA: -ffp-contract=off).  The four contacts share no robot, so solving
+ * them together is solving one after the other. */
+static inline __attribute__((always_inline)) AVX2 void solve4(body_t *restrict v, quad_t *restrict q, __m256d i_inv,
+                                                              __m256d r)
+{
+    body_t *A[4] = {QBODY(q->a[0]), QBODY(q->a[1]), QBODY(q->a[2]), QBODY(q->a[3])};
+    body_t *B[4] = {QBODY(q->br[0]), QBODY(q->br[1]), QBODY(q->br[2]), QBODY(q->br[3])};
+    body_t *W[4] = {QBODY(q->bw[0]), QBODY(q->bw[1]), QBODY(q->bw[2]), QBODY(q->bw[3])};
+    const __m256d zero = _mm256_setzero_pd();
+    const __m256d nx = _mm256_loadu_pd(q->nx), ny = _mm256_loadu_pd(q->ny);
+    const __m256d jbn_old = _mm256_loadu_pd(q->jbias), jn_old = _mm256_loadu_pd(q->jn), jt_old = _mm256_loadu_pd(q->jt);
+    const __m256d r1x = nx * r, r1y = ny * r;
+    __m256d vbn, vrx, vry, vrn, vrt, jbn, jb_new, jn, jn_new, jt, jt_new, jt_max, db, bx, by, djn, djt, jx, jy, ca, cab;
+    {
+        __m256d avx, avy, abx, aby, aw, awb, bvx, bvy, bbx, bby, bw, bwb;
+        gather4(A, offsetof(body_t, vx), &avx, &avy);
+        gather4(A, offsetof(body_t, vbx), &abx, &aby);
+        gather4(A, offsetof(body_t, w), &aw, &awb);
+        gather4(B, offsetof(body_t, vx), &bvx, &bvy);
+        gather4(B, offsetof(body_t, vbx), &bbx, &bby);
+        gather4(B, offsetof(body_t, w), &bw, &bwb);
+        {
+            const __m256d vb1x = abx - r1y * awb, vb1y = aby + r1x * awb;
+            const __m256d vr1x = avx - r1y * aw, vr1y = avy + r1x * aw;
+            /* v - r2y w = v - (-(r1y w)) = v + r1y w, and v + r2x w = v - r1x w, exactly */
+            const __m256d vb2x = bbx + r1y * bwb, vb2y = bby - r1x * bwb;
+            const __m256d vr2x = bvx + r1y * bw, vr2y = bvy - r1x * bw;
+            vbn = (vb2x - vb1x) * nx + (vb2y - vb1y) * ny;
+            vrx = vr2x - vr1x;
+            vry = vr2y - vr1y;
+        }
+    }
+    vrn = vrx * nx + vry * ny;
+    vrt = -vrx * ny + vry * nx;
+    jbn = (_mm256_loadu_pd(q->bias) - vbn) * _mm256_loadu_pd(q->nmass);
+    jb_new = _mm256_max_pd(jbn_old + jbn, zero);
+    jn = (_mm256_loadu_pd(q->bounce) - vrn) * _mm256_loadu_pd(q->nmass);
+    jn_new = _mm256_max_pd(jn_old + jn, zero);
+    jt_max = _mm256_loadu_pd(q->mu) * jn_new;
+    jt = -vrt * _mm256_loadu_pd(q->tmass);
+    jt_new = _mm256_min_pd(_mm256_max_pd(jt_old + jt, -jt_max), jt_max);
+    _mm256_storeu_pd(q->jbias, jb_new);
+    _mm256_storeu_pd(q->jn, jn_new);
+    _mm256_storeu_pd(q->jt, jt_new);
+    db = jb_new - jbn_old;
+    bx = nx * db;
+    by = ny * db;
+    djn = jn_new - jn_old;
+    djt = jt_new - jt_old;
+    jx = nx * djn - ny * djt;
+    jy = nx * djt + ny * djn;
+    ca = i_inv * (r1x * jy - r1y * jx);
+    cab = i_inv * (r1x * by - r1y * bx);
+    /* solve2's stores: a -= (jx, jy), (bx, by), (ca, cab); b (read from br, written to bw)
+     * += (jx, jy), (bx, by) and -= (ca, cab) */
+    UPDATE4(A, A, offsetof(body_t, vx), jx, jy, _mm_sub_pd);
+    UPDATE4(A, A, offsetof(body_t, vbx), bx, by, _mm_sub_pd);
+    UPDATE4(A, A, offsetof(body_t, w), ca, cab, _mm_sub_pd);
+    UPDATE4(W, B, offsetof(body_t, vx), jx, jy, _mm_add_pd);
+    UPDATE4(W, B, offsetof(body_t, vbx), bx, by, _mm_add_pd);
+    UPDATE4(W, B, offsetof(body_t, w), ca, cab, _mm_sub_pd);
+}
+#undef QBODY
+#undef FIELD
+#undef UPDATE4
+
+/* The iterations over the quads (AVX2: only where the processor has it). */
+static __attribute__((noinline)) AVX2 void solve_quads(body_t *restrict v, quad_t *restrict qs, int nq, int iters,
+                                                       double i_inv, double r)
+{
+    const __m256d vi = _mm256_set1_pd(i_inv), vr = _mm256_set1_pd(r);
+    int i, k;
+    for (k = 0; k < iters; k++) {
+        for (i = 0; i < nq; i++) {
+            solve4(v, qs + i, vi, vr);
+        }
+    }
+}
+#undef AVX2
+#endif
+
 /* One physics step with the forces and torques in fx, fy, t (then cleared). */
 static void phys_step(ksim_arena *s)
 {
@@ -1144,6 +1388,24 @@ static void phys_step(ksim_arena *s)
                 bounce(s, cs + order[k]);
             }
         }
+#ifdef KSIM_QUADS
+        if (m >= QUAD_MIN && s->has_avx2) {
+            quad_t *qs = s->quads;
+            const int nq = group4(s, dt_coef);
+            int j;
+            solve_quads(v, qs, nq, iters, i_inv, r);
+            for (i = 0; i < nq; i++) {
+                for (j = 0; j < 4; j++) {
+                    if (qs[i].k[j] >= 0) {
+                        s->aux[qs[i].k[j]].slot->jn = qs[i].jn[j];
+                        s->aux[qs[i].k[j]].slot->jt = qs[i].jt[j];
+                    }
+                }
+            }
+            s->quad_contacts += m;
+            return;
+        }
+#endif
 #ifdef KSIM_PAIRS
         if (s->paired) {
             pair_t *ps = s->pairs;
@@ -1252,6 +1514,16 @@ void ksim_arena_get(const ksim_arena *s, double *state)
 int ksim_arena_contacts(const ksim_arena *s)
 {
     return s->oom || s->touch.oom ? -1 : s->n_contacts;
+}
+
+int64_t ksim_arena_quad_contacts(const ksim_arena *s)
+{
+#ifdef KSIM_QUADS
+    return s->quad_contacts;
+#else
+    (void)s;
+    return 0;
+#endif
 }
 
 void ksim_arena_free(ksim_arena *s)

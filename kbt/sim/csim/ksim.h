@@ -112,12 +112,14 @@ int ksim_zig_table(int which, uint64_t *out);
  * force m P_DAMP (goal_v - v) and a torque I P_DAMP (goal_w - w), then one
  * step.  get: state[6r..6r+5] = x, y, angle, vx, vy, w.  contacts: the
  * number of contacts the last step solved (-1: the arena ran out of memory,
- * its steps since are wrong).  free: release. */
+ * its steps since are wrong).  quad_contacts: the contacts solved four at a time
+ * (AVX2 lanes, in crowds), summed over the steps (tests).  free: release. */
 typedef struct ksim_arena ksim_arena;
 ksim_arena *ksim_arena_new(const double *P, int n, const double *xy, const double *a);
 void ksim_arena_step(ksim_arena *arena, const double *goal);
 void ksim_arena_get(const ksim_arena *arena, double *state);
 int ksim_arena_contacts(const ksim_arena *arena);
+int64_t ksim_arena_quad_contacts(const ksim_arena *arena);
 void ksim_arena_free(ksim_arena *arena);
 
 #endif
