@@ -3,23 +3,27 @@
 ksim.c solves contacts in pairs of lanes (GCC's vector extension), clamps
 impulses with SSE2's maxsd, visits contacts in waves (no two of a wave share
 a robot) rather than in collide()'s order, and solves two contacts of a wave at
-once (one in each lane); collide() finds contacts among a Verlet list of pairs
+once (one in each lane), and in crowds (64 contacts or more), where the
+processor has AVX2, four at once in 256-bit lanes, grouped with a lookahead
+over the order; collide() finds contacts among a Verlet list of pairs
 (rebuilt when a robot has moved far enough) rather than by walking the cells
 around each robot, and sorts each robot's in the walk's order; with GCC the
 default core is also profile-guided.  Each is claimed to compute exactly what
 the plain code computes; `-DKSIM_SCALAR -DKSIM_NO_WAVES -DKSIM_NO_LIST` builds
 that plain code (scalar solver, MAX by comparison, collide()'s order, the walk
 of the cells at every step), `-DKSIM_NO_PAIRS` the same waves solved one
-contact at a time, no flag the same code without the profile, and here the
-builds run the same crowded worlds: every state and every run's record must
-agree bit for bit.
+contact at a time, `-DKSIM_NO_QUADS` solved two at a time even in crowds, no
+flag the same code without the profile, and here the builds run the same
+crowded worlds: every state and every run's record must agree bit for bit.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import platform
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,7 +37,8 @@ FIG5 = read_tree("trees/paper_fig5.bt")
 # "unguided": the same code without the profile-guided build native.py makes with GCC (its
 # profile may change code layout, inlining and unrolling, never an operation on a value).
 REFERENCES = {"plain": ["-DKSIM_SCALAR", "-DKSIM_NO_WAVES", "-DKSIM_NO_LIST"], "no-pairs": ["-DKSIM_NO_PAIRS"],
-              "unguided": []}
+              "no-quads": ["-DKSIM_NO_QUADS"], "unguided": []}
+QUAD_MIN = 64  # ksim.c's: steps with fewer contacts solve them in pairs
 
 
 @pytest.fixture(scope="module", params=sorted(REFERENCES))
@@ -150,3 +155,42 @@ def test_a_heap_bursting_apart_steps_to_the_same_bits_as_the_plain_build(monkeyp
     assert fast_contacts == slow_contacts
     assert fast_contacts[0] > (4 * 60 + 16 if sd < 0.04 else 0)
     assert fast_states.tobytes() == slow_states.tobytes()
+
+
+def has_avx2() -> bool:
+    """Whether this processor has AVX2, asked of the operating system, not of the core."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return False
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        pytest.skip("no /proc/cpuinfo to tell whether the processor has AVX2")
+    return any(line.startswith("flags") and "avx2" in line.split() for line in info.splitlines())
+
+
+def pile_contacts(world: World, side: int, steps: int = 40) -> tuple[list[int], int]:
+    """A side x side pile pushed into a corner: each step's contacts, and the contacts solved four at a time."""
+    xy = [(0.6 - 0.034 * c, 0.4 - 0.034 * r) for r in range(side) for c in range(side)]
+    arena = native.Arena(world, xy, [0.0] * len(xy))
+    goal = np.tile([0.05, 0.05, 1.0], (len(xy), 1))
+    contacts = []
+    for _ in range(steps):
+        arena.step(goal)
+        contacts.append(arena.contacts)
+    return contacts, arena.quad_contacts
+
+
+def test_crowds_are_solved_four_at_a_time_exactly_where_the_processor_has_avx2():
+    # the comparisons above would pass as well if the quads were never taken: here they must be,
+    # at every step with QUAD_MIN contacts or more and at no other, on a processor with AVX2
+    contacts, quads = pile_contacts(WORLD, 12)
+    assert min(contacts) < QUAD_MIN <= max(contacts)  # steps of either kind
+    assert quads == (sum(c for c in contacts if c >= QUAD_MIN) if has_avx2() else 0)
+    few, quads = pile_contacts(WORLD, 4)  # the paper's scale: never
+    assert max(few) > 0 and quads == 0
+
+
+def test_the_reference_builds_solve_no_contacts_four_at_a_time(monkeypatch, plain, request):
+    contacts, quads = with_library(monkeypatch, plain, lambda: pile_contacts(WORLD, 12))
+    expect_quads = request.node.callspec.params["plain"] == "unguided" and has_avx2()
+    assert (quads > 0) == expect_quads

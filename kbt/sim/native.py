@@ -280,6 +280,8 @@ def library() -> ctypes.CDLL:
     lib.ksim_arena_get.argtypes = [ctypes.c_void_p, d]
     lib.ksim_arena_contacts.argtypes = [ctypes.c_void_p]
     lib.ksim_arena_contacts.restype = ctypes.c_int
+    lib.ksim_arena_quad_contacts.argtypes = [ctypes.c_void_p]
+    lib.ksim_arena_quad_contacts.restype = ctypes.c_int64
     lib.ksim_arena_free.argtypes = [ctypes.c_void_p]
     return lib
 
@@ -588,6 +590,11 @@ class Arena:
     @property
     def contacts(self) -> int:
         return self._lib.ksim_arena_contacts(self._h)
+
+    @property
+    def quad_contacts(self) -> int:
+        """The contacts solved four at a time (AVX2 lanes, in crowds), summed over the steps (tests)."""
+        return self._lib.ksim_arena_quad_contacts(self._h)
 
     def __del__(self):
         h, self._h = getattr(self, "_h", None), None
