@@ -1145,49 +1145,110 @@ HOT void warm_start(ksim_arena *s, const contact_t *c, double dt_coef)
 }
 
 #ifdef KSIM_QUADS
-/* Lane j of quad q from its contact (after the contact's warm start), or the empty lane:
- * pair_fill's lanes. */
-HOT void quad_fill(ksim_arena *s, quad_t *q, int j)
-{
-    int k = q->k[j], n = s->n;
-    if (k >= 0) {
-        const contact_t *c = s->contacts + k;
-        q->nx[j] = c->nx;
-        q->ny[j] = c->ny;
-        q->nmass[j] = c->nmass;
-        q->tmass[j] = c->tmass;
-        q->bias[j] = c->bias;
-        q->jbias[j] = c->jbias;
-        q->jn[j] = c->jn;
-        q->jt[j] = c->jt;
-        q->bounce[j] = c->bounce;
-        q->mu[j] = c->b >= 0 ? s->mu_rr : s->mu_rw;
-        q->a[j] = c->a * (int)sizeof(body_t);
-        q->br[j] = (c->b >= 0 ? c->b : ZERO_BODY(n)) * (int)sizeof(body_t);
-        q->bw[j] = (c->b >= 0 ? c->b : SCRATCH_BODY(n)) * (int)sizeof(body_t);
-    } else {
-        q->nx[j] = q->ny[j] = q->nmass[j] = q->tmass[j] = q->bias[j] = 0.0;
-        q->jbias[j] = q->jn[j] = q->jt[j] = q->bounce[j] = q->mu[j] = 0.0;
-        q->a[j] = DUMMY_BODY(n) * (int)sizeof(body_t);
-        q->br[j] = ZERO_BODY(n) * (int)sizeof(body_t);
-        q->bw[j] = SCRATCH_BODY(n) * (int)sizeof(body_t);
-    }
-}
-
 /* Quads only where contacts are many (at 25 robots, a dozen, quads would be mostly empty and
  * the pairs stay as they are); a contact of the order joins a quad from up to QUAD_WINDOW
  * places further on. */
 #define QUAD_MIN 64
 #define QUAD_WINDOW 32
 
+/* Code built for AVX2 (only run where the processor has it), and its helpers, inlined. */
+#define AVX2 __attribute__((target("avx2")))
+#define AVX2_HOT static inline __attribute__((always_inline)) AVX2
+#define FIELD(p, f) ((double *)((char *)(p) + (f)))
+
+/* The pair of doubles (x, y) at byte offset f of p[0..3], as x = the four x's, y = the four y's. */
+AVX2_HOT void gather4(void *const *p, size_t f, __m256d *x, __m256d *y)
+{
+    const __m256d lo = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(FIELD(p[0], f))),
+                                            _mm_loadu_pd(FIELD(p[2], f)), 1); /* (x0 y0 x2 y2) */
+    const __m256d hi = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd(FIELD(p[1], f))),
+                                            _mm_loadu_pd(FIELD(p[3], f)), 1); /* (x1 y1 x3 y3) */
+    *x = _mm256_unpacklo_pd(lo, hi);
+    *y = _mm256_unpackhi_pd(lo, hi);
+}
+
+/* Bodies b[0..3]'s (x, y) at byte offset f changed by lane j of dx, dy: OP (_mm_add_pd or
+ * _mm_sub_pd) of body src[j]'s pair and it, written to body b[j]. */
+#define UPDATE4(b, src, f, dx, dy, OP)                                                                  \
+    do {                                                                                                \
+        const __m256d lo_ = _mm256_unpacklo_pd(dx, dy), hi_ = _mm256_unpackhi_pd(dx, dy);               \
+        _mm_storeu_pd(FIELD(b[0], f), OP(_mm_loadu_pd(FIELD(src[0], f)), _mm256_castpd256_pd128(lo_)));  \
+        _mm_storeu_pd(FIELD(b[1], f), OP(_mm_loadu_pd(FIELD(src[1], f)), _mm256_castpd256_pd128(hi_)));  \
+        _mm_storeu_pd(FIELD(b[2], f), OP(_mm_loadu_pd(FIELD(src[2], f)), _mm256_extractf128_pd(lo_, 1))); \
+        _mm_storeu_pd(FIELD(b[3], f), OP(_mm_loadu_pd(FIELD(src[3], f)), _mm256_extractf128_pd(hi_, 1))); \
+    } while (0)
+
+#define QBODY(off) ((body_t *)((char *)s->v + (off)))
+
+/* Quad q's lanes from its contacts q->k (pair_fill's lanes; an empty lane reads the zero
+ * contact), then the warm starts of its warm contacts, together: each lane's operations are
+ * warm_start()'s (apply()'s), and a lane without one writes SCRATCH_BODY instead. */
+AVX2_HOT void quad_init(ksim_arena *s, quad_t *q, double dt_coef)
+{
+    static const contact_t none; /* zeros */
+    const int n = s->n, body = (int)sizeof(body_t);
+    void *c[4];
+    int j, warm = 0;
+    __m256d a, b;
+    for (j = 0; j < 4; j++) {
+        const int k = q->k[j];
+        const contact_t *ck = k >= 0 ? s->contacts + k : &none;
+        c[j] = (void *)ck;
+        q->bounce[j] = ck->bounce;
+        q->mu[j] = k < 0 ? 0.0 : ck->b >= 0 ? s->mu_rr : s->mu_rw;
+        q->a[j] = (k >= 0 ? ck->a : DUMMY_BODY(n)) * body;
+        q->br[j] = (k >= 0 && ck->b >= 0 ? ck->b : ZERO_BODY(n)) * body;
+        q->bw[j] = (k >= 0 && ck->b >= 0 ? ck->b : SCRATCH_BODY(n)) * body;
+        warm |= (k >= 0 && s->aux[k].warm) << j;
+    }
+    gather4(c, offsetof(contact_t, nx), &a, &b);
+    _mm256_storeu_pd(q->nx, a);
+    _mm256_storeu_pd(q->ny, b);
+    gather4(c, offsetof(contact_t, nmass), &a, &b);
+    _mm256_storeu_pd(q->nmass, a);
+    _mm256_storeu_pd(q->tmass, b);
+    gather4(c, offsetof(contact_t, bias), &a, &b);
+    _mm256_storeu_pd(q->bias, a);
+    _mm256_storeu_pd(q->jbias, b);
+    gather4(c, offsetof(contact_t, jn), &a, &b);
+    _mm256_storeu_pd(q->jn, a);
+    _mm256_storeu_pd(q->jt, b);
+    if (warm) {
+        /* warm_start: j = (nx jn - ny jt, nx jt + ny jn) dt_coef; apply: a -= j, a's w -= i_inv
+         * (r1 x j), b += j, b's w += i_inv (r2 x j), r2 = -r1 (collide's -nx r, -ny r) */
+        const __m256d nx = _mm256_loadu_pd(q->nx), ny = _mm256_loadu_pd(q->ny), jn = a, jt = b;
+        const __m256d dt = _mm256_set1_pd(dt_coef), r = _mm256_set1_pd(s->r), i_inv = _mm256_set1_pd(s->i_inv);
+        const __m256d jx = (nx * jn - ny * jt) * dt, jy = (nx * jt + ny * jn) * dt;
+        const __m256d r1x = nx * r, r1y = ny * r, r2x = -r1x, r2y = -r1y;
+        /* b's w += cb is w - (-cb), exactly (IEEE's x - y is x + -y) */
+        const __m256d ca = i_inv * (r1x * jy - r1y * jx), ncb = -(i_inv * (r2x * jy - r2y * jx));
+        void *A[4], *B[4], *W[4];
+        for (j = 0; j < 4; j++) {
+            const int on = warm >> j & 1;
+            A[j] = QBODY(on ? q->a[j] : SCRATCH_BODY(n) * body);
+            B[j] = QBODY(q->br[j]);
+            W[j] = QBODY(on ? q->bw[j] : SCRATCH_BODY(n) * body);
+        }
+        UPDATE4(A, A, offsetof(body_t, vx), jx, jy, _mm_sub_pd);
+        {
+            /* the w's alone: (w, wb) pairs minus (c, +0), wb's unchanged (x - +0 = x, for -0 too) */
+            const __m256d zero = _mm256_setzero_pd();
+            UPDATE4(A, A, offsetof(body_t, w), ca, zero, _mm_sub_pd);
+            UPDATE4(W, B, offsetof(body_t, vx), jx, jy, _mm_add_pd);
+            UPDATE4(W, B, offsetof(body_t, w), ncb, zero, _mm_sub_pd);
+        }
+    }
+}
+
 /* The contacts of s->order four by four into s->quads (their number returned), each quad's
- * warm starts applied in its lanes' order and its lanes filled after them.  A quad is the
- * first contact not yet in one, then each later contact within the window, in order, sharing
- * no robot with the quad nor with any contact it is moved ahead of (walls do not count, they
- * do not move): so every contact is moved ahead only of contacts it commutes with, each
- * robot's contacts keep their order, and solving the quads in order computes exactly what
- * solving s->order does, bit for bit.  (s->wave_of: which places are taken.) */
-static int group4(ksim_arena *s, double dt_coef)
+ * lanes filled and its warm starts applied when it is formed.  A quad is the first contact
+ * not yet in one, then each later contact within the window, in order, sharing no robot with
+ * the quad nor with any contact it is moved ahead of (walls do not count, they do not move):
+ * so every contact is moved ahead only of contacts it commutes with, each robot's contacts
+ * keep their order, and solving the quads in order (each quad's four together: they share no
+ * robot) computes exactly what solving s->order does, bit for bit.  (s->wave_of: which places
+ * are taken.) */
+static AVX2 int group4(ksim_arena *s, double dt_coef)
 {
     const int *order = s->order, *ab = s->ab;
     const int m = s->n_contacts, n = s->n;
@@ -1227,55 +1288,26 @@ static int group4(ksim_arena *s, double dt_coef)
         for (j = lanes; j < 4; j++) {
             q->k[j] = -1;
         }
-        for (j = 0; j < 4; j++) {
-            if (q->k[j] >= 0 && s->aux[q->k[j]].warm) {
-                warm_start(s, s->contacts + q->k[j], dt_coef);
-            }
-            quad_fill(s, q, j);
-        }
+        quad_init(s, q, dt_coef);
     }
     return nq;
 }
+#undef QBODY
 
-#define AVX2 __attribute__((target("avx2")))
 #define QBODY(off) ((body_t *)((char *)v + (off)))
-/* The (x, y) fields at byte offset f of bodies b[0..3], as x = the four x's, y = the four y's. */
-static inline __attribute__((always_inline)) AVX2 void gather4(body_t *const *b, size_t f, __m256d *x, __m256d *y)
-{
-    const __m256d lo = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd((const double *)((char *)b[0] + f))),
-                                            _mm_loadu_pd((const double *)((char *)b[2] + f)), 1);
-    const __m256d hi = _mm256_insertf128_pd(_mm256_castpd128_pd256(_mm_loadu_pd((const double *)((char *)b[1] + f))),
-                                            _mm_loadu_pd((const double *)((char *)b[3] + f)), 1);
-    *x = _mm256_unpacklo_pd(lo, hi); /* (b0 x, b1 x, b2 x, b3 x) */
-    *y = _mm256_unpackhi_pd(lo, hi);
-}
-
-/* Bodies b[0..3]'s (x, y) at byte offset f changed by lane j of dx, dy: OP (_mm_add_pd or
- * _mm_sub_pd) of body src[j]'s pair and it, written to body b[j]. */
-#define UPDATE4(b, src, f, dx, dy, OP)                                                                \
-    do {                                                                                              \
-        const __m256d lo_ = _mm256_unpacklo_pd(dx, dy), hi_ = _mm256_unpackhi_pd(dx, dy);             \
-        _mm_storeu_pd(FIELD(b[0], f), OP(_mm_loadu_pd(FIELD(src[0], f)), _mm256_castpd256_pd128(lo_)));  \
-        _mm_storeu_pd(FIELD(b[1], f), OP(_mm_loadu_pd(FIELD(src[1], f)), _mm256_castpd256_pd128(hi_)));  \
-        _mm_storeu_pd(FIELD(b[2], f), OP(_mm_loadu_pd(FIELD(src[2], f)), _mm256_extractf128_pd(lo_, 1))); \
-        _mm_storeu_pd(FIELD(b[3], f), OP(_mm_loadu_pd(FIELD(src[3], f)), _mm256_extractf128_pd(hi_, 1))); \
-    } while (0)
-#define FIELD(body, f) ((double *)((char *)(body) + (f)))
-
 /* solve2 on four contacts at once, one in each lane: each lane's operations are solve2's (and
  * so the scalar solve()'s), in its order (AVX's lane-wise + - * and vmaxpd / vminpd are SSE2's
  * on each lane; no FMA: -ffp-contract=off).  The four contacts share no robot, so solving
  * them together is solving one after the other. */
-static inline __attribute__((always_inline)) AVX2 void solve4(body_t *restrict v, quad_t *restrict q, __m256d i_inv,
-                                                              __m256d r)
+AVX2_HOT void solve4(body_t *restrict v, quad_t *restrict q, __m256d i_inv, __m256d r)
 {
-    body_t *A[4] = {QBODY(q->a[0]), QBODY(q->a[1]), QBODY(q->a[2]), QBODY(q->a[3])};
-    body_t *B[4] = {QBODY(q->br[0]), QBODY(q->br[1]), QBODY(q->br[2]), QBODY(q->br[3])};
-    body_t *W[4] = {QBODY(q->bw[0]), QBODY(q->bw[1]), QBODY(q->bw[2]), QBODY(q->bw[3])};
+    void *A[4] = {QBODY(q->a[0]), QBODY(q->a[1]), QBODY(q->a[2]), QBODY(q->a[3])};
+    void *B[4] = {QBODY(q->br[0]), QBODY(q->br[1]), QBODY(q->br[2]), QBODY(q->br[3])};
+    void *W[4] = {QBODY(q->bw[0]), QBODY(q->bw[1]), QBODY(q->bw[2]), QBODY(q->bw[3])};
     const __m256d zero = _mm256_setzero_pd();
     const __m256d nx = _mm256_loadu_pd(q->nx), ny = _mm256_loadu_pd(q->ny);
     const __m256d jbn_old = _mm256_loadu_pd(q->jbias), jn_old = _mm256_loadu_pd(q->jn), jt_old = _mm256_loadu_pd(q->jt);
-    const __m256d r1x = nx * r, r1y = ny * r;
+    const __m256d r1x = nx * r, r1y = ny * r; /* r2 = -r1: robot b's products are robot a's negated */
     __m256d vbn, vrx, vry, vrn, vrt, jbn, jb_new, jn, jn_new, jt, jt_new, jt_max, db, bx, by, djn, djt, jx, jy, ca, cab;
     {
         __m256d avx, avy, abx, aby, aw, awb, bvx, bvy, bbx, bby, bw, bwb;
@@ -1330,7 +1362,7 @@ static inline __attribute__((always_inline)) AVX2 void solve4(body_t *restrict v
 #undef FIELD
 #undef UPDATE4
 
-/* The iterations over the quads (AVX2: only where the processor has it). */
+/* The iterations over the quads. */
 static __attribute__((noinline)) AVX2 void solve_quads(body_t *restrict v, quad_t *restrict qs, int nq, int iters,
                                                        double i_inv, double r)
 {
@@ -1342,6 +1374,7 @@ static __attribute__((noinline)) AVX2 void solve_quads(body_t *restrict v, quad_
         }
     }
 }
+#undef AVX2_HOT
 #undef AVX2
 #endif
 
