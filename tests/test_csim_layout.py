@@ -3,7 +3,7 @@
 ksim.c solves contacts in pairs of lanes (GCC's vector extension), clamps
 impulses with SSE2's maxsd, visits contacts in waves (no two of a wave share
 a robot) rather than in collide()'s order, and solves two contacts of a wave at
-once (one in each lane), and in crowds (64 contacts or more), where the
+once (one in each lane), and in crowds (128 contacts or more), where the
 processor has AVX2, four at once in 256-bit lanes, grouped with a lookahead
 over the order; collide() finds contacts among a Verlet list of pairs
 (rebuilt when a robot has moved far enough) rather than by walking the cells
@@ -38,7 +38,7 @@ FIG5 = read_tree("trees/paper_fig5.bt")
 # profile may change code layout, inlining and unrolling, never an operation on a value).
 REFERENCES = {"plain": ["-DKSIM_SCALAR", "-DKSIM_NO_WAVES", "-DKSIM_NO_LIST"], "no-pairs": ["-DKSIM_NO_PAIRS"],
               "no-quads": ["-DKSIM_NO_QUADS"], "unguided": []}
-QUAD_MIN = 64  # ksim.c's: steps with fewer contacts solve them in pairs
+QUAD_MIN = 128  # ksim.c's: steps with fewer contacts solve them in pairs
 
 
 @pytest.fixture(scope="module", params=sorted(REFERENCES))

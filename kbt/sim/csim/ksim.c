@@ -1145,10 +1145,11 @@ HOT void warm_start(ksim_arena *s, const contact_t *c, double dt_coef)
 }
 
 #ifdef KSIM_QUADS
-/* Quads only where contacts are many (at 25 robots, a dozen, quads would be mostly empty and
- * the pairs stay as they are); a contact of the order joins a quad from up to QUAD_WINDOW
- * places further on. */
-#define QUAD_MIN 64
+/* Quads only where contacts are many: at 25 robots (a dozen contacts) quads would be mostly
+ * empty, and the pairs stay as they are; at 100 (about 80) forming the quads cost about what
+ * they saved.  A contact of the order joins a quad from up to QUAD_WINDOW places further on
+ * (quads 99% full at 1024 robots, 97% at 400). */
+#define QUAD_MIN 128
 #define QUAD_WINDOW 32
 
 /* Code built for AVX2 (only run where the processor has it), and its helpers, inlined. */
