@@ -1681,7 +1681,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     float *zbuf = noise ? NULL : malloc(sizeof(float) * 2 * ((size_t)n + 1)); /* this step's noise */
     int32_t *heard_id = NULL;
     double *heard_d = NULL;
-    int i, j, r, step, p, q, max_phase = 0;
+    int i, j, r, step, p, q;
     v_cmd[0] = 0.0;
     v_cmd[1] = v_cmd[2] = P[P_TURN_FWD];
     v_cmd[3] = P[P_FWD];
@@ -1727,7 +1727,6 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         }
         mt->sense_next = phase[i];
         mt->phase = phase[i];
-        max_phase = phase[i] > max_phase ? phase[i] : max_phase;
         mt->angle = heading[i];
         mt->cos_a = cos(heading[i]);
         mt->sin_a = sin(heading[i]);
@@ -1974,7 +1973,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         p = step % ms;
         for (q = clock_mode ? 0 : sstart[p]; q < (clock_mode ? 0 : sstart[p + 1]); q++) {
             r = sorder[q];
-            if (step > max_phase || step >= mot[r].phase) {
+            if (step >= mot[r].phase) {
                 counts[3] += send(s, rob, inbox, r, step, key, P, dedup, heard_id, heard_d, cap);
             }
         }
