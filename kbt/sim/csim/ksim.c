@@ -648,6 +648,8 @@ static void collide(ksim_arena *s)
     const int *pi = s->touch.pi, *pj = s->touch.pj, np = s->touch.n_pairs;
     int *hit = s->touch.hit;
     int n = s->n;
+    /* the arena's bounds, and those a robot clearly inside lies within, in locals too */
+    const double hw = s->hw, hh = s->hh, in_x = hw - 1.01 * r, in_y = hh - 1.01 * r;
     s->n_contacts = 0;
     /* The list's pairs touching, in its order (i ascending), without a branch a pair; then a
      * sentinel.  The distances are the walk's: the same operations on the same values. */
@@ -666,12 +668,12 @@ static void collide(ksim_arena *s)
         yi = y[i];
         /* walls: segments (-hw,-hh)-(hw,-hh), (hw,-hh)-(hw,hh), (hw,hh)-(-hw,hh), (-hw,hh)-(-hw,-hh);
          * a robot clearly inside touches none (the exact test below decides the rest) */
-        for (k = (fabs(xi) < s->hw - 1.01 * r && fabs(yi) < s->hh - 1.01 * r) ? 4 : 0; k < 4; k++) {
+        for (k = (fabs(xi) < in_x && fabs(yi) < in_y) ? 4 : 0; k < 4; k++) {
             double ax, ay, bx, by, sx, sy, tt, px, py;
-            ax = (k == 0 || k == 3) ? -s->hw : s->hw;
-            ay = (k == 0 || k == 1) ? -s->hh : s->hh;
-            bx = (k == 0 || k == 1) ? s->hw : -s->hw;
-            by = (k == 0 || k == 3) ? -s->hh : s->hh;
+            ax = (k == 0 || k == 3) ? -hw : hw;
+            ay = (k == 0 || k == 1) ? -hh : hh;
+            bx = (k == 0 || k == 1) ? hw : -hw;
+            by = (k == 0 || k == 3) ? -hh : hh;
             sx = bx - ax;
             sy = by - ay;
             tt = (sx * (xi - ax) + sy * (yi - ay)) / (sx * sx + sy * sy);
@@ -1110,20 +1112,26 @@ static void phys_step(ksim_arena *s)
     /* Positions from the velocities, then the forces into the velocities, robot by robot: the
      * same operations on each value as a pass of each, since nothing between the two passes
      * (grids, collide(), reorder()) reads a velocity or a force. */
-    for (i = 0; i < n; i++) {
-        body_t *v = s->v + i;
-        s->x[i] += (v->vx + v->vbx) * dt;
-        s->y[i] += (v->vy + v->vby) * dt;
-        s->a[i] += (v->w + v->wb) * dt;
-        v->vbx = 0.0;
-        v->vby = 0.0;
-        v->wb = 0.0;
-        v->vx += s->fx[i] * dt;
-        v->vy += s->fy[i] * dt;
-        v->w += s->t[i] * s->i_inv * dt;
-        s->fx[i] = 0.0;
-        s->fy[i] = 0.0;
-        s->t[i] = 0.0;
+    {
+        /* the arrays and i_inv in locals: the stores into the arrays cannot alias them */
+        double *x = s->x, *y = s->y, *a = s->a, *fx = s->fx, *fy = s->fy, *t = s->t;
+        body_t *vs = s->v;
+        const double i_inv = s->i_inv;
+        for (i = 0; i < n; i++) {
+            body_t *v = vs + i;
+            x[i] += (v->vx + v->vbx) * dt;
+            y[i] += (v->vy + v->vby) * dt;
+            a[i] += (v->w + v->wb) * dt;
+            v->vbx = 0.0;
+            v->vby = 0.0;
+            v->wb = 0.0;
+            v->vx += fx[i] * dt;
+            v->vy += fy[i] * dt;
+            v->w += t[i] * i_inv * dt;
+            fx[i] = 0.0;
+            fy[i] = 0.0;
+            t[i] = 0.0;
+        }
     }
     grid_build(s);
     collide(s);
@@ -1203,11 +1211,33 @@ static void phys_step(ksim_arena *s)
     }
 }
 
-HOT void drive(ksim_arena *s, int i, double gvx, double gvy, double gw)
+/* What a drive reads and writes of the arena, copied into a local once (arrays never move): the
+ * force stores cannot alias a local, so a loop of drives loads none of it again. */
+typedef struct {
+    const double *a;
+    const body_t *v;
+    double *fx, *fy, *t;
+    double damp, inertia;
+} drive_t;
+
+HOT drive_t drive_of(const ksim_arena *s)
 {
-    s->fx[i] = (gvx - s->v[i].vx) * s->damp;
-    s->fy[i] = (gvy - s->v[i].vy) * s->damp;
-    s->t[i] = (gw - s->v[i].w) * s->damp * s->inertia;
+    drive_t d;
+    d.a = s->a;
+    d.v = s->v;
+    d.fx = s->fx;
+    d.fy = s->fy;
+    d.t = s->t;
+    d.damp = s->damp;
+    d.inertia = s->inertia;
+    return d;
+}
+
+HOT void drive(const drive_t *d, int i, double gvx, double gvy, double gw)
+{
+    d->fx[i] = (gvx - d->v[i].vx) * d->damp;
+    d->fy[i] = (gvy - d->v[i].vy) * d->damp;
+    d->t[i] = (gw - d->v[i].w) * d->damp * d->inertia;
 }
 
 ksim_arena *ksim_arena_new(const double *P, int n, const double *xy, const double *a)
@@ -1228,9 +1258,10 @@ ksim_arena *ksim_arena_new(const double *P, int n, const double *xy, const doubl
 
 void ksim_arena_step(ksim_arena *s, const double *goal)
 {
+    const drive_t d = drive_of(s);
     int i;
     for (i = 0; i < s->n; i++) {
-        drive(s, i, goal[3 * i], goal[3 * i + 1], goal[3 * i + 2]);
+        drive(&d, i, goal[3 * i], goal[3 * i + 1], goal[3 * i + 2]);
     }
     phys_step(s);
 }
@@ -1343,10 +1374,16 @@ static float draw_hook(uint16_t node)
     return uniform32(hash_draw(g_draw.key, S_PROBM, g_draw.ticks, g_draw.local, (uint64_t)k));
 }
 
-static int region_of(double x, double y, const double *P)
+/* The region at (x, y): the nest within nest2 (squared radius) of the centre, food beyond food2. */
+HOT int region_at(double x, double y, double nest2, double food2)
 {
     double r2 = x * x + y * y;
-    return r2 < P[P_NEST2] ? NEST : r2 > P[P_FOOD2] ? FOOD : GAP;
+    return r2 < nest2 ? NEST : r2 > food2 ? FOOD : GAP;
+}
+
+static int region_of(double x, double y, const double *P)
+{
+    return region_at(x, y, P[P_NEST2], P[P_FOOD2]);
 }
 
 static void clear_inbox(inbox_t *b, int window)
@@ -1633,7 +1670,7 @@ static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int s
 /* Robot i's drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),
  * turning about a point `offset` behind the centre; noise z (two normals) and bias only while
  * moving. */
-HOT void drive_robot(ksim_arena *s, motion_t *mt, int i, const float *z, const double *v_cmd, const double *w_cmd,
+HOT void drive_robot(const drive_t *d, motion_t *mt, int i, const float *z, const double *v_cmd, const double *w_cmd,
                      double sig_v, double sig_w, double offset, double dt)
 {
     double v = 0.0, w = 0.0, c, sn, side;
@@ -1641,9 +1678,9 @@ HOT void drive_robot(ksim_arena *s, motion_t *mt, int i, const float *z, const d
         v = v_cmd[mt->motor] + sig_v * (double)z[0] + mt->bias_v;
         w = w_cmd[mt->motor] + sig_w * (double)z[1] + mt->bias_w;
     }
-    follow_heading(mt, s->a[i] + s->v[i].w * dt, &c, &sn);
+    follow_heading(mt, d->a[i] + d->v[i].w * dt, &c, &sn);
     side = offset * w;
-    drive(s, i, v * c - side * sn, v * sn + side * c, w);
+    drive(d, i, v * c - side * sn, v * sn + side * c, w);
 }
 
 /* A run; its motion noise from `noise` (ksim_run's array) or, when that is NULL, drawn step by
@@ -1661,6 +1698,10 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     double kilotick = P[P_KILOTICK], msg_period = P[P_MSG_PERIOD], init_dens = P[P_INIT_DENS];
     double far = P[P_FAR], dt = P[P_DT], offset = P[P_OFFSET], sig_v = P[P_SIG_V], sig_w = P[P_SIG_W];
     double v_cmd[4], w_cmd[4];
+    /* the per-step loops' parameters and positions in locals: their stores cannot alias them */
+    const double nest2 = P[P_NEST2], food2 = P[P_FOOD2], sense_ratio = P[P_SENSE_RATIO];
+    const double *sx = NULL, *sy = NULL;
+    drive_t dv;
     ksim_arena *s = arena_new(P, n);
     char *rob_mem = calloc((size_t)n * sizeof(robot_t) + 64, 1);
     robot_t *rob = rob_mem ? (robot_t *)(rob_mem + (64 - (uintptr_t)rob_mem % 64) % 64) : NULL;
@@ -1770,6 +1811,9 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     }
     sstart[ms] = q;
     grid_build(s);
+    dv = drive_of(s);
+    sx = s->x;
+    sy = s->y;
     g_draw.key = key;
     g_draw.key_of = key_of;
     recv_init(P);
@@ -1825,14 +1869,14 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             while (mt->sense_next == step) {
                 /* (int)floor(v) is (int)v for v >= 0: truncation is floor there */
                 double v;
-                sense[i * mw + mt->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
+                sense[i * mw + mt->sense_ptr] = (int8_t)region_at(sx[i], sy[i], nest2, food2);
                 mt->sense_ptr = mt->sense_ptr + 1 == mw ? 0 : mt->sense_ptr + 1; /* (ptr + 1) % mw: 0 <= ptr < mw */
                 mt->sense_k++;
-                v = mt->sense_k * P[P_SENSE_RATIO] + 1e-9;
+                v = mt->sense_k * sense_ratio + 1e-9;
                 mt->sense_next = mt->phase + (v >= 0.0 ? (int)v : (int)floor(v));
             }
             if (mt->phase != g) {
-                drive_robot(s, mt, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
+                drive_robot(&dv, mt, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
                             sig_w, offset, dt);
             }
         }
@@ -1965,7 +2009,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             mot[r].cos_a = cos(a);
             mot[r].sin_a = sin(a);
             if (!clock_mode) {
-                drive_robot(s, mot + r, r, noise ? noise + ((size_t)step * n + r) * 2 : zbuf + 2 * r, v_cmd, w_cmd,
+                drive_robot(&dv, mot + r, r, noise ? noise + ((size_t)step * n + r) * 2 : zbuf + 2 * r, v_cmd, w_cmd,
                             sig_v, sig_w, offset, dt);
             }
         }
@@ -1979,7 +2023,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         }
         /* kilobox's clock: every robot's drive, after all ticks */
         for (i = 0; i < n && clock_mode; i++) {
-            drive_robot(s, mot + i, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
+            drive_robot(&dv, mot + i, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
                         sig_w, offset, dt);
         }
         phys_step(s);
