@@ -1375,10 +1375,12 @@ static float draw_hook(uint16_t node)
 }
 
 /* The region at (x, y): the nest within nest2 (squared radius) of the centre, food beyond food2. */
+typedef char region_codes_are_0_1_2[NEST == 0 && GAP == 1 && FOOD == 2 ? 1 : -1];
 HOT int region_at(double x, double y, double nest2, double food2)
 {
+    /* without a branch: r2 < nest2 ? NEST : r2 > food2 ? FOOD : GAP (NEST 0, GAP 1, FOOD 2) */
     double r2 = x * x + y * y;
-    return r2 < nest2 ? NEST : r2 > food2 ? FOOD : GAP;
+    return (1 - (r2 < nest2)) * (1 + (r2 > food2));
 }
 
 static int region_of(double x, double y, const double *P)
@@ -1693,7 +1695,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     int n_steps = (int)P[P_N_STEPS], ts = (int)P[P_TICK_STEPS], ms = (int)P[P_MSG_STEPS];
     int mw = (int)P[P_MEDIAN], sw = (int)P[P_SMOOTH], hop_limit = (int)P[P_HOP_LIMIT];
     int clock_mode = P[P_KILOTICK] > 0.0, majority = P[P_MAJORITY] != 0.0, keep = P[P_KEEP_HOPS] != 0.0;
-    int dedup = clock_mode || ms < ts, cap, status = 0, n_due = 0;
+    int dedup = clock_mode || ms < ts, cap, status = 0, n_due = 0, n_drive;
     long ctrl_kt = (long)P[P_CTRL_KT], sense_kt = (long)P[P_SENSE_KT];
     double kilotick = P[P_KILOTICK], msg_period = P[P_MSG_PERIOD], init_dens = P[P_INIT_DENS];
     double far = P[P_FAR], dt = P[P_DT], offset = P[P_OFFSET], sig_v = P[P_SIG_V], sig_w = P[P_SIG_W];
@@ -1864,21 +1866,40 @@ static int run_core(const double *P, int n, const double *xy, const double *head
          * drive of the robots not ticking now: their motors are the last tick's, and drive() writes
          * only the forces phys_step reads (so any robot's drive may come anywhere before it).  The
          * robots ticking now (phase g: those in ticking[]) drive after their tick. */
+        n_drive = 0;
         for (i = 0; i < n && !clock_mode; i++) {
             motion_t *mt = mot + i;
-            while (mt->sense_next == step) {
+            /* The first sample due without a branch (whether one is due is a coin toss to a
+             * predictor): the window's place rewritten with itself, the counters kept, when none is. */
+            {
+                const int due = mt->sense_next == step, ptr = mt->sense_ptr, k = mt->sense_k + due;
+                const int8_t code = (int8_t)region_at(sx[i], sy[i], nest2, food2);
+                int8_t *place = sense + i * mw + ptr;
                 /* (int)floor(v) is (int)v for v >= 0: truncation is floor there */
+                const double v = k * sense_ratio + 1e-9;
+                const int next = mt->phase + (v >= 0.0 ? (int)v : (int)floor(v));
+                const int take = -due, old = *place, ptr1 = ptr + due; /* take: all ones when one is due */
+                *place = (int8_t)(old ^ ((old ^ code) & take));
+                mt->sense_ptr = ptr1 & -(ptr1 != mw); /* (ptr + 1) % mw when due: 0 <= ptr < mw */
+                mt->sense_k = k;
+                mt->sense_next ^= (mt->sense_next ^ next) & take;
+            }
+            while (mt->sense_next == step) { /* more samples a step (a sense ratio below 1) */
                 double v;
                 sense[i * mw + mt->sense_ptr] = (int8_t)region_at(sx[i], sy[i], nest2, food2);
-                mt->sense_ptr = mt->sense_ptr + 1 == mw ? 0 : mt->sense_ptr + 1; /* (ptr + 1) % mw: 0 <= ptr < mw */
+                mt->sense_ptr = mt->sense_ptr + 1 == mw ? 0 : mt->sense_ptr + 1;
                 mt->sense_k++;
                 v = mt->sense_k * sense_ratio + 1e-9;
                 mt->sense_next = mt->phase + (v >= 0.0 ? (int)v : (int)floor(v));
             }
-            if (mt->phase != g) {
-                drive_robot(&dv, mt, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
-                            sig_w, offset, dt);
-            }
+            /* the robots to drive now, in due_tick (the clock's list, free here) */
+            due_tick[n_drive] = i;
+            n_drive += mt->phase != g;
+        }
+        for (q = 0; q < n_drive; q++) {
+            i = due_tick[q];
+            drive_robot(&dv, mot + i, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
+                        sig_w, offset, dt);
         }
         /* The robots whose control phase is now: blackboard, tick, motors. */
         for (q = 0; q < n_ticking; q++) {
