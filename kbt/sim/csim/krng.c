@@ -260,10 +260,25 @@ double krng_normal(krng_t *g)
     }
 }
 
+static float normal_f_rest(krng_t *g, uint32_t r);
+
 static inline float normal_f(krng_t *g)
 {
+    uint32_t r = next32(g), mag = (r >> 9) & 0x7FFFFFu;
+    int strip = (int)(r & 0xFF);
+    float x = flip_f((float)mag * kz_wi_f[strip], (r >> 8) & 1u);
+    if (mag < kz_ki_f[strip]) {
+        return x;
+    }
+    return normal_f_rest(g, r);
+}
+
+/* normal_f from a draw r outside its strip's box: the tail, the wedge, or the draws after a
+ * rejection. */
+static float normal_f_rest(krng_t *g, uint32_t r)
+{
     for (;;) {
-        uint32_t r = next32(g), mag = (r >> 9) & 0x7FFFFFu;
+        uint32_t mag = (r >> 9) & 0x7FFFFFu;
         int strip = (int)(r & 0xFF);
         float x = flip_f((float)mag * kz_wi_f[strip], (r >> 8) & 1u);
         if (mag < kz_ki_f[strip]) {
@@ -283,6 +298,7 @@ static inline float normal_f(krng_t *g)
         if ((kz_fi_f[strip - 1] - kz_fi_f[strip]) * krng_float(g) + kz_fi_f[strip] < exp(-0.5 * x * x)) {
             return x;
         }
+        r = next32(g);
     }
 }
 
@@ -293,10 +309,67 @@ float krng_normal_f(krng_t *g)
 
 void krng_normal_f_fill(krng_t *g, float *out, long n)
 {
+    /* The stream's state in scalar locals: the stores into out cannot alias them (they may alias
+     * *g, for all the compiler knows), so the state stays in registers from draw to draw.  The
+     * draws are normal_f's: next32 and the box test here, the rest (about 1 draw in 100) by
+     * normal_f_rest on *g. */
+#if defined(__SIZEOF_INT128__) && !defined(KRNG_NO_INT128)
+    /* the LCG state as one 128-bit integer (as hi, lo pairs GCC moves it through vector registers) */
+    u128 st = ((u128)g->hi << 64) | g->lo;
+    const u128 mul = ((u128)MUL_HI << 64) | MUL_LO, inc = ((u128)g->inc_hi << 64) | g->inc_lo;
+#define KRNG_FILL_STEP() (st = st * mul + inc, hi = (uint64_t)(st >> 64), lo = (uint64_t)st)
+#define KRNG_FILL_SAVE() (g->hi = (uint64_t)(st >> 64), g->lo = (uint64_t)st)
+#define KRNG_FILL_LOAD() (st = ((u128)g->hi << 64) | g->lo)
+    uint64_t hi, lo;
+#else
+    uint64_t hi = g->hi, lo = g->lo;
+    const uint64_t inc_hi = g->inc_hi, inc_lo = g->inc_lo;
+#define KRNG_FILL_STEP() mul_add(&hi, &lo, MUL_HI, MUL_LO, inc_hi, inc_lo)
+#define KRNG_FILL_SAVE() (g->hi = hi, g->lo = lo)
+#define KRNG_FILL_LOAD() (hi = g->hi, lo = g->lo)
+#endif
+    int has32 = g->has32;
+    uint32_t buf32 = g->buf32;
     long i;
     for (i = 0; i < n; i++) {
-        out[i] = normal_f(g);
+        uint32_t r, mag;
+        int strip;
+        float x;
+        if (has32) { /* next32 */
+            has32 = 0;
+            r = buf32;
+        } else {
+            uint64_t v;
+            unsigned rot;
+            KRNG_FILL_STEP();
+            v = hi ^ lo;
+            rot = (unsigned)(hi >> 58);
+            v = (v >> rot) | (v << ((64u - rot) & 63u));
+            has32 = 1;
+            buf32 = (uint32_t)(v >> 32);
+            r = (uint32_t)v;
+        }
+        mag = (r >> 9) & 0x7FFFFFu;
+        strip = (int)(r & 0xFF);
+        x = flip_f((float)mag * kz_wi_f[strip], (r >> 8) & 1u);
+        if (mag < kz_ki_f[strip]) {
+            out[i] = x;
+            continue;
+        }
+        KRNG_FILL_SAVE();
+        g->has32 = has32;
+        g->buf32 = buf32;
+        out[i] = normal_f_rest(g, r);
+        KRNG_FILL_LOAD();
+        has32 = g->has32;
+        buf32 = g->buf32;
     }
+    KRNG_FILL_SAVE();
+    g->has32 = has32;
+    g->buf32 = buf32;
+#undef KRNG_FILL_STEP
+#undef KRNG_FILL_SAVE
+#undef KRNG_FILL_LOAD
 }
 
 uint64_t krng_table_ki_d(int strip)
