@@ -125,6 +125,7 @@ typedef struct {
     int valid, oom;          /* valid: the list is of x0, y0; oom: it could not grow (a run fails) */
     int n_pairs, cap_pairs;  /* the list: pairs (pi[k], pj[k]), pi ascending */
     int *pi, *pj, *hit;      /* hit: collide()'s scratch, the pairs touching, then a sentinel */
+    int *wall;               /* collide()'s scratch: the robots not clearly inside, then a sentinel */
     double *x0, *y0;
 } grid_t;
 
@@ -188,6 +189,7 @@ static void grid_free(grid_t *g)
     free(g->pi);
     free(g->pj);
     free(g->hit);
+    free(g->wall);
     free(g->x0);
     free(g->y0);
 }
@@ -224,9 +226,10 @@ static int grid_init(grid_t *g, double touch, double r, double hw, double hh, in
     g->pi = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
     g->pj = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
     g->hit = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
+    g->wall = malloc(sizeof(int) * ((size_t)n + 1));
     g->x0 = calloc((size_t)n + 1, sizeof(double)); /* (not a build's yet: valid is 0) */
     g->y0 = calloc((size_t)n + 1, sizeof(double));
-    if (!g->head || !g->next || !g->cell_of || !g->pi || !g->pj || !g->hit || !g->x0 || !g->y0) {
+    if (!g->head || !g->next || !g->cell_of || !g->pi || !g->pj || !g->hit || !g->wall || !g->x0 || !g->y0) {
         return 1;
     }
     for (i = 0; i < ncell; i++) {
@@ -638,15 +641,53 @@ HOT void touch_pair(ksim_arena *s, int i, int j, double ddx, double ddy, double 
     add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
 }
 
+/* Robot i's wall contacts, at (xi, yi): segments (-hw,-hh)-(hw,-hh), (hw,-hh)-(hw,hh),
+ * (hw,hh)-(-hw,hh), (-hw,hh)-(-hw,-hh), the exact test (collide() calls it for robots not clearly
+ * inside). */
+HOT void wall_contacts(ksim_arena *s, int i, double xi, double yi, double r, double hw, double hh)
+{
+    int k;
+    double ddx, ddy, d2, d, nx, ny;
+    for (k = 0; k < 4; k++) {
+        double ax, ay, bx, by, sx, sy, tt, px, py;
+        ax = (k == 0 || k == 3) ? -hw : hw;
+        ay = (k == 0 || k == 1) ? -hh : hh;
+        bx = (k == 0 || k == 1) ? hw : -hw;
+        by = (k == 0 || k == 3) ? -hh : hh;
+        sx = bx - ax;
+        sy = by - ay;
+        tt = (sx * (xi - ax) + sy * (yi - ay)) / (sx * sx + sy * sy);
+        tt = tt < 0.0 ? 0.0 : tt > 1.0 ? 1.0 : tt;
+        px = ax + sx * tt;
+        py = ay + sy * tt;
+        ddx = px - xi;
+        ddy = py - yi;
+        d2 = ddx * ddx + ddy * ddy;
+        if (d2 < r * r) {
+            d = sqrt(d2);
+            if (d != 0.0) {
+                nx = ddx * (1.0 / d);
+                ny = ddy * (1.0 / d);
+            } else { /* the segment's normal, pointing out of the arena */
+                nx = sy / sqrt(sx * sx + sy * sy);
+                ny = -sx / sqrt(sx * sx + sy * sy);
+            }
+            if (room(s, 1)) {
+                add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r);
+            }
+        }
+    }
+}
+
 /* Contacts at the current positions: robot i's walls, then its partners above it. */
 static void collide(ksim_arena *s)
 {
     int i, j, k, h, m;
-    double r = s->r, md2 = 4.0 * r * r, xi, yi, ddx, ddy, d2, d, nx, ny;
+    double r = s->r, md2 = 4.0 * r * r, xi, yi, ddx, ddy, d2;
     /* the list and positions in locals: add_contact's stores cannot alias them */
     const double *x = s->x, *y = s->y;
     const int *pi = s->touch.pi, *pj = s->touch.pj, np = s->touch.n_pairs;
-    int *hit = s->touch.hit;
+    int *hit = s->touch.hit, *wl = s->touch.wall;
     int n = s->n;
     /* the arena's bounds, and those a robot clearly inside lies within, in locals too */
     const double hw = s->hw, hh = s->hh, in_x = hw - 1.01 * r, in_y = hh - 1.01 * r;
@@ -662,42 +703,14 @@ static void collide(ksim_arena *s)
         m += d2 < md2;
     }
     hit[m] = np; /* pi[np] = n */
-    h = 0;
+#ifdef KSIM_NO_LIST
     for (i = 0; i < n; i++) {
         xi = x[i];
         yi = y[i];
-        /* walls: segments (-hw,-hh)-(hw,-hh), (hw,-hh)-(hw,hh), (hw,hh)-(-hw,hh), (-hw,hh)-(-hw,-hh);
-         * a robot clearly inside touches none (the exact test below decides the rest) */
-        for (k = (fabs(xi) < in_x && fabs(yi) < in_y) ? 4 : 0; k < 4; k++) {
-            double ax, ay, bx, by, sx, sy, tt, px, py;
-            ax = (k == 0 || k == 3) ? -hw : hw;
-            ay = (k == 0 || k == 1) ? -hh : hh;
-            bx = (k == 0 || k == 1) ? hw : -hw;
-            by = (k == 0 || k == 3) ? -hh : hh;
-            sx = bx - ax;
-            sy = by - ay;
-            tt = (sx * (xi - ax) + sy * (yi - ay)) / (sx * sx + sy * sy);
-            tt = tt < 0.0 ? 0.0 : tt > 1.0 ? 1.0 : tt;
-            px = ax + sx * tt;
-            py = ay + sy * tt;
-            ddx = px - xi;
-            ddy = py - yi;
-            d2 = ddx * ddx + ddy * ddy;
-            if (d2 < r * r) {
-                d = sqrt(d2);
-                if (d != 0.0) {
-                    nx = ddx * (1.0 / d);
-                    ny = ddy * (1.0 / d);
-                } else { /* the segment's normal, pointing out of the arena */
-                    nx = sy / sqrt(sx * sx + sy * sy);
-                    ny = -sx / sqrt(sx * sx + sy * sy);
-                }
-                if (room(s, 1)) {
-                    add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r);
-                }
-            }
+        /* walls: a robot clearly inside touches none */
+        if (!(fabs(xi) < in_x && fabs(yi) < in_y)) {
+            wall_contacts(s, i, xi, yi, r, hw, hh);
         }
-#ifdef KSIM_NO_LIST
         /* the reference build of tests/test_csim_layout.py: the walk of the 3 x 3 touch cells */
         {
             const int *head = s->touch.head, *next = s->touch.next, pitch = s->touch.pitch;
@@ -717,10 +730,36 @@ static void collide(ksim_arena *s)
                 }
             }
         }
-        (void)h;
+    }
+    (void)h, (void)wl;
 #else
+    /* The robots not clearly inside (their walls may touch), ascending, without a branch a
+     * robot; then a sentinel. */
+    m = 0;
+    for (i = 0; i < n; i++) {
+        wl[m] = i;
+        m += !((fabs(x[i]) < in_x) & (fabs(y[i]) < in_y));
+    }
+    wl[m] = n;
+    /* The robots with walls or partners to test, ascending (the two lists merged): a robot's
+     * walls, then its partners above it.  Robots with neither cost nothing, and no branch a
+     * robot guesses whether one has. */
+    h = 0;
+    m = 0;
+    for (;;) {
+        const int ih = pi[hit[h]], iw = wl[m];
+        i = ih < iw ? ih : iw;
+        if (i >= n) {
+            break;
+        }
+        xi = x[i];
+        yi = y[i];
+        if (iw == i) {
+            wall_contacts(s, i, xi, yi, r, hw, hh);
+            m++;
+        }
         /* robot i's partners above it, hit[h .. h1), sorted as the touch cells' walk visited them */
-        if (pi[hit[h]] == i) {
+        if (ih == i) {
             int h1 = h + 1, q, t;
             while (pi[hit[h1]] == i) {
                 h1++;
@@ -744,8 +783,8 @@ static void collide(ksim_arena *s)
             }
             h = h1;
         }
-#endif
     }
+#endif
 }
 
 /* j on body b at r, -j on body a at r1 (b < 0: a wall, immovable). */
