@@ -1460,10 +1460,40 @@ static void gradient(int in_region, int any, double in_hops, double in_dist, int
 /* 1 / (k (k - 1)): ratios of consecutive Taylor terms of cos (k even) and sin (k odd). */
 #define TC(k) (1.0 / ((k) * ((k) - 1.0)))
 
+/* cos(d), sin(d) by their Taylor series (|d| <= 0.25: follow_heading's small turns). */
+HOT void heading_series(double d, double *cdp, double *sdp)
+{
+    double cd, sd, d2;
+    d2 = d * d;
+#ifdef KSIM_V2D
+    {
+        /* both series at once, cos's in lane 0 and sin's in lane 1: level by level from the
+         * innermost, each lane's 1.0 - d2 * TC(k) * (inner) as the scalar expressions below
+         * compute it ((d2 * TC(k)) * inner, then the difference) */
+        const v2d D2 = SPLAT(d2), ONE = SPLAT(1.0);
+        v2d v = ONE - D2 * (v2d){TC(12), TC(13)};
+        v = ONE - D2 * (v2d){TC(10), TC(11)} * v;
+        v = ONE - D2 * (v2d){TC(8), TC(9)} * v;
+        v = ONE - D2 * (v2d){TC(6), TC(7)} * v;
+        v = ONE - D2 * (v2d){TC(4), TC(5)} * v;
+        v = ONE - D2 * (v2d){TC(2), TC(3)} * v;
+        cd = v[0];
+        sd = d * v[1];
+    }
+#else
+    cd = 1.0 - d2 * TC(2) * (1.0 - d2 * TC(4) * (1.0 - d2 * TC(6) * (1.0 - d2 * TC(8) * (
+             1.0 - d2 * TC(10) * (1.0 - d2 * TC(12))))));
+    sd = d * (1.0 - d2 * TC(3) * (1.0 - d2 * TC(5) * (1.0 - d2 * TC(7) * (1.0 - d2 * TC(9) * (
+             1.0 - d2 * TC(11) * (1.0 - d2 * TC(13)))))));
+#endif
+    *cdp = cd;
+    *sdp = sd;
+}
+
 /* The heading vector at angle a, rotated from the last one (kbt/sim/_kernels.py follow_heading). */
 HOT void follow_heading(motion_t *rb, double a, double *c, double *s)
 {
-    double d = a - rb->angle, cd, sd, d2, c0, s0;
+    double d = a - rb->angle, cd, sd, c0, s0;
     if (d == 0.0) {
         *c = rb->cos_a;
         *s = rb->sin_a;
@@ -1474,28 +1504,7 @@ HOT void follow_heading(motion_t *rb, double a, double *c, double *s)
         cd = cos(d);
         sd = sin(d);
     } else {
-        d2 = d * d;
-#ifdef KSIM_V2D
-        {
-            /* both series at once, cos's in lane 0 and sin's in lane 1: level by level from the
-             * innermost, each lane's 1.0 - d2 * TC(k) * (inner) as the scalar expressions below
-             * compute it ((d2 * TC(k)) * inner, then the difference) */
-            const v2d D2 = SPLAT(d2), ONE = SPLAT(1.0);
-            v2d v = ONE - D2 * (v2d){TC(12), TC(13)};
-            v = ONE - D2 * (v2d){TC(10), TC(11)} * v;
-            v = ONE - D2 * (v2d){TC(8), TC(9)} * v;
-            v = ONE - D2 * (v2d){TC(6), TC(7)} * v;
-            v = ONE - D2 * (v2d){TC(4), TC(5)} * v;
-            v = ONE - D2 * (v2d){TC(2), TC(3)} * v;
-            cd = v[0];
-            sd = d * v[1];
-        }
-#else
-        cd = 1.0 - d2 * TC(2) * (1.0 - d2 * TC(4) * (1.0 - d2 * TC(6) * (1.0 - d2 * TC(8) * (
-                 1.0 - d2 * TC(10) * (1.0 - d2 * TC(12))))));
-        sd = d * (1.0 - d2 * TC(3) * (1.0 - d2 * TC(5) * (1.0 - d2 * TC(7) * (1.0 - d2 * TC(9) * (
-                 1.0 - d2 * TC(11) * (1.0 - d2 * TC(13)))))));
-#endif
+        heading_series(d, &cd, &sd);
     }
     c0 = rb->cos_a;
     s0 = rb->sin_a;
@@ -1724,6 +1733,35 @@ HOT void drive_robot(const drive_t *d, motion_t *mt, int i, const float *z, cons
     drive(d, i, v * c - side * sn, v * sn + side * c, w);
 }
 
+/* A drive's turn, computed ahead (run_core's first drive pass): the new angle a, the turn d
+ * from the last one, and the series' cos(d), sin(d) (meaningless unless 0 < |d| <= 0.25). */
+typedef struct {
+    double a, d, cd, sd;
+} turn_t;
+
+/* drive_robot with its turn computed ahead (follow_heading's arithmetic, split at the series). */
+HOT void drive_turned(const drive_t *d, motion_t *mt, int i, const float *z, const double *v_cmd, const double *w_cmd,
+                      double sig_v, double sig_w, double offset, const turn_t *tr)
+{
+    double v = 0.0, w = 0.0, c, sn, side;
+    if (mt->motor != M_OFF) {
+        v = v_cmd[mt->motor] + sig_v * (double)z[0] + mt->bias_v;
+        w = w_cmd[mt->motor] + sig_w * (double)z[1] + mt->bias_w;
+    }
+    if (tr->d == 0.0 || fabs(tr->d) > 0.25) {
+        follow_heading(mt, tr->a, &c, &sn); /* no turn, or a large one (libm's) */
+    } else {
+        const double c0 = mt->cos_a, s0 = mt->sin_a;
+        mt->angle = tr->a;
+        mt->cos_a = c0 * tr->cd - s0 * tr->sd;
+        mt->sin_a = s0 * tr->cd + c0 * tr->sd;
+        c = mt->cos_a;
+        sn = mt->sin_a;
+    }
+    side = offset * w;
+    drive(d, i, v * c - side * sn, v * sn + side * c, w);
+}
+
 /* A run; its motion noise from `noise` (ksim_run's array) or, when that is NULL, drawn step by
  * step from `noise_rng` (ksim_run_seeded), 2n float normals a step in the array's order. */
 static int run_core(const double *P, int n, const double *xy, const double *heading, const int32_t *phase,
@@ -1760,6 +1798,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     int32_t *sorder = malloc(sizeof(int32_t) * ((size_t)n + 1));
     int32_t *sstart = malloc(sizeof(int32_t) * ((size_t)ms + 1));
     int32_t *due_tick = malloc(sizeof(int32_t) * ((size_t)n + 1)); /* clock mode: who ticks this step */
+    turn_t *turn = malloc(sizeof(turn_t) * ((size_t)n + 1)); /* the drives' turns, a step's */
     float *zbuf = noise ? NULL : malloc(sizeof(float) * 2 * ((size_t)n + 1)); /* this step's noise */
     int32_t *heard_id = NULL;
     double *heard_d = NULL;
@@ -1784,7 +1823,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         heard_d = malloc(sizeof(double) * (size_t)n * cap);
     }
     if (!s || !rob || !clk || !mot || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
-        !due_tick || (!noise && !zbuf) ||
+        !due_tick || !turn || (!noise && !zbuf) ||
         (dedup && (!heard_id || !heard_d))) {
         status = 2;
         goto done;
@@ -1935,10 +1974,19 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             due_tick[n_drive] = i;
             n_drive += mt->phase != g;
         }
+        /* Their drives in two passes: first every turn's series (short independent chains of
+         * dependent products, which overlap when nothing else sits between them), then the rest. */
+        for (q = 0; q < n_drive; q++) {
+            const int k = due_tick[q];
+            turn_t *tr = turn + q;
+            tr->a = dv.a[k] + dv.v[k].w * dt;
+            tr->d = tr->a - mot[k].angle;
+            heading_series(tr->d, &tr->cd, &tr->sd);
+        }
         for (q = 0; q < n_drive; q++) {
             i = due_tick[q];
-            drive_robot(&dv, mot + i, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
-                        sig_w, offset, dt);
+            drive_turned(&dv, mot + i, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
+                         sig_w, offset, turn + q);
         }
         /* The robots whose control phase is now: blackboard, tick, motors. */
         for (q = 0; q < n_ticking; q++) {
@@ -2101,6 +2149,7 @@ done:
     free(sorder);
     free(sstart);
     free(due_tick);
+    free(turn);
     free(bbs);
     free(trees);
     free(hist);
