@@ -522,6 +522,31 @@ static size_t cache_slot(ksim_arena *s, int i, int other, int *age)
     size_t base = (size_t)CACHE_SLOTS * i;
     cache_t *c = s->cache + base;
     int k, victim = 0;
+#if defined(__SSE2__) && defined(__GNUC__) && !defined(KSIM_SCALAR)
+    {
+        /* All slots at once, two a vector (other, stamp, other, stamp), without a branch a slot
+         * (where a pair's slot lies is a coin toss to a predictor): slot k matches when
+         * c[k].other == other and s->stamp - c[k].stamp <= PERSIST, that is c[k].stamp >
+         * s->stamp - PERSIST - 1 (stamps run from -1000 to the step count: no overflow); bit 2k of
+         * mask is slot k's, so the first match is the lowest bit. */
+        const __m128i O = _mm_set1_epi32(other), T = _mm_set1_epi32(s->stamp - PERSIST - 1);
+        unsigned mask = 0;
+        for (k = 0; k < CACHE_SLOTS; k += 2) {
+            const __m128i v = _mm_loadu_si128((const __m128i *)(c + k));
+            const __m128i hit = _mm_and_si128(_mm_cmpeq_epi32(v, O), _mm_srli_epi64(_mm_cmpgt_epi32(v, T), 32));
+            mask |= (unsigned)(_mm_movemask_ps(_mm_castsi128_ps(hit)) & 5)
+                    << (2 * k);
+        }
+        if (mask) {
+            k = __builtin_ctz(mask) >> 1;
+            *age = s->stamp - c[k].stamp;
+            return base + k;
+        }
+        for (k = 1; k < CACHE_SLOTS; k++) { /* the first oldest */
+            victim = c[k].stamp < c[victim].stamp ? k : victim;
+        }
+    }
+#else
     for (k = 0; k < CACHE_SLOTS; k++) {
         if (c[k].other == other && s->stamp - c[k].stamp <= PERSIST) {
             *age = s->stamp - c[k].stamp;
@@ -531,6 +556,7 @@ static size_t cache_slot(ksim_arena *s, int i, int other, int *age)
             victim = k;
         }
     }
+#endif
     c[victim].other = other;
     s->imp[base + victim].jn = 0.0;
     s->imp[base + victim].jt = 0.0;
