@@ -441,7 +441,20 @@ static void grid_fill(grid_t *g, const ksim_arena *s)
 {
     int i, j, c, dx, dy, np, n = s->n, moved = !g->valid;
     const double *x = s->x, *y = s->y;
-    for (i = 0; i < n; i++) { /* not a branch a robot: a flag (NaN positions count as moved) */
+    i = 0;
+#if defined(__SSE2__) && !defined(KSIM_SCALAR)
+    { /* two robots a vector, each lane the scalar test below (cmpnle: !(d2 <= lim2), NaN true) */
+        const __m128d L = _mm_set1_pd(g->lim2);
+        __m128d any = _mm_setzero_pd();
+        for (; i + 1 < n; i += 2) {
+            const __m128d ddx = _mm_sub_pd(_mm_loadu_pd(x + i), _mm_loadu_pd(g->x0 + i));
+            const __m128d ddy = _mm_sub_pd(_mm_loadu_pd(y + i), _mm_loadu_pd(g->y0 + i));
+            any = _mm_or_pd(any, _mm_cmpnle_pd(_mm_add_pd(_mm_mul_pd(ddx, ddx), _mm_mul_pd(ddy, ddy)), L));
+        }
+        moved |= _mm_movemask_pd(any) != 0;
+    }
+#endif
+    for (; i < n; i++) { /* not a branch a robot: a flag (NaN positions count as moved) */
         double ddx = x[i] - g->x0[i], ddy = y[i] - g->y0[i];
         moved |= !(ddx * ddx + ddy * ddy <= g->lim2);
     }
