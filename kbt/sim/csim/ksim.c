@@ -485,23 +485,35 @@ static void grid_fill(grid_t *g, const ksim_arena *s)
     /* the pairs i < j within RC, i ascending (a cell lists its robots highest index first: the
      * partners above i lead) */
     np = 0;
-    for (i = 0; i < n; i++) {
-        const double xi = x[i], yi = y[i];
-        for (dy = -1; dy <= 1; dy++) {
-            const int *row = g->head + g->cell_of[i] + dy * g->pitch;
-            for (dx = -1; dx <= 1; dx++) {
-                for (j = row[dx]; j > i; j = g->next[j]) {
-                    double ddx = x[j] - xi, ddy = y[j] - yi;
-                    if (ddx * ddx + ddy * ddy < g->rc2) {
-                        if (np == g->cap_pairs && grid_grow(g)) {
-                            g->oom = 1;
-                            g->n_pairs = 0;
-                            g->pi[0] = n;
-                            return;
+    {
+        /* the grid in locals (the list's stores cannot alias them); each candidate written at
+         * np, kept (np advanced) without a branch when within RC: place np <= cap_pairs exists
+         * (the arrays have room for the sentinel), and the list grows only for a pair kept there */
+        const int *head = g->head, *next = g->next, *cell_of = g->cell_of, pitch = g->pitch;
+        const double rc2 = g->rc2;
+        int *pi = g->pi, *pj = g->pj, cap = g->cap_pairs;
+        for (i = 0; i < n; i++) {
+            const double xi = x[i], yi = y[i];
+            for (dy = -1; dy <= 1; dy++) {
+                const int *row = head + cell_of[i] + dy * pitch;
+                for (dx = -1; dx <= 1; dx++) {
+                    for (j = row[dx]; j > i; j = next[j]) {
+                        const double ddx = x[j] - xi, ddy = y[j] - yi;
+                        const int in = ddx * ddx + ddy * ddy < rc2;
+                        pi[np] = i;
+                        pj[np] = j;
+                        if (np == cap && in) {
+                            if (grid_grow(g)) {
+                                g->oom = 1;
+                                g->n_pairs = 0;
+                                g->pi[0] = n;
+                                return;
+                            }
+                            pi = g->pi;
+                            pj = g->pj;
+                            cap = g->cap_pairs;
                         }
-                        g->pi[np] = i;
-                        g->pj[np] = j;
-                        np++;
+                        np += in;
                     }
                 }
             }
