@@ -787,7 +787,22 @@ static void collide(ksim_arena *s)
     /* The robots not clearly inside (their walls may touch), ascending, without a branch a
      * robot; then a sentinel. */
     m = 0;
-    for (i = 0; i < n; i++) {
+    i = 0;
+#if defined(__SSE2__) && !defined(KSIM_SCALAR)
+    { /* two robots a vector: fabs as the sign bit cleared, each lane's compares the scalar ones */
+        const __m128d ABS = _mm_castsi128_pd(_mm_set1_epi64x(0x7FFFFFFFFFFFFFFFll));
+        const __m128d IX = _mm_set1_pd(in_x), IY = _mm_set1_pd(in_y);
+        for (; i + 1 < n; i += 2) {
+            const __m128d ax = _mm_and_pd(_mm_loadu_pd(x + i), ABS), ay = _mm_and_pd(_mm_loadu_pd(y + i), ABS);
+            const int inside = _mm_movemask_pd(_mm_and_pd(_mm_cmplt_pd(ax, IX), _mm_cmplt_pd(ay, IY)));
+            wl[m] = i;
+            m += !(inside & 1);
+            wl[m] = i + 1;
+            m += !(inside & 2);
+        }
+    }
+#endif
+    for (; i < n; i++) {
         wl[m] = i;
         m += !((fabs(x[i]) < in_x) & (fabs(y[i]) < in_y));
     }
