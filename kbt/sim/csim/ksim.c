@@ -635,23 +635,22 @@ HOT int room(ksim_arena *s, int k)
 }
 
 /* A contact, where there is room for it (room()). */
-static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, double r1x, double r1y, double r2x,
-                        double r2y, double dist)
+/* A new contact of robots a, b (b < 0: wall -1-b) where there is room for it (room()): its
+ * place, its cache slot and impulses; its index.  add_contact_math then computes its numbers. */
+HOT int add_contact_book(ksim_arena *s, int a, int b)
 {
     contact_t *c;
     contact_aux_t *x;
-    double kn, kt, cr1, cr2, bi_inv, age_jn, age_jt;
-    int age;
+    double age_jn, age_jt;
+    int age, ci = s->n_contacts++;
     size_t k;
     impulse_t *slot;
-    x = s->aux + s->n_contacts;
-    c = s->contacts + s->n_contacts++;
-    s->ab[2 * (c - s->contacts)] = a;
-    s->ab[2 * (c - s->contacts) + 1] = b;
+    x = s->aux + ci;
+    c = s->contacts + ci;
+    s->ab[2 * ci] = a;
+    s->ab[2 * ci + 1] = b;
     c->a = a;
     c->b = b;
-    c->nx = nx;
-    c->ny = ny;
     k = cache_slot(s, a, b, &age);
     slot = s->imp + k;
     age_jn = slot->jn;
@@ -663,7 +662,20 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     c->jt = age > 0 ? age_jt : 0.0;
     s->cache[k].stamp = s->stamp;
     x->slot = slot;
-    /* Prestep: effective masses along the normal and the tangent, bias velocity. */
+    c->jbias = 0.0;
+    c->bounce = 0.0;
+    return ci;
+}
+
+/* Prestep: contact c's normal, effective masses along the normal and the tangent, bias velocity
+ * (pair_math below computes the same for robot pairs, two at a time). */
+HOT void add_contact_math(ksim_arena *s, contact_t *c, double nx, double ny, double r1x, double r1y, double r2x,
+                          double r2y, double dist)
+{
+    const int b = c->b;
+    double kn, kt, cr1, cr2, bi_inv;
+    c->nx = nx;
+    c->ny = ny;
     bi_inv = b >= 0 ? s->i_inv : 0.0;
     cr1 = r1x * ny - r1y * nx;
     cr2 = r2x * ny - r2y * nx;
@@ -674,9 +686,86 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     c->nmass = 1.0 / kn;
     c->tmass = 1.0 / kt;
     c->bias = -s->bias_coef * MIN(0.0, dist + s->slop) / s->dt;
-    c->jbias = 0.0;
-    c->bounce = 0.0;
 }
+
+/* A contact, where there is room for it (room()). */
+static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, double r1x, double r1y, double r2x,
+                        double r2y, double dist)
+{
+    const int ci = add_contact_book(s, a, b);
+    add_contact_math(s, s->contacts + ci, nx, ny, r1x, r1y, r2x, r2y, dist);
+}
+
+/* The numbers of robot pair contact c from (ddx, ddy) = x_b - x_a and its square length d2:
+ * touch_pair's normal, then add_contact_math. */
+HOT void pair_math1(ksim_arena *s, contact_t *c, double ddx, double ddy, double d2)
+{
+    double r = s->r, d = sqrt_sd(d2), nx, ny;
+    if (d != 0.0) {
+        nx = ddx * (1.0 / d);
+        ny = ddy * (1.0 / d);
+    } else {
+        nx = 1.0;
+        ny = 0.0;
+    }
+    add_contact_math(s, c, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
+}
+
+#ifndef KSIM_NO_LIST
+/* pair_math1 of the robot pair contacts pend[0 .. np), whose nx, ny, bias hold ddx, ddy, d2
+ * (collide's), two at a time where SSE2 is: each lane the scalar operations (sqrtpd, divpd,
+ * minpd are sqrtsd, divsd, minsd lane by lane; a select replaces the branch on d != 0), so that
+ * the contacts' chains of square roots and divisions overlap instead of queueing. */
+static void pair_math(ksim_arena *s, const int *pend, int np)
+{
+    contact_t *cs = s->contacts;
+    int q = 0;
+#if defined(__SSE2__) && !defined(KSIM_SCALAR)
+    const double r = s->r;
+    const __m128d R = _mm_set1_pd(r), R2 = _mm_set1_pd(2.0 * r), I = _mm_set1_pd(s->i_inv), ONE = _mm_set1_pd(1.0);
+    const __m128d ZERO = _mm_setzero_pd(), SLOP = _mm_set1_pd(s->slop), NBC = _mm_set1_pd(-s->bias_coef);
+    const __m128d DT = _mm_set1_pd(s->dt), SIGN = _mm_set1_pd(-0.0);
+    for (; q + 1 < np; q += 2) {
+        contact_t *c0 = cs + pend[q], *c1 = cs + pend[q + 1];
+        const __m128d ddx = _mm_set_pd(c1->nx, c0->nx), ddy = _mm_set_pd(c1->ny, c0->ny);
+        const __m128d d = _mm_sqrt_pd(_mm_set_pd(c1->bias, c0->bias)), inv = _mm_div_pd(ONE, d);
+        const __m128d nz = _mm_cmpneq_pd(d, ZERO); /* d != 0.0: the normal, else (1, 0) */
+        const __m128d nx = _mm_or_pd(_mm_and_pd(nz, _mm_mul_pd(ddx, inv)), _mm_andnot_pd(nz, ONE));
+        const __m128d ny = _mm_and_pd(nz, _mm_mul_pd(ddy, inv));
+        const __m128d r1x = _mm_mul_pd(nx, R), r1y = _mm_mul_pd(ny, R);
+        const __m128d r2x = _mm_mul_pd(_mm_xor_pd(nx, SIGN), R), r2y = _mm_mul_pd(_mm_xor_pd(ny, SIGN), R);
+        const __m128d dist = _mm_sub_pd(d, R2);
+        __m128d cr1 = _mm_sub_pd(_mm_mul_pd(r1x, ny), _mm_mul_pd(r1y, nx));
+        __m128d cr2 = _mm_sub_pd(_mm_mul_pd(r2x, ny), _mm_mul_pd(r2y, nx));
+        const __m128d kn = _mm_add_pd(_mm_add_pd(ONE, _mm_mul_pd(_mm_mul_pd(I, cr1), cr1)),
+                                      _mm_add_pd(ONE, _mm_mul_pd(_mm_mul_pd(I, cr2), cr2)));
+        __m128d kt, nmass, tmass, bias;
+        cr1 = _mm_add_pd(_mm_mul_pd(r1x, nx), _mm_mul_pd(r1y, ny));
+        cr2 = _mm_add_pd(_mm_mul_pd(r2x, nx), _mm_mul_pd(r2y, ny));
+        kt = _mm_add_pd(_mm_add_pd(ONE, _mm_mul_pd(_mm_mul_pd(I, cr1), cr1)),
+                        _mm_add_pd(ONE, _mm_mul_pd(_mm_mul_pd(I, cr2), cr2)));
+        nmass = _mm_div_pd(ONE, kn);
+        tmass = _mm_div_pd(ONE, kt);
+        bias = _mm_div_pd(_mm_mul_pd(NBC, _mm_min_pd(ZERO, _mm_add_pd(dist, SLOP))), DT);
+        _mm_storel_pd(&c0->nx, nx);
+        _mm_storeh_pd(&c1->nx, nx);
+        _mm_storel_pd(&c0->ny, ny);
+        _mm_storeh_pd(&c1->ny, ny);
+        _mm_storel_pd(&c0->nmass, nmass);
+        _mm_storeh_pd(&c1->nmass, nmass);
+        _mm_storel_pd(&c0->tmass, tmass);
+        _mm_storeh_pd(&c1->tmass, tmass);
+        _mm_storel_pd(&c0->bias, bias);
+        _mm_storeh_pd(&c1->bias, bias);
+    }
+#endif
+    for (; q < np; q++) {
+        contact_t *c = cs + pend[q];
+        pair_math1(s, c, c->nx, c->ny, c->bias);
+    }
+}
+
+#endif
 
 /* The contact of robots i < j, at (ddx, ddy) = x_j - x_i, d2 its square length, touching. */
 HOT void touch_pair(ksim_arena *s, int i, int j, double ddx, double ddy, double d2)
@@ -739,7 +828,7 @@ static void collide(ksim_arena *s)
     const double *x = s->x, *y = s->y;
     const int *pi = s->touch.pi, *pj = s->touch.pj, np = s->touch.n_pairs;
     int *hit = s->touch.hit, *wl = s->touch.wall;
-    int n = s->n;
+    int n = s->n, n_pend = 0;
     /* the arena's bounds, and those a robot clearly inside lies within, in locals too */
     const double hw = s->hw, hh = s->hh, in_x = hw - 1.01 * r, in_y = hh - 1.01 * r;
     s->n_contacts = 0;
@@ -782,7 +871,7 @@ static void collide(ksim_arena *s)
             }
         }
     }
-    (void)h, (void)wl;
+    (void)h, (void)wl, (void)n_pend;
 #else
     /* The robots not clearly inside (their walls may touch), ascending, without a branch a
      * robot; then a sentinel. */
@@ -841,15 +930,24 @@ static void collide(ksim_arena *s)
                 }
                 hit[t] = p;
             }
+            /* the contacts in order, their numbers after the walk (pair_math: touch_pair's, two at
+             * a time); meanwhile a contact's nx, ny, bias hold its ddx, ddy, d2, and s->order
+             * (reorder()'s, written after collide()) lists them */
             for (q = room(s, h1 - h) ? h : h1; q < h1; q++) {
+                const int ci = add_contact_book(s, i, pj[hit[q]]);
+                contact_t *c = s->contacts + ci;
                 j = pj[hit[q]];
                 ddx = x[j] - xi;
                 ddy = y[j] - yi;
-                touch_pair(s, i, j, ddx, ddy, ddx * ddx + ddy * ddy);
+                c->nx = ddx;
+                c->ny = ddy;
+                c->bias = ddx * ddx + ddy * ddy;
+                s->order[n_pend++] = ci;
             }
             h = h1;
         }
     }
+    pair_math(s, s->order, n_pend);
 #endif
 }
 
