@@ -134,6 +134,7 @@ typedef struct {
     int valid, oom;          /* valid: the list is of x0, y0; oom: it could not grow (a run fails) */
     int n_pairs, cap_pairs;  /* the list: pairs (pi[k], pj[k]), pi ascending */
     int *pi, *pj, *hit;      /* hit: collide()'s scratch, the pairs touching, then a sentinel */
+    int *wall;               /* collide()'s scratch: the robots not clearly inside, then a sentinel */
     double *x0, *y0;
 } grid_t;
 
@@ -215,6 +216,7 @@ static void grid_free(grid_t *g)
     free(g->pi);
     free(g->pj);
     free(g->hit);
+    free(g->wall);
     free(g->x0);
     free(g->y0);
 }
@@ -251,9 +253,10 @@ static int grid_init(grid_t *g, double touch, double r, double hw, double hh, in
     g->pi = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
     g->pj = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
     g->hit = malloc(sizeof(int) * ((size_t)g->cap_pairs + 1));
+    g->wall = malloc(sizeof(int) * ((size_t)n + 1));
     g->x0 = calloc((size_t)n + 1, sizeof(double)); /* (not a build's yet: valid is 0) */
     g->y0 = calloc((size_t)n + 1, sizeof(double));
-    if (!g->head || !g->next || !g->cell_of || !g->pi || !g->pj || !g->hit || !g->x0 || !g->y0) {
+    if (!g->head || !g->next || !g->cell_of || !g->pi || !g->pj || !g->hit || !g->wall || !g->x0 || !g->y0) {
         return 1;
     }
     for (i = 0; i < ncell; i++) {
@@ -477,7 +480,20 @@ static void grid_fill(grid_t *g, const ksim_arena *s)
 {
     int i, j, c, dx, dy, np, n = s->n, moved = !g->valid;
     const double *x = s->x, *y = s->y;
-    for (i = 0; i < n; i++) { /* not a branch a robot: a flag (NaN positions count as moved) */
+    i = 0;
+#if defined(__SSE2__) && !defined(KSIM_SCALAR)
+    { /* two robots a vector, each lane the scalar test below (cmpnle: !(d2 <= lim2), NaN true) */
+        const __m128d L = _mm_set1_pd(g->lim2);
+        __m128d any = _mm_setzero_pd();
+        for (; i + 1 < n; i += 2) {
+            const __m128d ddx = _mm_sub_pd(_mm_loadu_pd(x + i), _mm_loadu_pd(g->x0 + i));
+            const __m128d ddy = _mm_sub_pd(_mm_loadu_pd(y + i), _mm_loadu_pd(g->y0 + i));
+            any = _mm_or_pd(any, _mm_cmpnle_pd(_mm_add_pd(_mm_mul_pd(ddx, ddx), _mm_mul_pd(ddy, ddy)), L));
+        }
+        moved |= _mm_movemask_pd(any) != 0;
+    }
+#endif
+    for (; i < n; i++) { /* not a branch a robot: a flag (NaN positions count as moved) */
         double ddx = x[i] - g->x0[i], ddy = y[i] - g->y0[i];
         moved |= !(ddx * ddx + ddy * ddy <= g->lim2);
     }
@@ -508,23 +524,35 @@ static void grid_fill(grid_t *g, const ksim_arena *s)
     /* the pairs i < j within RC, i ascending (a cell lists its robots highest index first: the
      * partners above i lead) */
     np = 0;
-    for (i = 0; i < n; i++) {
-        const double xi = x[i], yi = y[i];
-        for (dy = -1; dy <= 1; dy++) {
-            const int *row = g->head + g->cell_of[i] + dy * g->pitch;
-            for (dx = -1; dx <= 1; dx++) {
-                for (j = row[dx]; j > i; j = g->next[j]) {
-                    double ddx = x[j] - xi, ddy = y[j] - yi;
-                    if (ddx * ddx + ddy * ddy < g->rc2) {
-                        if (np == g->cap_pairs && grid_grow(g)) {
-                            g->oom = 1;
-                            g->n_pairs = 0;
-                            g->pi[0] = n;
-                            return;
+    {
+        /* the grid in locals (the list's stores cannot alias them); each candidate written at
+         * np, kept (np advanced) without a branch when within RC: place np <= cap_pairs exists
+         * (the arrays have room for the sentinel), and the list grows only for a pair kept there */
+        const int *head = g->head, *next = g->next, *cell_of = g->cell_of, pitch = g->pitch;
+        const double rc2 = g->rc2;
+        int *pi = g->pi, *pj = g->pj, cap = g->cap_pairs;
+        for (i = 0; i < n; i++) {
+            const double xi = x[i], yi = y[i];
+            for (dy = -1; dy <= 1; dy++) {
+                const int *row = head + cell_of[i] + dy * pitch;
+                for (dx = -1; dx <= 1; dx++) {
+                    for (j = row[dx]; j > i; j = next[j]) {
+                        const double ddx = x[j] - xi, ddy = y[j] - yi;
+                        const int in = ddx * ddx + ddy * ddy < rc2;
+                        pi[np] = i;
+                        pj[np] = j;
+                        if (np == cap && in) {
+                            if (grid_grow(g)) {
+                                g->oom = 1;
+                                g->n_pairs = 0;
+                                g->pi[0] = n;
+                                return;
+                            }
+                            pi = g->pi;
+                            pj = g->pj;
+                            cap = g->cap_pairs;
                         }
-                        g->pi[np] = i;
-                        g->pj[np] = j;
-                        np++;
+                        np += in;
                     }
                 }
             }
@@ -558,6 +586,31 @@ static size_t cache_slot(ksim_arena *s, int i, int other, int *age)
     size_t base = (size_t)CACHE_SLOTS * i;
     cache_t *c = s->cache + base;
     int k, victim = 0;
+#if defined(__SSE2__) && defined(__GNUC__) && !defined(KSIM_SCALAR)
+    {
+        /* All slots at once, two a vector (other, stamp, other, stamp), without a branch a slot
+         * (where a pair's slot lies is a coin toss to a predictor): slot k matches when
+         * c[k].other == other and s->stamp - c[k].stamp <= PERSIST, that is c[k].stamp >
+         * s->stamp - PERSIST - 1 (stamps run from -1000 to the step count: no overflow); bit 2k of
+         * mask is slot k's, so the first match is the lowest bit. */
+        const __m128i O = _mm_set1_epi32(other), T = _mm_set1_epi32(s->stamp - PERSIST - 1);
+        unsigned mask = 0;
+        for (k = 0; k < CACHE_SLOTS; k += 2) {
+            const __m128i v = _mm_loadu_si128((const __m128i *)(c + k));
+            const __m128i hit = _mm_and_si128(_mm_cmpeq_epi32(v, O), _mm_srli_epi64(_mm_cmpgt_epi32(v, T), 32));
+            mask |= (unsigned)(_mm_movemask_ps(_mm_castsi128_ps(hit)) & 5)
+                    << (2 * k);
+        }
+        if (mask) {
+            k = __builtin_ctz(mask) >> 1;
+            *age = s->stamp - c[k].stamp;
+            return base + k;
+        }
+        for (k = 1; k < CACHE_SLOTS; k++) { /* the first oldest */
+            victim = c[k].stamp < c[victim].stamp ? k : victim;
+        }
+    }
+#else
     for (k = 0; k < CACHE_SLOTS; k++) {
         if (c[k].other == other && s->stamp - c[k].stamp <= PERSIST) {
             *age = s->stamp - c[k].stamp;
@@ -567,6 +620,7 @@ static size_t cache_slot(ksim_arena *s, int i, int other, int *age)
             victim = k;
         }
     }
+#endif
     c[victim].other = other;
     s->imp[base + victim].jn = 0.0;
     s->imp[base + victim].jt = 0.0;
@@ -624,23 +678,22 @@ HOT int room(ksim_arena *s, int k)
 }
 
 /* A contact, where there is room for it (room()). */
-static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, double r1x, double r1y, double r2x,
-                        double r2y, double dist)
+/* A new contact of robots a, b (b < 0: wall -1-b) where there is room for it (room()): its
+ * place, its cache slot and impulses; its index.  add_contact_math then computes its numbers. */
+HOT int add_contact_book(ksim_arena *s, int a, int b)
 {
     contact_t *c;
     contact_aux_t *x;
-    double kn, kt, cr1, cr2, bi_inv, age_jn, age_jt;
-    int age;
+    double age_jn, age_jt;
+    int age, ci = s->n_contacts++;
     size_t k;
     impulse_t *slot;
-    x = s->aux + s->n_contacts;
-    c = s->contacts + s->n_contacts++;
-    s->ab[2 * (c - s->contacts)] = a;
-    s->ab[2 * (c - s->contacts) + 1] = b;
+    x = s->aux + ci;
+    c = s->contacts + ci;
+    s->ab[2 * ci] = a;
+    s->ab[2 * ci + 1] = b;
     c->a = a;
     c->b = b;
-    c->nx = nx;
-    c->ny = ny;
     k = cache_slot(s, a, b, &age);
     slot = s->imp + k;
     age_jn = slot->jn;
@@ -652,7 +705,20 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     c->jt = age > 0 ? age_jt : 0.0;
     s->cache[k].stamp = s->stamp;
     x->slot = slot;
-    /* Prestep: effective masses along the normal and the tangent, bias velocity. */
+    c->jbias = 0.0;
+    c->bounce = 0.0;
+    return ci;
+}
+
+/* Prestep: contact c's normal, effective masses along the normal and the tangent, bias velocity
+ * (pair_math below computes the same for robot pairs, two at a time). */
+HOT void add_contact_math(ksim_arena *s, contact_t *c, double nx, double ny, double r1x, double r1y, double r2x,
+                          double r2y, double dist)
+{
+    const int b = c->b;
+    double kn, kt, cr1, cr2, bi_inv;
+    c->nx = nx;
+    c->ny = ny;
     bi_inv = b >= 0 ? s->i_inv : 0.0;
     cr1 = r1x * ny - r1y * nx;
     cr2 = r2x * ny - r2y * nx;
@@ -663,9 +729,86 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     c->nmass = 1.0 / kn;
     c->tmass = 1.0 / kt;
     c->bias = -s->bias_coef * MIN(0.0, dist + s->slop) / s->dt;
-    c->jbias = 0.0;
-    c->bounce = 0.0;
 }
+
+/* A contact, where there is room for it (room()). */
+static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, double r1x, double r1y, double r2x,
+                        double r2y, double dist)
+{
+    const int ci = add_contact_book(s, a, b);
+    add_contact_math(s, s->contacts + ci, nx, ny, r1x, r1y, r2x, r2y, dist);
+}
+
+/* The numbers of robot pair contact c from (ddx, ddy) = x_b - x_a and its square length d2:
+ * touch_pair's normal, then add_contact_math. */
+HOT void pair_math1(ksim_arena *s, contact_t *c, double ddx, double ddy, double d2)
+{
+    double r = s->r, d = sqrt_sd(d2), nx, ny;
+    if (d != 0.0) {
+        nx = ddx * (1.0 / d);
+        ny = ddy * (1.0 / d);
+    } else {
+        nx = 1.0;
+        ny = 0.0;
+    }
+    add_contact_math(s, c, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
+}
+
+#ifndef KSIM_NO_LIST
+/* pair_math1 of the robot pair contacts pend[0 .. np), whose nx, ny, bias hold ddx, ddy, d2
+ * (collide's), two at a time where SSE2 is: each lane the scalar operations (sqrtpd, divpd,
+ * minpd are sqrtsd, divsd, minsd lane by lane; a select replaces the branch on d != 0), so that
+ * the contacts' chains of square roots and divisions overlap instead of queueing. */
+static void pair_math(ksim_arena *s, const int *pend, int np)
+{
+    contact_t *cs = s->contacts;
+    int q = 0;
+#if defined(__SSE2__) && !defined(KSIM_SCALAR)
+    const double r = s->r;
+    const __m128d R = _mm_set1_pd(r), R2 = _mm_set1_pd(2.0 * r), I = _mm_set1_pd(s->i_inv), ONE = _mm_set1_pd(1.0);
+    const __m128d ZERO = _mm_setzero_pd(), SLOP = _mm_set1_pd(s->slop), NBC = _mm_set1_pd(-s->bias_coef);
+    const __m128d DT = _mm_set1_pd(s->dt), SIGN = _mm_set1_pd(-0.0);
+    for (; q + 1 < np; q += 2) {
+        contact_t *c0 = cs + pend[q], *c1 = cs + pend[q + 1];
+        const __m128d ddx = _mm_set_pd(c1->nx, c0->nx), ddy = _mm_set_pd(c1->ny, c0->ny);
+        const __m128d d = _mm_sqrt_pd(_mm_set_pd(c1->bias, c0->bias)), inv = _mm_div_pd(ONE, d);
+        const __m128d nz = _mm_cmpneq_pd(d, ZERO); /* d != 0.0: the normal, else (1, 0) */
+        const __m128d nx = _mm_or_pd(_mm_and_pd(nz, _mm_mul_pd(ddx, inv)), _mm_andnot_pd(nz, ONE));
+        const __m128d ny = _mm_and_pd(nz, _mm_mul_pd(ddy, inv));
+        const __m128d r1x = _mm_mul_pd(nx, R), r1y = _mm_mul_pd(ny, R);
+        const __m128d r2x = _mm_mul_pd(_mm_xor_pd(nx, SIGN), R), r2y = _mm_mul_pd(_mm_xor_pd(ny, SIGN), R);
+        const __m128d dist = _mm_sub_pd(d, R2);
+        __m128d cr1 = _mm_sub_pd(_mm_mul_pd(r1x, ny), _mm_mul_pd(r1y, nx));
+        __m128d cr2 = _mm_sub_pd(_mm_mul_pd(r2x, ny), _mm_mul_pd(r2y, nx));
+        const __m128d kn = _mm_add_pd(_mm_add_pd(ONE, _mm_mul_pd(_mm_mul_pd(I, cr1), cr1)),
+                                      _mm_add_pd(ONE, _mm_mul_pd(_mm_mul_pd(I, cr2), cr2)));
+        __m128d kt, nmass, tmass, bias;
+        cr1 = _mm_add_pd(_mm_mul_pd(r1x, nx), _mm_mul_pd(r1y, ny));
+        cr2 = _mm_add_pd(_mm_mul_pd(r2x, nx), _mm_mul_pd(r2y, ny));
+        kt = _mm_add_pd(_mm_add_pd(ONE, _mm_mul_pd(_mm_mul_pd(I, cr1), cr1)),
+                        _mm_add_pd(ONE, _mm_mul_pd(_mm_mul_pd(I, cr2), cr2)));
+        nmass = _mm_div_pd(ONE, kn);
+        tmass = _mm_div_pd(ONE, kt);
+        bias = _mm_div_pd(_mm_mul_pd(NBC, _mm_min_pd(ZERO, _mm_add_pd(dist, SLOP))), DT);
+        _mm_storel_pd(&c0->nx, nx);
+        _mm_storeh_pd(&c1->nx, nx);
+        _mm_storel_pd(&c0->ny, ny);
+        _mm_storeh_pd(&c1->ny, ny);
+        _mm_storel_pd(&c0->nmass, nmass);
+        _mm_storeh_pd(&c1->nmass, nmass);
+        _mm_storel_pd(&c0->tmass, tmass);
+        _mm_storeh_pd(&c1->tmass, tmass);
+        _mm_storel_pd(&c0->bias, bias);
+        _mm_storeh_pd(&c1->bias, bias);
+    }
+#endif
+    for (; q < np; q++) {
+        contact_t *c = cs + pend[q];
+        pair_math1(s, c, c->nx, c->ny, c->bias);
+    }
+}
+
+#endif
 
 /* The contact of robots i < j, at (ddx, ddy) = x_j - x_i, d2 its square length, touching. */
 HOT void touch_pair(ksim_arena *s, int i, int j, double ddx, double ddy, double d2)
@@ -681,16 +824,56 @@ HOT void touch_pair(ksim_arena *s, int i, int j, double ddx, double ddy, double 
     add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
 }
 
+/* Robot i's wall contacts, at (xi, yi): segments (-hw,-hh)-(hw,-hh), (hw,-hh)-(hw,hh),
+ * (hw,hh)-(-hw,hh), (-hw,hh)-(-hw,-hh), the exact test (collide() calls it for robots not clearly
+ * inside). */
+HOT void wall_contacts(ksim_arena *s, int i, double xi, double yi, double r, double hw, double hh)
+{
+    int k;
+    double ddx, ddy, d2, d, nx, ny;
+    for (k = 0; k < 4; k++) {
+        double ax, ay, bx, by, sx, sy, tt, px, py;
+        ax = (k == 0 || k == 3) ? -hw : hw;
+        ay = (k == 0 || k == 1) ? -hh : hh;
+        bx = (k == 0 || k == 1) ? hw : -hw;
+        by = (k == 0 || k == 3) ? -hh : hh;
+        sx = bx - ax;
+        sy = by - ay;
+        tt = (sx * (xi - ax) + sy * (yi - ay)) / (sx * sx + sy * sy);
+        tt = tt < 0.0 ? 0.0 : tt > 1.0 ? 1.0 : tt;
+        px = ax + sx * tt;
+        py = ay + sy * tt;
+        ddx = px - xi;
+        ddy = py - yi;
+        d2 = ddx * ddx + ddy * ddy;
+        if (d2 < r * r) {
+            d = sqrt(d2);
+            if (d != 0.0) {
+                nx = ddx * (1.0 / d);
+                ny = ddy * (1.0 / d);
+            } else { /* the segment's normal, pointing out of the arena */
+                nx = sy / sqrt(sx * sx + sy * sy);
+                ny = -sx / sqrt(sx * sx + sy * sy);
+            }
+            if (room(s, 1)) {
+                add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r);
+            }
+        }
+    }
+}
+
 /* Contacts at the current positions: robot i's walls, then its partners above it. */
 static void collide(ksim_arena *s)
 {
     int i, j, k, h, m;
-    double r = s->r, md2 = 4.0 * r * r, xi, yi, ddx, ddy, d2, d, nx, ny;
+    double r = s->r, md2 = 4.0 * r * r, xi, yi, ddx, ddy, d2;
     /* the list and positions in locals: add_contact's stores cannot alias them */
     const double *x = s->x, *y = s->y;
     const int *pi = s->touch.pi, *pj = s->touch.pj, np = s->touch.n_pairs;
-    int *hit = s->touch.hit;
-    int n = s->n;
+    int *hit = s->touch.hit, *wl = s->touch.wall;
+    int n = s->n, n_pend = 0;
+    /* the arena's bounds, and those a robot clearly inside lies within, in locals too */
+    const double hw = s->hw, hh = s->hh, in_x = hw - 1.01 * r, in_y = hh - 1.01 * r;
     s->n_contacts = 0;
     /* The list's pairs touching, in its order (i ascending), without a branch a pair; then a
      * sentinel.  The distances are the walk's: the same operations on the same values. */
@@ -703,42 +886,14 @@ static void collide(ksim_arena *s)
         m += d2 < md2;
     }
     hit[m] = np; /* pi[np] = n */
-    h = 0;
+#ifdef KSIM_NO_LIST
     for (i = 0; i < n; i++) {
         xi = x[i];
         yi = y[i];
-        /* walls: segments (-hw,-hh)-(hw,-hh), (hw,-hh)-(hw,hh), (hw,hh)-(-hw,hh), (-hw,hh)-(-hw,-hh);
-         * a robot clearly inside touches none (the exact test below decides the rest) */
-        for (k = (fabs(xi) < s->hw - 1.01 * r && fabs(yi) < s->hh - 1.01 * r) ? 4 : 0; k < 4; k++) {
-            double ax, ay, bx, by, sx, sy, tt, px, py;
-            ax = (k == 0 || k == 3) ? -s->hw : s->hw;
-            ay = (k == 0 || k == 1) ? -s->hh : s->hh;
-            bx = (k == 0 || k == 1) ? s->hw : -s->hw;
-            by = (k == 0 || k == 3) ? -s->hh : s->hh;
-            sx = bx - ax;
-            sy = by - ay;
-            tt = (sx * (xi - ax) + sy * (yi - ay)) / (sx * sx + sy * sy);
-            tt = tt < 0.0 ? 0.0 : tt > 1.0 ? 1.0 : tt;
-            px = ax + sx * tt;
-            py = ay + sy * tt;
-            ddx = px - xi;
-            ddy = py - yi;
-            d2 = ddx * ddx + ddy * ddy;
-            if (d2 < r * r) {
-                d = sqrt(d2);
-                if (d != 0.0) {
-                    nx = ddx * (1.0 / d);
-                    ny = ddy * (1.0 / d);
-                } else { /* the segment's normal, pointing out of the arena */
-                    nx = sy / sqrt(sx * sx + sy * sy);
-                    ny = -sx / sqrt(sx * sx + sy * sy);
-                }
-                if (room(s, 1)) {
-                    add_contact(s, i, WALL(k), nx, ny, nx * r, ny * r, px, py, d - r);
-                }
-            }
+        /* walls: a robot clearly inside touches none */
+        if (!(fabs(xi) < in_x && fabs(yi) < in_y)) {
+            wall_contacts(s, i, xi, yi, r, hw, hh);
         }
-#ifdef KSIM_NO_LIST
         /* the reference build of tests/test_csim_layout.py: the walk of the 3 x 3 touch cells */
         {
             const int *head = s->touch.head, *next = s->touch.next, pitch = s->touch.pitch;
@@ -758,10 +913,51 @@ static void collide(ksim_arena *s)
                 }
             }
         }
-        (void)h;
+    }
+    (void)h, (void)wl, (void)n_pend;
 #else
+    /* The robots not clearly inside (their walls may touch), ascending, without a branch a
+     * robot; then a sentinel. */
+    m = 0;
+    i = 0;
+#if defined(__SSE2__) && !defined(KSIM_SCALAR)
+    { /* two robots a vector: fabs as the sign bit cleared, each lane's compares the scalar ones */
+        const __m128d ABS = _mm_castsi128_pd(_mm_set1_epi64x(0x7FFFFFFFFFFFFFFFll));
+        const __m128d IX = _mm_set1_pd(in_x), IY = _mm_set1_pd(in_y);
+        for (; i + 1 < n; i += 2) {
+            const __m128d ax = _mm_and_pd(_mm_loadu_pd(x + i), ABS), ay = _mm_and_pd(_mm_loadu_pd(y + i), ABS);
+            const int inside = _mm_movemask_pd(_mm_and_pd(_mm_cmplt_pd(ax, IX), _mm_cmplt_pd(ay, IY)));
+            wl[m] = i;
+            m += !(inside & 1);
+            wl[m] = i + 1;
+            m += !(inside & 2);
+        }
+    }
+#endif
+    for (; i < n; i++) {
+        wl[m] = i;
+        m += !((fabs(x[i]) < in_x) & (fabs(y[i]) < in_y));
+    }
+    wl[m] = n;
+    /* The robots with walls or partners to test, ascending (the two lists merged): a robot's
+     * walls, then its partners above it.  Robots with neither cost nothing, and no branch a
+     * robot guesses whether one has. */
+    h = 0;
+    m = 0;
+    for (;;) {
+        const int ih = pi[hit[h]], iw = wl[m];
+        i = ih < iw ? ih : iw;
+        if (i >= n) {
+            break;
+        }
+        xi = x[i];
+        yi = y[i];
+        if (iw == i) {
+            wall_contacts(s, i, xi, yi, r, hw, hh);
+            m++;
+        }
         /* robot i's partners above it, hit[h .. h1), sorted as the touch cells' walk visited them */
-        if (pi[hit[h]] == i) {
+        if (ih == i) {
             int h1 = h + 1, q, t;
             while (pi[hit[h1]] == i) {
                 h1++;
@@ -777,16 +973,25 @@ static void collide(ksim_arena *s)
                 }
                 hit[t] = p;
             }
+            /* the contacts in order, their numbers after the walk (pair_math: touch_pair's, two at
+             * a time); meanwhile a contact's nx, ny, bias hold its ddx, ddy, d2, and s->order
+             * (reorder()'s, written after collide()) lists them */
             for (q = room(s, h1 - h) ? h : h1; q < h1; q++) {
+                const int ci = add_contact_book(s, i, pj[hit[q]]);
+                contact_t *c = s->contacts + ci;
                 j = pj[hit[q]];
                 ddx = x[j] - xi;
                 ddy = y[j] - yi;
-                touch_pair(s, i, j, ddx, ddy, ddx * ddx + ddy * ddy);
+                c->nx = ddx;
+                c->ny = ddy;
+                c->bias = ddx * ddx + ddy * ddy;
+                s->order[n_pend++] = ci;
             }
             h = h1;
         }
-#endif
     }
+    pair_math(s, s->order, n_pend);
+#endif
 }
 
 /* j on body b at r, -j on body a at r1 (b < 0: a wall, immovable). */
@@ -1388,20 +1593,26 @@ static void phys_step(ksim_arena *s)
     /* Positions from the velocities, then the forces into the velocities, robot by robot: the
      * same operations on each value as a pass of each, since nothing between the two passes
      * (grids, collide(), reorder()) reads a velocity or a force. */
-    for (i = 0; i < n; i++) {
-        body_t *v = s->v + i;
-        s->x[i] += (v->vx + v->vbx) * dt;
-        s->y[i] += (v->vy + v->vby) * dt;
-        s->a[i] += (v->w + v->wb) * dt;
-        v->vbx = 0.0;
-        v->vby = 0.0;
-        v->wb = 0.0;
-        v->vx += s->fx[i] * dt;
-        v->vy += s->fy[i] * dt;
-        v->w += s->t[i] * s->i_inv * dt;
-        s->fx[i] = 0.0;
-        s->fy[i] = 0.0;
-        s->t[i] = 0.0;
+    {
+        /* the arrays and i_inv in locals: the stores into the arrays cannot alias them */
+        double *x = s->x, *y = s->y, *a = s->a, *fx = s->fx, *fy = s->fy, *t = s->t;
+        body_t *vs = s->v;
+        const double i_inv = s->i_inv;
+        for (i = 0; i < n; i++) {
+            body_t *v = vs + i;
+            x[i] += (v->vx + v->vbx) * dt;
+            y[i] += (v->vy + v->vby) * dt;
+            a[i] += (v->w + v->wb) * dt;
+            v->vbx = 0.0;
+            v->vby = 0.0;
+            v->wb = 0.0;
+            v->vx += fx[i] * dt;
+            v->vy += fy[i] * dt;
+            v->w += t[i] * i_inv * dt;
+            fx[i] = 0.0;
+            fy[i] = 0.0;
+            t[i] = 0.0;
+        }
     }
     grid_build(s);
     collide(s);
@@ -1499,11 +1710,33 @@ static void phys_step(ksim_arena *s)
     }
 }
 
-HOT void drive(ksim_arena *s, int i, double gvx, double gvy, double gw)
+/* What a drive reads and writes of the arena, copied into a local once (arrays never move): the
+ * force stores cannot alias a local, so a loop of drives loads none of it again. */
+typedef struct {
+    const double *a;
+    const body_t *v;
+    double *fx, *fy, *t;
+    double damp, inertia;
+} drive_t;
+
+HOT drive_t drive_of(const ksim_arena *s)
 {
-    s->fx[i] = (gvx - s->v[i].vx) * s->damp;
-    s->fy[i] = (gvy - s->v[i].vy) * s->damp;
-    s->t[i] = (gw - s->v[i].w) * s->damp * s->inertia;
+    drive_t d;
+    d.a = s->a;
+    d.v = s->v;
+    d.fx = s->fx;
+    d.fy = s->fy;
+    d.t = s->t;
+    d.damp = s->damp;
+    d.inertia = s->inertia;
+    return d;
+}
+
+HOT void drive(const drive_t *d, int i, double gvx, double gvy, double gw)
+{
+    d->fx[i] = (gvx - d->v[i].vx) * d->damp;
+    d->fy[i] = (gvy - d->v[i].vy) * d->damp;
+    d->t[i] = (gw - d->v[i].w) * d->damp * d->inertia;
 }
 
 ksim_arena *ksim_arena_new(const double *P, int n, const double *xy, const double *a)
@@ -1524,9 +1757,10 @@ ksim_arena *ksim_arena_new(const double *P, int n, const double *xy, const doubl
 
 void ksim_arena_step(ksim_arena *s, const double *goal)
 {
+    const drive_t d = drive_of(s);
     int i;
     for (i = 0; i < s->n; i++) {
-        drive(s, i, goal[3 * i], goal[3 * i + 1], goal[3 * i + 2]);
+        drive(&d, i, goal[3 * i], goal[3 * i + 1], goal[3 * i + 2]);
     }
     phys_step(s);
 }
@@ -1649,10 +1883,18 @@ static float draw_hook(uint16_t node)
     return uniform32(hash_draw(g_draw.key, S_PROBM, g_draw.ticks, g_draw.local, (uint64_t)k));
 }
 
+/* The region at (x, y): the nest within nest2 (squared radius) of the centre, food beyond food2. */
+typedef char region_codes_are_0_1_2[NEST == 0 && GAP == 1 && FOOD == 2 ? 1 : -1];
+HOT int region_at(double x, double y, double nest2, double food2)
+{
+    /* without a branch: r2 < nest2 ? NEST : r2 > food2 ? FOOD : GAP (NEST 0, GAP 1, FOOD 2) */
+    double r2 = x * x + y * y;
+    return (1 - (r2 < nest2)) * (1 + (r2 > food2));
+}
+
 static int region_of(double x, double y, const double *P)
 {
-    double r2 = x * x + y * y;
-    return r2 < P[P_NEST2] ? NEST : r2 > P[P_FOOD2] ? FOOD : GAP;
+    return region_at(x, y, P[P_NEST2], P[P_FOOD2]);
 }
 
 static void clear_inbox(inbox_t *b, int window)
@@ -1688,10 +1930,40 @@ static void gradient(int in_region, int any, double in_hops, double in_dist, int
 /* 1 / (k (k - 1)): ratios of consecutive Taylor terms of cos (k even) and sin (k odd). */
 #define TC(k) (1.0 / ((k) * ((k) - 1.0)))
 
+/* cos(d), sin(d) by their Taylor series (|d| <= 0.25: follow_heading's small turns). */
+HOT void heading_series(double d, double *cdp, double *sdp)
+{
+    double cd, sd, d2;
+    d2 = d * d;
+#ifdef KSIM_V2D
+    {
+        /* both series at once, cos's in lane 0 and sin's in lane 1: level by level from the
+         * innermost, each lane's 1.0 - d2 * TC(k) * (inner) as the scalar expressions below
+         * compute it ((d2 * TC(k)) * inner, then the difference) */
+        const v2d D2 = SPLAT(d2), ONE = SPLAT(1.0);
+        v2d v = ONE - D2 * (v2d){TC(12), TC(13)};
+        v = ONE - D2 * (v2d){TC(10), TC(11)} * v;
+        v = ONE - D2 * (v2d){TC(8), TC(9)} * v;
+        v = ONE - D2 * (v2d){TC(6), TC(7)} * v;
+        v = ONE - D2 * (v2d){TC(4), TC(5)} * v;
+        v = ONE - D2 * (v2d){TC(2), TC(3)} * v;
+        cd = v[0];
+        sd = d * v[1];
+    }
+#else
+    cd = 1.0 - d2 * TC(2) * (1.0 - d2 * TC(4) * (1.0 - d2 * TC(6) * (1.0 - d2 * TC(8) * (
+             1.0 - d2 * TC(10) * (1.0 - d2 * TC(12))))));
+    sd = d * (1.0 - d2 * TC(3) * (1.0 - d2 * TC(5) * (1.0 - d2 * TC(7) * (1.0 - d2 * TC(9) * (
+             1.0 - d2 * TC(11) * (1.0 - d2 * TC(13)))))));
+#endif
+    *cdp = cd;
+    *sdp = sd;
+}
+
 /* The heading vector at angle a, rotated from the last one (kbt/sim/_kernels.py follow_heading). */
 HOT void follow_heading(motion_t *rb, double a, double *c, double *s)
 {
-    double d = a - rb->angle, cd, sd, d2, c0, s0;
+    double d = a - rb->angle, cd, sd, c0, s0;
     if (d == 0.0) {
         *c = rb->cos_a;
         *s = rb->sin_a;
@@ -1702,28 +1974,7 @@ HOT void follow_heading(motion_t *rb, double a, double *c, double *s)
         cd = cos(d);
         sd = sin(d);
     } else {
-        d2 = d * d;
-#ifdef KSIM_V2D
-        {
-            /* both series at once, cos's in lane 0 and sin's in lane 1: level by level from the
-             * innermost, each lane's 1.0 - d2 * TC(k) * (inner) as the scalar expressions below
-             * compute it ((d2 * TC(k)) * inner, then the difference) */
-            const v2d D2 = SPLAT(d2), ONE = SPLAT(1.0);
-            v2d v = ONE - D2 * (v2d){TC(12), TC(13)};
-            v = ONE - D2 * (v2d){TC(10), TC(11)} * v;
-            v = ONE - D2 * (v2d){TC(8), TC(9)} * v;
-            v = ONE - D2 * (v2d){TC(6), TC(7)} * v;
-            v = ONE - D2 * (v2d){TC(4), TC(5)} * v;
-            v = ONE - D2 * (v2d){TC(2), TC(3)} * v;
-            cd = v[0];
-            sd = d * v[1];
-        }
-#else
-        cd = 1.0 - d2 * TC(2) * (1.0 - d2 * TC(4) * (1.0 - d2 * TC(6) * (1.0 - d2 * TC(8) * (
-                 1.0 - d2 * TC(10) * (1.0 - d2 * TC(12))))));
-        sd = d * (1.0 - d2 * TC(3) * (1.0 - d2 * TC(5) * (1.0 - d2 * TC(7) * (1.0 - d2 * TC(9) * (
-                 1.0 - d2 * TC(11) * (1.0 - d2 * TC(13)))))));
-#endif
+        heading_series(d, &cd, &sd);
     }
     c0 = rb->cos_a;
     s0 = rb->sin_a;
@@ -1939,7 +2190,7 @@ static int send(ksim_arena *s, const robot_t *rob, inbox_t *inbox, int me, int s
 /* Robot i's drive: goal velocities per motor code in the robot's frame (x ahead, y to its left),
  * turning about a point `offset` behind the centre; noise z (two normals) and bias only while
  * moving. */
-HOT void drive_robot(ksim_arena *s, motion_t *mt, int i, const float *z, const double *v_cmd, const double *w_cmd,
+HOT void drive_robot(const drive_t *d, motion_t *mt, int i, const float *z, const double *v_cmd, const double *w_cmd,
                      double sig_v, double sig_w, double offset, double dt)
 {
     double v = 0.0, w = 0.0, c, sn, side;
@@ -1947,9 +2198,38 @@ HOT void drive_robot(ksim_arena *s, motion_t *mt, int i, const float *z, const d
         v = v_cmd[mt->motor] + sig_v * (double)z[0] + mt->bias_v;
         w = w_cmd[mt->motor] + sig_w * (double)z[1] + mt->bias_w;
     }
-    follow_heading(mt, s->a[i] + s->v[i].w * dt, &c, &sn);
+    follow_heading(mt, d->a[i] + d->v[i].w * dt, &c, &sn);
     side = offset * w;
-    drive(s, i, v * c - side * sn, v * sn + side * c, w);
+    drive(d, i, v * c - side * sn, v * sn + side * c, w);
+}
+
+/* A drive's turn, computed ahead (run_core's first drive pass): the new angle a, the turn d
+ * from the last one, and the series' cos(d), sin(d) (meaningless unless 0 < |d| <= 0.25). */
+typedef struct {
+    double a, d, cd, sd;
+} turn_t;
+
+/* drive_robot with its turn computed ahead (follow_heading's arithmetic, split at the series). */
+HOT void drive_turned(const drive_t *d, motion_t *mt, int i, const float *z, const double *v_cmd, const double *w_cmd,
+                      double sig_v, double sig_w, double offset, const turn_t *tr)
+{
+    double v = 0.0, w = 0.0, c, sn, side;
+    if (mt->motor != M_OFF) {
+        v = v_cmd[mt->motor] + sig_v * (double)z[0] + mt->bias_v;
+        w = w_cmd[mt->motor] + sig_w * (double)z[1] + mt->bias_w;
+    }
+    if (tr->d == 0.0 || fabs(tr->d) > 0.25) {
+        follow_heading(mt, tr->a, &c, &sn); /* no turn, or a large one (libm's) */
+    } else {
+        const double c0 = mt->cos_a, s0 = mt->sin_a;
+        mt->angle = tr->a;
+        mt->cos_a = c0 * tr->cd - s0 * tr->sd;
+        mt->sin_a = s0 * tr->cd + c0 * tr->sd;
+        c = mt->cos_a;
+        sn = mt->sin_a;
+    }
+    side = offset * w;
+    drive(d, i, v * c - side * sn, v * sn + side * c, w);
 }
 
 /* A run; its motion noise from `noise` (ksim_run's array) or, when that is NULL, drawn step by
@@ -1962,11 +2242,15 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     int n_steps = (int)P[P_N_STEPS], ts = (int)P[P_TICK_STEPS], ms = (int)P[P_MSG_STEPS];
     int mw = (int)P[P_MEDIAN], sw = (int)P[P_SMOOTH], hop_limit = (int)P[P_HOP_LIMIT];
     int clock_mode = P[P_KILOTICK] > 0.0, majority = P[P_MAJORITY] != 0.0, keep = P[P_KEEP_HOPS] != 0.0;
-    int dedup = clock_mode || ms < ts, cap, status = 0, n_due = 0;
+    int dedup = clock_mode || ms < ts, cap, status = 0, n_due = 0, n_drive;
     long ctrl_kt = (long)P[P_CTRL_KT], sense_kt = (long)P[P_SENSE_KT];
     double kilotick = P[P_KILOTICK], msg_period = P[P_MSG_PERIOD], init_dens = P[P_INIT_DENS];
     double far = P[P_FAR], dt = P[P_DT], offset = P[P_OFFSET], sig_v = P[P_SIG_V], sig_w = P[P_SIG_W];
     double v_cmd[4], w_cmd[4];
+    /* the per-step loops' parameters and positions in locals: their stores cannot alias them */
+    const double nest2 = P[P_NEST2], food2 = P[P_FOOD2], sense_ratio = P[P_SENSE_RATIO];
+    const double *sx = NULL, *sy = NULL;
+    drive_t dv;
     ksim_arena *s = arena_new(P, n);
     char *rob_mem = calloc((size_t)n * sizeof(robot_t) + 64, 1);
     robot_t *rob = rob_mem ? (robot_t *)(rob_mem + (64 - (uintptr_t)rob_mem % 64) % 64) : NULL;
@@ -1984,10 +2268,11 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     int32_t *sorder = malloc(sizeof(int32_t) * ((size_t)n + 1));
     int32_t *sstart = malloc(sizeof(int32_t) * ((size_t)ms + 1));
     int32_t *due_tick = malloc(sizeof(int32_t) * ((size_t)n + 1)); /* clock mode: who ticks this step */
+    turn_t *turn = malloc(sizeof(turn_t) * ((size_t)n + 1)); /* the drives' turns, a step's */
     float *zbuf = noise ? NULL : malloc(sizeof(float) * 2 * ((size_t)n + 1)); /* this step's noise */
     int32_t *heard_id = NULL;
     double *heard_d = NULL;
-    int i, j, r, step, p, q, max_phase = 0;
+    int i, j, r, step, p, q;
     v_cmd[0] = 0.0;
     v_cmd[1] = v_cmd[2] = P[P_TURN_FWD];
     v_cmd[3] = P[P_FWD];
@@ -2008,7 +2293,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         heard_d = malloc(sizeof(double) * (size_t)n * cap);
     }
     if (!s || !rob || !clk || !mot || !inbox || !sense || !hist || !trees || !bbs || !order || !start || !sorder || !sstart ||
-        !due_tick || (!noise && !zbuf) ||
+        !due_tick || !turn || (!noise && !zbuf) ||
         (dedup && (!heard_id || !heard_d))) {
         status = 2;
         goto done;
@@ -2033,7 +2318,6 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         }
         mt->sense_next = phase[i];
         mt->phase = phase[i];
-        max_phase = phase[i] > max_phase ? phase[i] : max_phase;
         mt->angle = heading[i];
         mt->cos_a = cos(heading[i]);
         mt->sin_a = sin(heading[i]);
@@ -2077,6 +2361,9 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     }
     sstart[ms] = q;
     grid_build(s);
+    dv = drive_of(s);
+    sx = s->x;
+    sy = s->y;
     g_draw.key = key;
     g_draw.key_of = key_of;
     recv_init(P);
@@ -2127,21 +2414,49 @@ static int run_core(const double *P, int n, const double *xy, const double *head
          * drive of the robots not ticking now: their motors are the last tick's, and drive() writes
          * only the forces phys_step reads (so any robot's drive may come anywhere before it).  The
          * robots ticking now (phase g: those in ticking[]) drive after their tick. */
+        n_drive = 0;
         for (i = 0; i < n && !clock_mode; i++) {
             motion_t *mt = mot + i;
-            while (mt->sense_next == step) {
+            /* The first sample due without a branch (whether one is due is a coin toss to a
+             * predictor): the window's place rewritten with itself, the counters kept, when none is. */
+            {
+                const int due = mt->sense_next == step, ptr = mt->sense_ptr, k = mt->sense_k + due;
+                const int8_t code = (int8_t)region_at(sx[i], sy[i], nest2, food2);
+                int8_t *place = sense + i * mw + ptr;
                 /* (int)floor(v) is (int)v for v >= 0: truncation is floor there */
+                const double v = k * sense_ratio + 1e-9;
+                const int next = mt->phase + (v >= 0.0 ? (int)v : (int)floor(v));
+                const int take = -due, old = *place, ptr1 = ptr + due; /* take: all ones when one is due */
+                *place = (int8_t)(old ^ ((old ^ code) & take));
+                mt->sense_ptr = ptr1 & -(ptr1 != mw); /* (ptr + 1) % mw when due: 0 <= ptr < mw */
+                mt->sense_k = k;
+                mt->sense_next ^= (mt->sense_next ^ next) & take;
+            }
+            while (mt->sense_next == step) { /* more samples a step (a sense ratio below 1) */
                 double v;
-                sense[i * mw + mt->sense_ptr] = (int8_t)region_of(s->x[i], s->y[i], P);
-                mt->sense_ptr = mt->sense_ptr + 1 == mw ? 0 : mt->sense_ptr + 1; /* (ptr + 1) % mw: 0 <= ptr < mw */
+                sense[i * mw + mt->sense_ptr] = (int8_t)region_at(sx[i], sy[i], nest2, food2);
+                mt->sense_ptr = mt->sense_ptr + 1 == mw ? 0 : mt->sense_ptr + 1;
                 mt->sense_k++;
-                v = mt->sense_k * P[P_SENSE_RATIO] + 1e-9;
+                v = mt->sense_k * sense_ratio + 1e-9;
                 mt->sense_next = mt->phase + (v >= 0.0 ? (int)v : (int)floor(v));
             }
-            if (mt->phase != g) {
-                drive_robot(s, mt, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
-                            sig_w, offset, dt);
-            }
+            /* the robots to drive now, in due_tick (the clock's list, free here) */
+            due_tick[n_drive] = i;
+            n_drive += mt->phase != g;
+        }
+        /* Their drives in two passes: first every turn's series (short independent chains of
+         * dependent products, which overlap when nothing else sits between them), then the rest. */
+        for (q = 0; q < n_drive; q++) {
+            const int k = due_tick[q];
+            turn_t *tr = turn + q;
+            tr->a = dv.a[k] + dv.v[k].w * dt;
+            tr->d = tr->a - mot[k].angle;
+            heading_series(tr->d, &tr->cd, &tr->sd);
+        }
+        for (q = 0; q < n_drive; q++) {
+            i = due_tick[q];
+            drive_turned(&dv, mot + i, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
+                         sig_w, offset, turn + q);
         }
         /* The robots whose control phase is now: blackboard, tick, motors. */
         for (q = 0; q < n_ticking; q++) {
@@ -2272,7 +2587,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             mot[r].cos_a = cos(a);
             mot[r].sin_a = sin(a);
             if (!clock_mode) {
-                drive_robot(s, mot + r, r, noise ? noise + ((size_t)step * n + r) * 2 : zbuf + 2 * r, v_cmd, w_cmd,
+                drive_robot(&dv, mot + r, r, noise ? noise + ((size_t)step * n + r) * 2 : zbuf + 2 * r, v_cmd, w_cmd,
                             sig_v, sig_w, offset, dt);
             }
         }
@@ -2280,13 +2595,13 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         p = step % ms;
         for (q = clock_mode ? 0 : sstart[p]; q < (clock_mode ? 0 : sstart[p + 1]); q++) {
             r = sorder[q];
-            if (step > max_phase || step >= mot[r].phase) {
+            if (step >= mot[r].phase) {
                 counts[3] += send(s, rob, inbox, r, step, key, P, dedup, heard_id, heard_d, cap);
             }
         }
         /* kilobox's clock: every robot's drive, after all ticks */
         for (i = 0; i < n && clock_mode; i++) {
-            drive_robot(s, mot + i, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
+            drive_robot(&dv, mot + i, i, noise ? noise + ((size_t)step * n + i) * 2 : zbuf + 2 * i, v_cmd, w_cmd, sig_v,
                         sig_w, offset, dt);
         }
         phys_step(s);
@@ -2304,6 +2619,7 @@ done:
     free(sorder);
     free(sstart);
     free(due_tick);
+    free(turn);
     free(bbs);
     free(trees);
     free(hist);
