@@ -7,12 +7,14 @@ once (one in each lane), and in crowds (128 contacts or more), where the
 processor has AVX2, four at once in 256-bit lanes, grouped with a lookahead
 over the order; collide() finds contacts among a Verlet list of pairs
 (rebuilt when a robot has moved far enough) rather than by walking the cells
-around each robot, and sorts each robot's in the walk's order; with GCC the
+around each robot, and sorts each robot's in the walk's order; the message grid
+is sorted by cell once, then only the robots that changed cells are moved (the
+order within a cell differs from a fresh sort's); with GCC the
 default core is also profile-guided.  Each is claimed to compute exactly what
 the plain code computes; `-DKSIM_SCALAR -DKSIM_NO_WAVES -DKSIM_NO_LIST` builds
 that plain code (scalar solver, MAX by comparison, collide()'s order, the walk
-of the cells at every step), `-DKSIM_NO_PAIRS` the same waves solved one
-contact at a time, `-DKSIM_NO_QUADS` solved two at a time even in crowds, no
+of the cells and the message grid's counting sort at every step),
+`-DKSIM_NO_PAIRS` the same waves solved one contact at a time, `-DKSIM_NO_QUADS` solved two at a time even in crowds, no
 flag the same code without the profile, and here the builds run the same
 crowded worlds: every state and every run's record must agree bit for bit.
 """

@@ -138,12 +138,16 @@ typedef struct {
     double *x0, *y0;
 } grid_t;
 
-/* The message grid: robots sorted by cell (a counting sort at every step), so that a row of
- * cells is one contiguous run: cell c holds idx[start[c] .. start[c+1]), at px, py. */
+/* The message grid: robots sorted by cell, so that a row of cells is one contiguous run: cell c
+ * holds idx[start[c] .. start[c+1]), at px, py; robot i is at place pos[i].  A counting sort
+ * at the first step, then each robot that changed cells moved across the cells between (the
+ * order within a cell is free: a sender's candidates are the same set in any order).  The
+ * reference build (KSIM_NO_LIST) sorts at every step. */
 typedef struct {
     int gx, gy, flat; /* flat: few robots for the cells, all in one run (sorting would cost more) */
+    int sorted;       /* start, idx, pos and cell_of are of a sort (the last step's positions) */
     double cell;
-    int *start, *idx, *cell_of, *sel; /* sel, sd2: a sender's candidates in range (scratch) */
+    int *start, *idx, *pos, *cell_of, *sel; /* sel, sd2: a sender's candidates in range (scratch) */
     double *px, *py, *sd2;
 } sgrid_t;
 
@@ -273,6 +277,7 @@ static void sgrid_free(sgrid_t *g)
 {
     free(g->start);
     free(g->idx);
+    free(g->pos);
     free(g->cell_of);
     free(g->px);
     free(g->py);
@@ -287,6 +292,8 @@ static int sgrid_init(sgrid_t *g, double cell, double hw, double hh, int n)
     g->gy = (int)ceil(2.0 * hh / cell) + 1;
     g->start = malloc(sizeof(int) * ((size_t)g->gx * g->gy + 1));
     g->idx = malloc(sizeof(int) * ((size_t)n + 1));
+    g->pos = malloc(sizeof(int) * ((size_t)n + 1));
+    g->sorted = 0;
     g->cell_of = malloc(sizeof(int) * ((size_t)n + 1));
     g->px = malloc(sizeof(double) * ((size_t)n + 1));
     g->py = malloc(sizeof(double) * ((size_t)n + 1));
@@ -296,7 +303,7 @@ static int sgrid_init(sgrid_t *g, double cell, double hw, double hh, int n)
     if (g->px && g->py) { /* place n: read by scan_row's last pair, never counted */
         g->px[n] = g->py[n] = 0.0;
     }
-    return !g->start || !g->idx || !g->cell_of || !g->px || !g->py || !g->sel || !g->sd2;
+    return !g->start || !g->idx || !g->pos || !g->cell_of || !g->px || !g->py || !g->sel || !g->sd2;
 }
 
 static void arena_free(ksim_arena *s)
@@ -417,34 +424,77 @@ static int cell_at(double cell, int gx, int gy, double hw, double hh, double x, 
 
 static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
 {
-    int i, c, ncell = g->gx * g->gy;
-    int *start = g->start;
+    int i, c, n = s->n, ncell = g->gx * g->gy;
+    int *start = g->start, *idx = g->idx, *pos = g->pos, *cell_of = g->cell_of;
+    double *px = g->px, *py = g->py;
+    const double *x = s->x, *y = s->y, cell = g->cell, hw = s->hw, hh = s->hh;
+    const int gx = g->gx, gy = g->gy;
     if (g->flat) {
-        for (i = 0; i < s->n; i++) {
-            g->cell_of[i] = 0;
-            g->idx[i] = i;
-            g->px[i] = s->x[i];
-            g->py[i] = s->y[i];
+        for (i = 0; i < n; i++) {
+            cell_of[i] = 0;
+            idx[i] = i;
+            px[i] = x[i];
+            py[i] = y[i];
         }
         return;
     }
+#ifndef KSIM_NO_LIST
+    if (g->sorted) {
+        /* Each robot that changed cells passed from cell to cell to its new one: moving up from
+         * cell c, it swaps places with c's last robot, which then becomes the first of c + 1
+         * (c + 1 starts a place earlier); moving down, with c's first (c ends a place later).
+         * The other robots stay within their cells' places. */
+        for (i = 0; i < n; i++) {
+            int a = cell_of[i], p = pos[i], e, j;
+            c = cell_at(cell, gx, gy, hw, hh, x[i], y[i]);
+            if (c == a) {
+                continue;
+            }
+            cell_of[i] = c;
+            for (; a < c; a++) {
+                e = --start[a + 1];
+                j = idx[e];
+                idx[p] = j;
+                pos[j] = p;
+                idx[e] = i; /* (read as j next when i is its next cell's only robot) */
+                p = e;
+            }
+            for (; a > c; a--) {
+                e = start[a]++;
+                j = idx[e];
+                idx[p] = j;
+                pos[j] = p;
+                idx[e] = i; /* (read as j next when i is its next cell's only robot) */
+                p = e;
+            }
+            pos[i] = p;
+        }
+        for (i = 0; i < n; i++) {
+            px[pos[i]] = x[i];
+            py[pos[i]] = y[i];
+        }
+        return;
+    }
+#endif
     memset(start, 0, sizeof(int) * (size_t)ncell);
-    for (i = 0; i < s->n; i++) {
-        c = cell_at(g->cell, g->gx, g->gy, s->hw, s->hh, s->x[i], s->y[i]);
-        g->cell_of[i] = c;
+    for (i = 0; i < n; i++) {
+        c = cell_at(cell, gx, gy, hw, hh, x[i], y[i]);
+        cell_of[i] = c;
         start[c]++;
     }
     for (c = 1; c < ncell; c++) { /* start[c]: the end of cell c */
         start[c] += start[c - 1];
     }
-    start[ncell] = s->n;
+    start[ncell] = n;
     /* scatter from the last robot, moving each cell's end down to its start */
-    for (i = s->n - 1; i >= 0; i--) {
-        int k = --start[g->cell_of[i]];
-        g->idx[k] = i;
-        g->px[k] = s->x[i];
-        g->py[k] = s->y[i];
+    for (i = n - 1; i >= 0; i--) {
+        int k = --start[cell_of[i]];
+        idx[k] = i;
+        pos[i] = k;
+        px[k] = x[i];
+        py[k] = y[i];
     }
+    g->sorted = 1;
 }
 
 /* The list grown to twice its room; 1 if memory ran out. */
