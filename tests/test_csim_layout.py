@@ -16,7 +16,8 @@ that plain code (scalar solver, MAX by comparison, collide()'s order, the walk
 of the cells and the message grid's counting sort at every step),
 `-DKSIM_NO_PAIRS` the same waves solved one contact at a time,
 `-DKSIM_NO_QUADS` solved two at a time even in crowds, no flag the same code
-without the profile, and here the builds run the same crowded worlds: every state and every run's record must agree bit for bit.
+without the profile, and here the builds run the same crowded worlds: every
+state and every run's record must agree bit for bit.
 """
 
 from __future__ import annotations
