@@ -443,12 +443,18 @@ static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
         /* Each robot that changed cells passed from cell to cell to its new one: moving up from
          * cell c, it swaps places with c's last robot, which then becomes the first of c + 1
          * (c + 1 starts a place earlier); moving down, with c's first (c ends a place later).
-         * The other robots stay within their cells' places. */
+         * The other robots stay within their cells' places.  Should the moves cross more cells
+         * than a sort costs (robots far from where they were), the sort instead. */
+        int budget = ncell + n;
         for (i = 0; i < n; i++) {
             int a = cell_of[i], p = pos[i], e, j;
             c = cell_at(cell, gx, gy, hw, hh, x[i], y[i]);
             if (c == a) {
                 continue;
+            }
+            budget -= a < c ? c - a : a - c;
+            if (budget < 0) {
+                break;
             }
             cell_of[i] = c;
             for (; a < c; a++) {
@@ -469,11 +475,13 @@ static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
             }
             pos[i] = p;
         }
-        for (i = 0; i < n; i++) {
-            px[pos[i]] = x[i];
-            py[pos[i]] = y[i];
+        if (i == n) {
+            for (i = 0; i < n; i++) {
+                px[pos[i]] = x[i];
+                py[pos[i]] = y[i];
+            }
+            return;
         }
-        return;
     }
 #endif
     memset(start, 0, sizeof(int) * (size_t)ncell);
