@@ -443,13 +443,16 @@ static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
         /* Each robot that changed cells passed from cell to cell to its new one: moving up from
          * cell c, it swaps places with c's last robot, which then becomes the first of c + 1
          * (c + 1 starts a place earlier); moving down, with c's first (c ends a place later).
-         * The other robots stay within their cells' places.  Should the moves cross more cells
+         * The other robots stay within their cells' places, their px, py carried along (each
+         * robot's written at its place when it is visited).  Should the moves cross more cells
          * than a sort costs (robots far from where they were), the sort instead. */
         int budget = ncell + n;
         for (i = 0; i < n; i++) {
             int a = cell_of[i], p = pos[i], e, j;
             c = cell_at(cell, gx, gy, hw, hh, x[i], y[i]);
             if (c == a) {
+                px[p] = x[i];
+                py[p] = y[i];
                 continue;
             }
             budget -= a < c ? c - a : a - c;
@@ -462,6 +465,8 @@ static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
                 j = idx[e];
                 idx[p] = j;
                 pos[j] = p;
+                px[p] = px[e]; /* (robot j's, whether written this step or to be) */
+                py[p] = py[e];
                 idx[e] = i; /* (read as j next when i is its next cell's only robot) */
                 p = e;
             }
@@ -470,16 +475,16 @@ static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
                 j = idx[e];
                 idx[p] = j;
                 pos[j] = p;
+                px[p] = px[e]; /* (robot j's, whether written this step or to be) */
+                py[p] = py[e];
                 idx[e] = i; /* (read as j next when i is its next cell's only robot) */
                 p = e;
             }
             pos[i] = p;
+            px[p] = x[i];
+            py[p] = y[i];
         }
         if (i == n) {
-            for (i = 0; i < n; i++) {
-                px[pos[i]] = x[i];
-                py[pos[i]] = y[i];
-            }
             return;
         }
     }
