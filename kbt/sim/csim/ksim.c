@@ -422,6 +422,21 @@ static int cell_at(double cell, int gx, int gy, double hw, double hh, double x, 
     return cy * gx + cx;
 }
 
+#ifndef KSIM_NO_LIST
+/* sgrid_fill's move of robot i, at place p, across a cell boundary: it swaps places with robot
+ * j at place e (that cell's last or first robot); its new place, e. */
+HOT int cross(int *idx, int *pos, double *px, double *py, int i, int p, int e)
+{
+    const int j = idx[e];
+    idx[p] = j;
+    pos[j] = p;
+    px[p] = px[e]; /* (robot j's, whether written this step or to be) */
+    py[p] = py[e];
+    idx[e] = i; /* (read as j next when i is its next cell's only robot) */
+    return e;
+}
+#endif
+
 static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
 {
     int i, c, n = s->n, ncell = g->gx * g->gy;
@@ -448,7 +463,7 @@ static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
          * than a sort costs (robots far from where they were), the sort instead. */
         int budget = ncell + n;
         for (i = 0; i < n; i++) {
-            int a = cell_of[i], p = pos[i], e, j;
+            int a = cell_of[i], p = pos[i];
             c = cell_at(cell, gx, gy, hw, hh, x[i], y[i]);
             if (c == a) {
                 px[p] = x[i];
@@ -461,24 +476,10 @@ static void sgrid_fill(sgrid_t *g, const ksim_arena *s)
             }
             cell_of[i] = c;
             for (; a < c; a++) {
-                e = --start[a + 1];
-                j = idx[e];
-                idx[p] = j;
-                pos[j] = p;
-                px[p] = px[e]; /* (robot j's, whether written this step or to be) */
-                py[p] = py[e];
-                idx[e] = i; /* (read as j next when i is its next cell's only robot) */
-                p = e;
+                p = cross(idx, pos, px, py, i, p, --start[a + 1]);
             }
             for (; a > c; a--) {
-                e = start[a]++;
-                j = idx[e];
-                idx[p] = j;
-                pos[j] = p;
-                px[p] = px[e]; /* (robot j's, whether written this step or to be) */
-                py[p] = py[e];
-                idx[e] = i; /* (read as j next when i is its next cell's only robot) */
-                p = e;
+                p = cross(idx, pos, px, py, i, p, start[a]++);
             }
             pos[i] = p;
             px[p] = x[i];
@@ -802,18 +803,25 @@ static void add_contact(ksim_arena *s, int a, int b, double nx, double ny, doubl
     add_contact_math(s, s->contacts + ci, nx, ny, r1x, r1y, r2x, r2y, dist);
 }
 
+/* The unit normal from robot a to robot b, (ddx, ddy) = x_b - x_a at distance d; (1, 0) where
+ * the two coincide. */
+HOT void pair_normal(double ddx, double ddy, double d, double *nx, double *ny)
+{
+    if (d != 0.0) {
+        *nx = ddx * (1.0 / d);
+        *ny = ddy * (1.0 / d);
+    } else {
+        *nx = 1.0;
+        *ny = 0.0;
+    }
+}
+
 /* The numbers of robot pair contact c from (ddx, ddy) = x_b - x_a and its square length d2:
  * touch_pair's normal, then add_contact_math. */
 HOT void pair_math1(ksim_arena *s, contact_t *c, double ddx, double ddy, double d2)
 {
     double r = s->r, d = sqrt_sd(d2), nx, ny;
-    if (d != 0.0) {
-        nx = ddx * (1.0 / d);
-        ny = ddy * (1.0 / d);
-    } else {
-        nx = 1.0;
-        ny = 0.0;
-    }
+    pair_normal(ddx, ddy, d, &nx, &ny);
     add_contact_math(s, c, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
 }
 
@@ -877,13 +885,7 @@ static void pair_math(ksim_arena *s, const int *pend, int np)
 HOT void touch_pair(ksim_arena *s, int i, int j, double ddx, double ddy, double d2)
 {
     double r = s->r, d = sqrt_sd(d2), nx, ny;
-    if (d != 0.0) {
-        nx = ddx * (1.0 / d);
-        ny = ddy * (1.0 / d);
-    } else {
-        nx = 1.0;
-        ny = 0.0;
-    }
+    pair_normal(ddx, ddy, d, &nx, &ny);
     add_contact(s, i, j, nx, ny, nx * r, ny * r, -nx * r, -ny * r, d - 2.0 * r);
 }
 
@@ -1156,6 +1158,36 @@ HOT v2d max_pd(v2d a, v2d b) { return (v2d){MAX(a[0], b[0]), MAX(a[1], b[1])}; }
 HOT v2d min_pd(v2d a, v2d b) { return (v2d){MIN(a[0], b[0]), MIN(a[1], b[1])}; }
 #endif
 
+/* The impulses of a contact's round (solve()'s), for solve2's pair of lanes and solve4's four
+ * alike: from the relative velocities vbn, vrx, vry (the caller's locals, of the lanes' vector
+ * type, as are the results) to the clamped accumulated impulses, stored in contact record C by
+ * ST (read by LD), and their changes db, bx, by, djn, djt, jx, jy.  Lane-wise + - * and
+ * MAXV/MINV (maxpd/minpd) are the scalar operations lane by lane. */
+#define IMPULSES(C, LD, ST, MAXV, MINV)                         \
+    do {                                                        \
+        vrn = vrx * nx + vry * ny;                              \
+        vrt = -vrx * ny + vry * nx;                             \
+        jbn = (LD((C)->bias) - vbn) * LD((C)->nmass);           \
+        jb_new = MAXV(jbn_old + jbn, zero);                     \
+        jn = (LD((C)->bounce) - vrn) * LD((C)->nmass);          \
+        jn_new = MAXV(jn_old + jn, zero);                       \
+        jt_max = LD((C)->mu) * jn_new;                          \
+        jt = -vrt * LD((C)->tmass);                             \
+        jt_new = MINV(MAXV(jt_old + jt, -jt_max), jt_max);      \
+        ST((C)->jbias, jb_new);                                 \
+        ST((C)->jn, jn_new);                                    \
+        ST((C)->jt, jt_new);                                    \
+        db = jb_new - jbn_old;                                  \
+        bx = nx * db;                                           \
+        by = ny * db;                                           \
+        djn = jn_new - jn_old;                                  \
+        djt = jt_new - jt_old;                                  \
+        jx = nx * djn - ny * djt;                               \
+        jy = nx * djt + ny * djn;                               \
+    } while (0)
+#define PAIR_LD(x) (x)
+#define PAIR_ST(x, val) ((x) = (val))
+
 HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_)
 {
 #define BODY_AT(off) ((body_t *)((char *)v + (off)))
@@ -1182,25 +1214,7 @@ HOT void solve2(body_t *restrict v, pair_t *restrict p, double i_inv_, double r_
         vrx = vr2x - vr1x;
         vry = vr2y - vr1y;
     }
-    vrn = vrx * nx + vry * ny;
-    vrt = -vrx * ny + vry * nx;
-    jbn = (p->bias - vbn) * p->nmass;
-    jb_new = max_pd(jbn_old + jbn, zero);
-    jn = (p->bounce - vrn) * p->nmass;
-    jn_new = max_pd(jn_old + jn, zero);
-    jt_max = p->mu * jn_new;
-    jt = -vrt * p->tmass;
-    jt_new = min_pd(max_pd(jt_old + jt, -jt_max), jt_max);
-    p->jbias = jb_new;
-    p->jn = jn_new;
-    p->jt = jt_new;
-    db = jb_new - jbn_old;
-    bx = nx * db;
-    by = ny * db;
-    djn = jn_new - jn_old;
-    djt = jt_new - jt_old;
-    jx = nx * djn - ny * djt;
-    jy = nx * djt + ny * djn;
+    IMPULSES(p, PAIR_LD, PAIR_ST, max_pd, min_pd);
     {
         /* each body's fields and their changes, lane by lane: a -= (bx, by), (jx, jy) and
          * i_inv (r1 x b, r1 x j); b (read from br, written to bw) += the same with r2, where
@@ -1597,25 +1611,7 @@ AVX2_HOT void solve4(body_t *restrict v, quad_t *restrict q, __m256d i_inv, __m2
             vry = vr2y - vr1y;
         }
     }
-    vrn = vrx * nx + vry * ny;
-    vrt = -vrx * ny + vry * nx;
-    jbn = (_mm256_loadu_pd(q->bias) - vbn) * _mm256_loadu_pd(q->nmass);
-    jb_new = _mm256_max_pd(jbn_old + jbn, zero);
-    jn = (_mm256_loadu_pd(q->bounce) - vrn) * _mm256_loadu_pd(q->nmass);
-    jn_new = _mm256_max_pd(jn_old + jn, zero);
-    jt_max = _mm256_loadu_pd(q->mu) * jn_new;
-    jt = -vrt * _mm256_loadu_pd(q->tmass);
-    jt_new = _mm256_min_pd(_mm256_max_pd(jt_old + jt, -jt_max), jt_max);
-    _mm256_storeu_pd(q->jbias, jb_new);
-    _mm256_storeu_pd(q->jn, jn_new);
-    _mm256_storeu_pd(q->jt, jt_new);
-    db = jb_new - jbn_old;
-    bx = nx * db;
-    by = ny * db;
-    djn = jn_new - jn_old;
-    djt = jt_new - jt_old;
-    jx = nx * djn - ny * djt;
-    jy = nx * djt + ny * djn;
+    IMPULSES(q, _mm256_loadu_pd, _mm256_storeu_pd, _mm256_max_pd, _mm256_min_pd);
     ca = i_inv * (r1x * jy - r1y * jx);
     cab = i_inv * (r1x * by - r1y * bx);
     /* solve2's stores: a -= (jx, jy), (bx, by), (ca, cab); b (read from br, written to bw)
