@@ -194,6 +194,6 @@ def test_crowds_are_solved_four_at_a_time_exactly_where_the_processor_has_avx2()
 
 
 def test_the_reference_builds_solve_no_contacts_four_at_a_time(monkeypatch, plain, request):
-    contacts, quads = with_library(monkeypatch, plain, lambda: pile_contacts(WORLD, 12))
+    _, quads = with_library(monkeypatch, plain, lambda: pile_contacts(WORLD, 12))
     expect_quads = request.node.callspec.params["plain"] == "unguided" and has_avx2()
     assert (quads > 0) == expect_quads
