@@ -1883,6 +1883,10 @@ static float draw_hook(uint16_t node)
     return uniform32(hash_draw(g_draw.key, S_PROBM, g_draw.ticks, g_draw.local, (uint64_t)k));
 }
 
+/* Eight bytes' masks: each byte's bit 0, its bit 4 (the tick's window counts). */
+#define BYTES_1 0x0101010101010101ull
+#define BYTES_16 0x1010101010101010ull
+
 /* The region at (x, y): the nest within nest2 (squared radius) of the centre, food beyond food2. */
 typedef char region_codes_are_0_1_2[NEST == 0 && GAP == 1 && FOOD == 2 ? 1 : -1];
 HOT int region_at(double x, double y, double nest2, double food2)
@@ -2247,6 +2251,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     double kilotick = P[P_KILOTICK], msg_period = P[P_MSG_PERIOD], init_dens = P[P_INIT_DENS];
     double far = P[P_FAR], dt = P[P_DT], offset = P[P_OFFSET], sig_v = P[P_SIG_V], sig_w = P[P_SIG_W];
     double v_cmd[4], w_cmd[4];
+    uint64_t tail_mask;
     /* the per-step loops' parameters and positions in locals: their stores cannot alias them */
     const double nest2 = P[P_NEST2], food2 = P[P_FOOD2], sense_ratio = P[P_SENSE_RATIO];
     const double *sx = NULL, *sy = NULL;
@@ -2259,7 +2264,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     char *mot_mem = calloc((size_t)n * sizeof(motion_t) + 64, 1);
     motion_t *mot = mot_mem ? (motion_t *)(mot_mem + (64 - (uintptr_t)mot_mem % 64) % 64) : NULL;
     inbox_t *inbox = calloc((size_t)n, sizeof(inbox_t));
-    int8_t *sense = malloc((size_t)n * mw);
+    int8_t *sense = malloc((size_t)n * mw + 8); /* 8 bytes more: the tick's counts read a word */
     double *hist = malloc(sizeof(double) * (size_t)n * 3 * sw);
     uint8_t *trees = malloc((size_t)n * image_len);
     float *bbs = calloc((size_t)n * BT_ENTRIES, sizeof(float));
@@ -2273,6 +2278,12 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     int32_t *heard_id = NULL;
     double *heard_d = NULL;
     int i, j, r, step, p, q;
+    {
+        /* the window's last mw % 8 codes of a word, whatever the byte order */
+        uint8_t mb[8] = {0};
+        memset(mb, 0xff, (size_t)(mw % 8));
+        memcpy(&tail_mask, mb, 8);
+    }
     v_cmd[0] = 0.0;
     v_cmd[1] = v_cmd[2] = P[P_TURN_FWD];
     v_cmd[3] = P[P_FWD];
@@ -2298,6 +2309,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         status = 2;
         goto done;
     }
+    memset(sense + (size_t)n * mw, 0, 8);
     counts[0] = counts[1] = counts[2] = counts[3] = 0;
     for (i = 0; i < n; i++) {
         robot_t *rb = rob + i;
@@ -2488,10 +2500,27 @@ static int run_core(const double *P, int n, const double *xy, const double *head
                     PREFETCH(heard_d + (size_t)r2 * cap);
                 }
             }
-            for (j = 0; j < mw; j++) {
-                int c = sense[r * mw + j];
-                n_nest += c == NEST;
-                n_gap += c == GAP;
+            {
+                /* The window's counts eight codes a word: a code's bit 0 is GAP's, its bit 1 FOOD's
+                 * (codes 0, 1, 2), moved to a byte's nibbles 0 and 1 (x: each byte 16 food + gap);
+                 * x times 0x0101..01 sums the bytes into the top one (at most 8 a nibble: no carry). */
+                const uint8_t *w8 = (const uint8_t *)sense + (size_t)r * mw;
+                int n_food = 0;
+                uint64_t w, x;
+                for (j = 0; j + 8 <= mw; j += 8) {
+                    memcpy(&w, w8 + j, 8);
+                    x = ((w & BYTES_1) | ((w << 3) & BYTES_16)) * BYTES_1 >> 56;
+                    n_gap += (int)(x & 15);
+                    n_food += (int)(x >> 4);
+                }
+                if (j < mw) {
+                    memcpy(&w, w8 + j, 8); /* sense has 8 bytes past its end */
+                    w &= tail_mask;
+                    x = ((w & BYTES_1) | ((w << 3) & BYTES_16)) * BYTES_1 >> 56;
+                    n_gap += (int)(x & 15);
+                    n_food += (int)(x >> 4);
+                }
+                n_nest = mw - n_gap - n_food;
             }
             if (majority) {
                 /* kilobox: a region only if more than half the window holds it, else none (the gap) */
