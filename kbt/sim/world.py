@@ -396,7 +396,7 @@ def memory_estimate(w: World, runs: int | None = None, record: bool = False) -> 
     per_unit = (
         B * w.n_steps * n * 2 * 4  # per-step motion noise, float32
         + N * (n + 16) * 8  # inboxes
-        + N * (w.median_window + 24 * w.smoothing_window + 40 * 8)  # filters and per-robot state
+        + N * (w.median_window + 32 * w.smoothing_window + 40 * 8)  # filters and per-robot state
         + (w.tick_steps + w.message_steps) * 100  # the phase groups
         + (N * 2000 if pymunk else 64 << 20)  # pymunk's bodies and shapes; the C core's grids (at most 4M cells)
         + (n_ticks * N * per_tick if record else 0)  # the unit's trajectories

@@ -2265,7 +2265,10 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     motion_t *mot = mot_mem ? (motion_t *)(mot_mem + (64 - (uintptr_t)mot_mem % 64) % 64) : NULL;
     inbox_t *inbox = calloc((size_t)n, sizeof(inbox_t));
     int8_t *sense = malloc((size_t)n * mw + 8); /* 8 bytes more: the tick's counts read a word */
-    double *hist = malloc(sizeof(double) * (size_t)n * 3 * sw);
+    /* the smoothing windows: robot r's entry j at hist + (r sw + j) 4, its food and nest distances
+     * and density (and a spare 0.0), from a 64-byte boundary: a pair of v2d each */
+    char *hist_mem = calloc((size_t)n * 4 * sw * sizeof(double) + 64, 1);
+    double *hist = hist_mem ? (double *)(hist_mem + (64 - (uintptr_t)hist_mem % 64) % 64) : NULL;
     uint8_t *trees = malloc((size_t)n * image_len);
     float *bbs = calloc((size_t)n * BT_ENTRIES, sizeof(float));
     int32_t *order = malloc(sizeof(int32_t) * ((size_t)n + 1)); /* robots by phase, then index */
@@ -2340,9 +2343,9 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             sense[i * mw + j] = (int8_t)code;
         }
         for (j = 0; j < sw; j++) {
-            hist[(i * 3 + 0) * sw + j] = far;
-            hist[(i * 3 + 1) * sw + j] = far;
-            hist[(i * 3 + 2) * sw + j] = init_dens;
+            hist[((size_t)i * sw + j) * 4 + 0] = far;
+            hist[((size_t)i * sw + j) * 4 + 1] = far;
+            hist[((size_t)i * sw + j) * 4 + 2] = init_dens;
         }
         memcpy(trees + (size_t)i * image_len, image, (size_t)image_len);
         if (bt_init(trees + (size_t)i * image_len, (uint16_t)image_len) != 0) {
@@ -2489,8 +2492,10 @@ static int run_core(const double *P, int n, const double *xy, const double *head
                     PREFETCH(trees + (size_t)r2 * image_len + off);
                 }
                 PREFETCH(trees + (size_t)r2 * image_len + image_len - 1);
-                PREFETCH(hist + (size_t)r2 * 3 * sw);
-                PREFETCH(hist + (size_t)r2 * 3 * sw + 3 * sw - 1);
+                for (off = 0; off < 4 * sw; off += 8) {
+                    PREFETCH(hist + (size_t)r2 * 4 * sw + off);
+                }
+                PREFETCH(hist + (size_t)r2 * 4 * sw + 4 * sw - 1);
                 PREFETCH(rob + r2); /* one cache line */
                 PREFETCH(inbox + r2);
                 PREFETCH(sense + (size_t)r2 * mw);
@@ -2559,14 +2564,32 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             }
             dens /= 1000.0;
             p = rb->hist_ptr;
-            hist[(r * 3 + 0) * sw + p] = df;
-            hist[(r * 3 + 1) * sw + p] = dn;
-            hist[(r * 3 + 2) * sw + p] = dens;
-            rb->hist_ptr = p + 1 == sw ? 0 : p + 1; /* (p + 1) % sw: 0 <= p < sw */
-            for (j = 0; j < sw; j++) {
-                sf += hist[(r * 3 + 0) * sw + j];
-                sn += hist[(r * 3 + 1) * sw + j];
-                sd += hist[(r * 3 + 2) * sw + j];
+            {
+                double *h = hist + (size_t)r * 4 * sw;
+                h[4 * p + 0] = df;
+                h[4 * p + 1] = dn;
+                h[4 * p + 2] = dens;
+                rb->hist_ptr = p + 1 == sw ? 0 : p + 1; /* (p + 1) % sw: 0 <= p < sw */
+#ifdef KSIM_V2D
+                {
+                    /* the sums two a vector (food's and nest's, density's and the spare's): each
+                     * lane's additions the scalar ones, in the same order */
+                    v2d s01 = SPLAT(0.0), s2 = SPLAT(0.0);
+                    for (j = 0; j < sw; j++) {
+                        s01 = s01 + *(const v2d *)(h + 4 * j);
+                        s2 = s2 + *(const v2d *)(h + 4 * j + 2);
+                    }
+                    sf = s01[0];
+                    sn = s01[1];
+                    sd = s2[0];
+                }
+#else
+                for (j = 0; j < sw; j++) {
+                    sf += h[4 * j + 0];
+                    sn += h[4 * j + 1];
+                    sd += h[4 * j + 2];
+                }
+#endif
             }
             af = sf / sw;
             an = sn / sw;
@@ -2651,7 +2674,7 @@ done:
     free(turn);
     free(bbs);
     free(trees);
-    free(hist);
+    free(hist_mem);
     free(sense);
     free(inbox);
     free(rob_mem);
