@@ -13,7 +13,10 @@
  * Stack: tick_node is the only recursive function, and it keeps as few
  * values alive across its recursive call as possible; the leaf work (moves,
  * comparisons, set) and probm's draw are in separate functions so that their
- * registers are paid for once, at the deepest level, not at every level.
+ * registers are paid for once, at the deepest level, not at every level;
+ * off the AVR a leaf child is ticked from its parent's tick_node (tick_child,
+ * inlined), so a leaf costs no tick_node frame of its own (on the AVR that
+ * would cost each level two bytes more of stack).
  */
 #include "bt.h"
 
@@ -35,8 +38,10 @@ typedef volatile float bt_sum_t; /* a store and a load round to single precision
 
 #if defined(__GNUC__)
 #define BT_NOINLINE __attribute__((noinline))
+#define BT_INLINE static inline __attribute__((always_inline))
 #else
 #define BT_NOINLINE
+#define BT_INLINE static
 #endif
 
 /* The tick in progress (see bt.h: one tree at a time). */
@@ -112,6 +117,29 @@ static BT_NOINLINE uint8_t tick_leaf(const uint8_t *n, uint8_t type)
     }
 }
 
+static uint8_t tick_node(uint16_t off);
+
+#if defined(__AVR__)
+/* The kilobot: every child by tick_node (the leaf test below would cost each level of recursion
+ * two bytes more of its stack). */
+#define tick_child tick_node
+#else
+/* A child: a leaf's tick straight from its parent's (a leaf needs none of tick_node's saved
+ * registers), any other node's by tick_node. */
+BT_INLINE uint8_t tick_child(uint16_t off)
+{
+    uint8_t *n = bt_base + off;
+    uint8_t type = n[0];
+    uint8_t s;
+    if (type > BT_FAILURED && !(type & BT_KIND_MASK)) {
+        s = tick_leaf(n, type);
+        n[1] = s;
+        return s;
+    }
+    return tick_node(off);
+}
+#endif
+
 static uint8_t tick_node(uint16_t off)
 {
     uint8_t *n = bt_base + off;
@@ -125,7 +153,7 @@ static uint8_t tick_node(uint16_t off)
             if (j == BT_NO_CHILD) {
                 j = choose(off, count);
             }
-            s = tick_node(rd16(n + 3 + 4 * (count - 1) + 2 * j));
+            s = tick_child(rd16(n + 3 + 4 * (count - 1) + 2 * j));
             n[2] = s == BT_RUNNING ? j : BT_NO_CHILD;
         } else {
             /* seqm stops at a FAILURE, selm at a SUCCESS; with every child
@@ -138,7 +166,7 @@ static uint8_t tick_node(uint16_t off)
                     j = 0;
                     break;
                 }
-                s = tick_node(rd16(n + 3 + 2 * j));
+                s = tick_child(rd16(n + 3 + 2 * j));
                 if (s == BT_RUNNING) {
                     break;
                 }
@@ -154,14 +182,14 @@ static uint8_t tick_node(uint16_t off)
         if (n[3] == 0) {
             n[3] = n[2]; /* a fresh repeat: I successes to go */
         }
-        s = tick_node(rd16(n + 4));
+        s = tick_child(rd16(n + 4));
         if (s == BT_FAILURE) {
             n[3] = 0;
         } else if (s == BT_SUCCESS && --n[3] != 0) {
             s = BT_RUNNING;
         }
     } else if (type <= BT_FAILURED) {
-        s = tick_node(rd16(n + 2));
+        s = tick_child(rd16(n + 2));
         if (s != BT_RUNNING) {
             s = type == BT_SUCCESSD ? BT_SUCCESS : BT_FAILURE;
         }
