@@ -61,6 +61,21 @@ def test_matches_the_pymunk_engine_where_contacts_come_one_at_a_time(cols):
     assert sum(r.pickups for r in ours) > 0
 
 
+@pytest.mark.parametrize("mw, sw", [(9, 8), (17, 3), (16, 1), (2, 2)])
+def test_matches_the_pymunk_engine_with_other_windows(mw, sw):
+    """The region window (its counts a word of eight codes at a time, the last mw % 8 masked) and the
+    smoothing window (summed two values a vector) at lengths other than the default's 7 and 5 (the
+    median filter: the pymunk engine has no other)."""
+    w = {"grid_cols": 5, "grid_rows": 1, "test_length": 60.0, "median_window": mw, "smoothing_window": sw}
+    ours = simulate(FIG5, World(physics="kbt", **w), 3, [0], record=True)
+    ref = simulate(FIG5, World(physics="pymunk", batch=1, **w), 3, [0], record=True)
+    for a, b in zip(ours, ref):
+        ta, tb = a.trajectory, b.trajectory
+        assert (a.food, a.pickups) == (b.food, b.pickups)
+        assert np.array_equal(ta.motor, tb.motor) and np.array_equal(ta.carrying, tb.carrying)
+        assert np.max(np.abs(ta.blackboard - tb.blackboard)) < 1e-5
+
+
 # --------------------------------------------------------------------------
 # Determinism
 
