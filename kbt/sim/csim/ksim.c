@@ -1942,6 +1942,10 @@ static float draw_hook(uint16_t node)
     return uniform32(hash_draw(g_draw.key, S_PROBM, g_draw.ticks, g_draw.local, (uint64_t)k));
 }
 
+/* Eight bytes' masks: each byte's bit 0, its bit 4 (the tick's window counts). */
+#define BYTES_1 0x0101010101010101ull
+#define BYTES_16 0x1010101010101010ull
+
 /* The region at (x, y): the nest within nest2 (squared radius) of the centre, food beyond food2. */
 typedef char region_codes_are_0_1_2[NEST == 0 && GAP == 1 && FOOD == 2 ? 1 : -1];
 HOT int region_at(double x, double y, double nest2, double food2)
@@ -2306,6 +2310,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     double kilotick = P[P_KILOTICK], msg_period = P[P_MSG_PERIOD], init_dens = P[P_INIT_DENS];
     double far = P[P_FAR], dt = P[P_DT], offset = P[P_OFFSET], sig_v = P[P_SIG_V], sig_w = P[P_SIG_W];
     double v_cmd[4], w_cmd[4];
+    uint64_t tail_mask;
     /* the per-step loops' parameters and positions in locals: their stores cannot alias them */
     const double nest2 = P[P_NEST2], food2 = P[P_FOOD2], sense_ratio = P[P_SENSE_RATIO];
     const double *sx = NULL, *sy = NULL;
@@ -2318,8 +2323,11 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     char *mot_mem = calloc((size_t)n * sizeof(motion_t) + 64, 1);
     motion_t *mot = mot_mem ? (motion_t *)(mot_mem + (64 - (uintptr_t)mot_mem % 64) % 64) : NULL;
     inbox_t *inbox = calloc((size_t)n, sizeof(inbox_t));
-    int8_t *sense = malloc((size_t)n * mw);
-    double *hist = malloc(sizeof(double) * (size_t)n * 3 * sw);
+    int8_t *sense = malloc((size_t)n * mw + 8); /* 8 bytes more: the tick's counts read a word */
+    /* the smoothing windows: robot r's entry j at hist + (r sw + j) 4, its food and nest distances
+     * and density (and a spare 0.0), from a 64-byte boundary: a pair of v2d each */
+    char *hist_mem = calloc((size_t)n * 4 * sw * sizeof(double) + 64, 1);
+    double *hist = hist_mem ? (double *)(hist_mem + (64 - (uintptr_t)hist_mem % 64) % 64) : NULL;
     uint8_t *trees = malloc((size_t)n * image_len);
     float *bbs = calloc((size_t)n * BT_ENTRIES, sizeof(float));
     int32_t *order = malloc(sizeof(int32_t) * ((size_t)n + 1)); /* robots by phase, then index */
@@ -2332,6 +2340,12 @@ static int run_core(const double *P, int n, const double *xy, const double *head
     int32_t *heard_id = NULL;
     double *heard_d = NULL;
     int i, j, r, step, p, q;
+    {
+        /* the window's last mw % 8 codes of a word, whatever the byte order */
+        uint8_t mb[8] = {0};
+        memset(mb, 0xff, (size_t)(mw % 8));
+        memcpy(&tail_mask, mb, 8);
+    }
     v_cmd[0] = 0.0;
     v_cmd[1] = v_cmd[2] = P[P_TURN_FWD];
     v_cmd[3] = P[P_FWD];
@@ -2357,6 +2371,7 @@ static int run_core(const double *P, int n, const double *xy, const double *head
         status = 2;
         goto done;
     }
+    memset(sense + (size_t)n * mw, 0, 8);
     counts[0] = counts[1] = counts[2] = counts[3] = 0;
     for (i = 0; i < n; i++) {
         robot_t *rb = rob + i;
@@ -2387,9 +2402,9 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             sense[i * mw + j] = (int8_t)code;
         }
         for (j = 0; j < sw; j++) {
-            hist[(i * 3 + 0) * sw + j] = far;
-            hist[(i * 3 + 1) * sw + j] = far;
-            hist[(i * 3 + 2) * sw + j] = init_dens;
+            hist[((size_t)i * sw + j) * 4 + 0] = far;
+            hist[((size_t)i * sw + j) * 4 + 1] = far;
+            hist[((size_t)i * sw + j) * 4 + 2] = init_dens;
         }
         memcpy(trees + (size_t)i * image_len, image, (size_t)image_len);
         if (bt_init(trees + (size_t)i * image_len, (uint16_t)image_len) != 0) {
@@ -2536,8 +2551,10 @@ static int run_core(const double *P, int n, const double *xy, const double *head
                     PREFETCH(trees + (size_t)r2 * image_len + off);
                 }
                 PREFETCH(trees + (size_t)r2 * image_len + image_len - 1);
-                PREFETCH(hist + (size_t)r2 * 3 * sw);
-                PREFETCH(hist + (size_t)r2 * 3 * sw + 3 * sw - 1);
+                for (off = 0; off < 4 * sw; off += 8) {
+                    PREFETCH(hist + (size_t)r2 * 4 * sw + off);
+                }
+                PREFETCH(hist + (size_t)r2 * 4 * sw + 4 * sw - 1);
                 PREFETCH(rob + r2); /* one cache line */
                 PREFETCH(inbox + r2);
                 PREFETCH(sense + (size_t)r2 * mw);
@@ -2547,10 +2564,27 @@ static int run_core(const double *P, int n, const double *xy, const double *head
                     PREFETCH(heard_d + (size_t)r2 * cap);
                 }
             }
-            for (j = 0; j < mw; j++) {
-                int c = sense[r * mw + j];
-                n_nest += c == NEST;
-                n_gap += c == GAP;
+            {
+                /* The window's counts eight codes a word: a code's bit 0 is GAP's, its bit 1 FOOD's
+                 * (codes 0, 1, 2), moved to a byte's nibbles 0 and 1 (x: each byte 16 food + gap);
+                 * x times 0x0101..01 sums the bytes into the top one (at most 8 a nibble: no carry). */
+                const uint8_t *w8 = (const uint8_t *)sense + (size_t)r * mw;
+                int n_food = 0;
+                uint64_t w, x;
+                for (j = 0; j + 8 <= mw; j += 8) {
+                    memcpy(&w, w8 + j, 8);
+                    x = ((w & BYTES_1) | ((w << 3) & BYTES_16)) * BYTES_1 >> 56;
+                    n_gap += (int)(x & 15);
+                    n_food += (int)(x >> 4);
+                }
+                if (j < mw) {
+                    memcpy(&w, w8 + j, 8); /* sense has 8 bytes past its end */
+                    w &= tail_mask;
+                    x = ((w & BYTES_1) | ((w << 3) & BYTES_16)) * BYTES_1 >> 56;
+                    n_gap += (int)(x & 15);
+                    n_food += (int)(x >> 4);
+                }
+                n_nest = mw - n_gap - n_food;
             }
             if (majority) {
                 /* kilobox: a region only if more than half the window holds it, else none (the gap) */
@@ -2589,14 +2623,32 @@ static int run_core(const double *P, int n, const double *xy, const double *head
             }
             dens /= 1000.0;
             p = rb->hist_ptr;
-            hist[(r * 3 + 0) * sw + p] = df;
-            hist[(r * 3 + 1) * sw + p] = dn;
-            hist[(r * 3 + 2) * sw + p] = dens;
-            rb->hist_ptr = p + 1 == sw ? 0 : p + 1; /* (p + 1) % sw: 0 <= p < sw */
-            for (j = 0; j < sw; j++) {
-                sf += hist[(r * 3 + 0) * sw + j];
-                sn += hist[(r * 3 + 1) * sw + j];
-                sd += hist[(r * 3 + 2) * sw + j];
+            {
+                double *h = hist + (size_t)r * 4 * sw;
+                h[4 * p + 0] = df;
+                h[4 * p + 1] = dn;
+                h[4 * p + 2] = dens;
+                rb->hist_ptr = p + 1 == sw ? 0 : p + 1; /* (p + 1) % sw: 0 <= p < sw */
+#ifdef KSIM_V2D
+                {
+                    /* the sums two a vector (food's and nest's, density's and the spare's): each
+                     * lane's additions the scalar ones, in the same order */
+                    v2d s01 = SPLAT(0.0), s2 = SPLAT(0.0);
+                    for (j = 0; j < sw; j++) {
+                        s01 = s01 + *(const v2d *)(h + 4 * j);
+                        s2 = s2 + *(const v2d *)(h + 4 * j + 2);
+                    }
+                    sf = s01[0];
+                    sn = s01[1];
+                    sd = s2[0];
+                }
+#else
+                for (j = 0; j < sw; j++) {
+                    sf += h[4 * j + 0];
+                    sn += h[4 * j + 1];
+                    sd += h[4 * j + 2];
+                }
+#endif
             }
             af = sf / sw;
             an = sn / sw;
@@ -2681,7 +2733,7 @@ done:
     free(turn);
     free(bbs);
     free(trees);
-    free(hist);
+    free(hist_mem);
     free(sense);
     free(inbox);
     free(rob_mem);
