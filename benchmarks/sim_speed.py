@@ -1,7 +1,7 @@
 """Simulator speed: kbt's engine against the pymunk engine (the baseline), in one invocation.
 
     python benchmarks/sim_speed.py [TREE] [--repeat 3] [--runs 10] [--robots 25,100,400,1024]
-                                   [--sweep-length 60] [--no-process]
+                                   [--sweep-length 60] [--no-process] [--baseline REV | --no-baseline]
 
 r_acc = robots x simulated seconds / seconds (the paper's measure; its
 simulator reached about 8e4).  Every figure is CPU seconds of one core, best
@@ -11,12 +11,20 @@ hits both alike; ratios are against the pymunk engine measured here.
 1. In-process, the paper's workload (TREE, default trees/paper_fig5.bt; --runs
    simulations x 25 robots x 300 s), after a warm-up that builds or loads each
    engine (the C core, numba's kernels): the marginal cost of simulating.
+   Unless --no-baseline, also the same workload on kbt as it was when issue 9
+   was filed (--baseline, default 25e9479: the pymunk engine with numba's
+   kernels, extracted from git into a cache directory and run in a child
+   process that times its own CPU), interleaved with the others.  The issue
+   measured that code at r_acc 2.3e5 on this machine and asked for 5e5, 2.17x
+   it: this host's speed has since varied by 2x, so the target is checked as
+   that ratio in the same invocation, as well as in absolute terms.
 2. Swarm size (--robots, square start grids, --runs arenas x --sweep-length s):
    r_acc per engine, and kbt's figure against its own at the first size
    (linear cost keeps it at 1), with the work each robot-step holds in kbt's
    runs: contacts solved and messages received (in a small square grid most
    robots are at its edge, with fewer neighbours to touch and hear).
-3. Whole processes (unless --no-process): `python -m kbt sim TREE --runs 10`
+3. Whole processes (unless --no-process): `kbt sim TREE --runs 10` (the
+   console script beside this interpreter, else `python -m kbt`)
    and `--runs 1` per engine (the issue's command for the default engine,
    `--world` with a one-line TOML file for the other), start-up included,
    against the in-process time of the same simulations.  Children run as an installed kbt does: with
@@ -32,12 +40,15 @@ hits both alike; ratios are against the pymunk engine measured here.
 from __future__ import annotations
 
 import argparse
+import io
 import math
 import os
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -50,12 +61,30 @@ from kbt.sim import World, native, simulate
 
 ENGINES = ("kbt", "pymunk")
 SWEEP_CPU = 1.0  # seconds of kbt's CPU time each swarm size's best is taken over, at least
+# main when issue 9 was filed (2026-12-15 03:23 UTC), the issue's r_acc for it on this machine then, its target
+ISSUE_REV, ISSUE_R_ACC, ISSUE_TARGET = "25e9479", 2.3e5, 5e5
+
+# The baseline's child: the workload after a warm-up, once per line read, printing its own CPU seconds.
+CHILD = """
+import sys, time
+from kbt.io import read_tree
+from kbt.sim import World, simulate
+tree, runs = read_tree(sys.argv[1]), range(int(sys.argv[2]))
+world = World(batch=len(runs))  # (that code simulates whole batches)
+simulate(tree, world, 0, runs)
+print("ready", flush=True)
+for _ in sys.stdin:
+    t = time.process_time()
+    simulate(tree, world, 0, runs)
+    print(time.process_time() - t, flush=True)
+"""
 
 
 def cpu(f) -> float:
+    """CPU seconds of f(), or what f returns if it is a number (a child's own timing)."""
     t = time.process_time()
-    f()
-    return time.process_time() - t
+    own = f()
+    return own if isinstance(own, float) else time.process_time() - t
 
 
 def best(fs: dict, repeat: int) -> dict:
@@ -67,6 +96,56 @@ def best(fs: dict, repeat: int) -> dict:
     return out
 
 
+class Baseline:
+    """kbt at git revision REV, in a child process: `run()` simulates the workload once, returns its CPU s."""
+
+    def __init__(self, rev: str, tree: str, runs: int):
+        sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}"],
+                             check=False, capture_output=True, text=True).stdout.strip()
+        if not sha:
+            raise LookupError(f"revision {rev} is not in {ROOT}'s git history")
+        self.sha = sha
+        # extracted once (numba's kernels are cached beside its sources), renamed into place when whole
+        home = Path(os.environ.get("KBT_CACHE_DIR") or Path(tempfile.gettempdir()) / "kbt-bench") / f"rev-{sha[:12]}"
+        if not home.is_dir():
+            data = subprocess.run(["git", "-C", str(ROOT), "archive", sha], capture_output=True, check=True).stdout
+            home.parent.mkdir(parents=True, exist_ok=True)
+            part = Path(tempfile.mkdtemp(prefix=home.name + ".", dir=home.parent))
+            with tarfile.open(fileobj=io.BytesIO(data)) as tar:
+                tar.extractall(part, filter="data")
+            try:
+                part.rename(home)
+            except OSError:  # another invocation got there first
+                shutil.rmtree(part, ignore_errors=True)
+        env = dict(os.environ, PYTHONPATH=str(home), KBT_CACHE_DIR=str(home / ".cache"), OPENBLAS_NUM_THREADS="1")
+        self.child = subprocess.Popen([sys.executable, "-c", CHILD, str(Path(tree).resolve()), str(runs)], cwd=home,
+                                      env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        if self.child.stdout.readline().strip() != "ready":
+            raise RuntimeError(f"kbt at {rev} did not start (exit {self.child.wait()})")
+
+    def run(self) -> float:
+        self.child.stdin.write("go\n")
+        self.child.stdin.flush()
+        return float(self.child.stdout.readline())
+
+    def close(self) -> None:
+        self.child.stdin.close()
+        self.child.wait()
+
+
+def kbt_command() -> list[str]:
+    """`kbt` as a user runs it: the console script beside this interpreter if it is this interpreter's."""
+    script = Path(sys.executable).with_name("kbt")
+    try:
+        with open(script, "rb") as f:
+            first = f.readline()
+    except OSError:
+        first = b""
+    if first.strip() == b"#!" + os.fsencode(sys.executable):
+        return [str(script)]
+    return [sys.executable, "-m", "kbt"]
+
+
 def grid_world(physics: str, robots: int, length: float, runs: int) -> World:
     side = math.isqrt(robots)
     if side * side != robots:
@@ -75,10 +154,11 @@ def grid_world(physics: str, robots: int, length: float, runs: int) -> World:
 
 
 def process_time(args: list[str], env: dict, module: bool = True) -> tuple[float, float]:
-    """(wall, cpu) seconds of a child process: `python -m kbt ARGS` (or `python ARGS`)."""
+    """(wall, cpu) seconds of a child process: `kbt ARGS` (kbt_command()), or `python ARGS`."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    subprocess.run([sys.executable, *(["-m", "kbt"] if module else []), *args], check=True, capture_output=True, env=env, cwd=ROOT)
+    subprocess.run([*(kbt_command() if module else [sys.executable]), *args], check=True, capture_output=True, env=env,
+                   cwd=ROOT)
     wall = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -92,6 +172,9 @@ def main() -> None:
     ap.add_argument("--robots", default="25,100,400,1024")
     ap.add_argument("--sweep-length", type=float, default=60.0)
     ap.add_argument("--no-process", action="store_true")
+    ap.add_argument("--baseline", default=ISSUE_REV, metavar="REV",
+                    help=f"kbt's git revision to time the workload on as well (default {ISSUE_REV}: issue 9's)")
+    ap.add_argument("--no-baseline", action="store_true")
     args = ap.parse_args()
     tree = read_tree(args.tree)
     runs = range(args.runs)
@@ -100,14 +183,31 @@ def main() -> None:
     worlds = {e: World(physics=e, batch=args.runs) for e in ENGINES}
     for w in worlds.values():
         simulate(tree, w, 0, runs)  # warm-up: build or load the C core, load numba's kernels
-    t = best({e: (lambda w=w: simulate(tree, w, 0, runs)) for e, w in worlds.items()}, args.repeat)
+    timed = {e: (lambda w=w: simulate(tree, w, 0, runs)) for e, w in worlds.items()}
+    base = None
+    if not args.no_baseline:
+        try:
+            base = Baseline(args.baseline, args.tree, args.runs)
+        except (LookupError, OSError, RuntimeError, subprocess.CalledProcessError) as err:
+            print(f"baseline {args.baseline}: skipped ({err})")
+        else:
+            timed[args.baseline] = base.run
+    t = best(timed, args.repeat)
+    if base:
+        base.close()
     w = worlds["kbt"]
     rs = args.runs * w.n_robots * w.test_length
     print(f"tree: {args.tree}")
     print(f"1. in process: {args.runs} simulations x {w.n_robots} robots x {w.test_length:g} s, CPU s, "
           f"best of {args.repeat}")
-    for e in ENGINES:
-        print(f"   {e:7} {t[e]:7.3f} s  r_acc {rs / t[e]:8.3g}  ({t['pymunk'] / t[e]:.2f}x pymunk)")
+    for e in t:
+        label = e if e in ENGINES else f"kbt at {base.sha[:7]}"
+        print(f"   {label:14} {t[e]:7.3f} s  r_acc {rs / t[e]:8.3g}  ({t['pymunk'] / t[e]:.2f}x pymunk)")
+    if base:
+        ratio = t[args.baseline] / t["kbt"]
+        print(f"   kbt against kbt at {base.sha[:7]}: {ratio:.2f}x its r_acc.  At {ISSUE_REV} (issue 9's code) the issue "
+              f"measured {ISSUE_R_ACC:.2g} and asked for {ISSUE_TARGET:.2g}, {ISSUE_TARGET / ISSUE_R_ACC:.2f}x; "
+              f"here it ran at {rs / t[args.baseline] / ISSUE_R_ACC:.2f} of that {ISSUE_R_ACC:.2g}")
 
     # 2. Swarm size.
     sizes = [int(s) for s in args.robots.split(",")]
@@ -140,7 +240,8 @@ def main() -> None:
     # 3. Whole processes, start-up included.
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     env.pop("PYTHONDONTWRITEBYTECODE", None)
-    print(f"3. whole process `python -m kbt sim {Path(args.tree).name} --runs N` (the default engine; another "
+    print(f"3. whole process `{' '.join(Path(a).name for a in kbt_command())} sim {Path(args.tree).name} --runs N` "
+          f"(the default engine; another "
           f"with `--world physics.toml`), wall / CPU s, best of {args.repeat}, against in-process CPU")
     with tempfile.TemporaryDirectory() as tmp:
         for e in ENGINES:

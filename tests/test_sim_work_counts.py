@@ -57,7 +57,7 @@ def test_the_speed_benchmark_runs_and_prints_its_sweep(tmp_path):
     import sys
 
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "sim_speed.py"), "--runs", "1", "--repeat", "1",
-                          "--robots", "4,9", "--sweep-length", "2", "--no-process"],
+                          "--robots", "4,9", "--sweep-length", "2", "--no-process", "--no-baseline"],
                          capture_output=True, text=True, check=True, cwd=tmp_path).stdout
     rows = {int(line.split()[0]): line.split() for line in out.splitlines()
             if line.strip() and line.split()[0].isdigit()}
@@ -67,3 +67,27 @@ def test_the_speed_benchmark_runs_and_prints_its_sweep(tmp_path):
         assert r_kbt > 0 and r_pymunk > 0 and abs(ratio - r_kbt / r_pymunk) < 0.01 * ratio + 0.005
         assert contacts >= 0 and heard > 0  # robots 0.05 m apart hear each other
     assert float(rows[4][4]) == 1.0
+
+
+def test_the_speed_benchmark_times_a_git_revision_of_kbt_as_its_baseline(tmp_path):
+    # --baseline REV: kbt at REV, extracted from git and run in a child, timed with the others; here REV is
+    # HEAD (issue 9's own revision would take numba's compile), so its figure is of the same code
+    import os
+    import subprocess
+    import sys
+
+    sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", "HEAD"], capture_output=True,
+                         text=True, check=False).stdout.strip()
+    if not sha:
+        pytest.skip("not a git checkout")
+    env = dict(os.environ, KBT_CACHE_DIR=str(tmp_path / "cache"))
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "sim_speed.py"), "--runs", "1", "--repeat", "1",
+                          "--robots", "4", "--sweep-length", "2", "--no-process", "--baseline", "HEAD"],
+                         capture_output=True, text=True, check=True, cwd=tmp_path, env=env).stdout
+    rows = {line.split(" s ")[0].rsplit(None, 1)[0].strip(): float(line.split(" s ")[0].split()[-1])
+            for line in out.splitlines() if " r_acc " in line and "x pymunk" in line}
+    assert set(rows) == {"kbt", "pymunk", f"kbt at {sha[:7]}"}
+    ratio = float(out.split(f"kbt against kbt at {sha[:7]}: ")[1].split("x")[0])
+    assert abs(ratio - rows[f"kbt at {sha[:7]}"] / rows["kbt"]) < 0.01 * ratio + 0.01
+    assert 0.2 < ratio < 5  # the same code, one tiny sample each
+    assert (tmp_path / "cache" / f"rev-{sha[:12]}" / "kbt" / "sim" / "csim" / "ksim.c").is_file()
