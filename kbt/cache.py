@@ -11,7 +11,10 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Sequence
-from pathlib import Path
+
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    from pathlib import Path
 
 # hashlib loads OpenSSL (about 4 ms of a process's start-up); CPython's own SHA-256 gives the same
 # digests (tests/test_startup.py compares them) and loads in a tenth of that.
@@ -23,7 +26,7 @@ except ImportError:  # pragma: no cover (other Pythons)
     except ImportError:
         from hashlib import sha256
 
-__all__ = ["cache_dir", "remembered_digest", "sha256"]
+__all__ = ["cache_dir", "cache_folder", "remembered_digest", "sha256"]
 
 # A file changed less than this long ago may change again without its times moving (timestamps are
 # as coarse as a clock tick), so a digest of it is not remembered (git's "racy" files).
@@ -32,11 +35,19 @@ FRESH_NS = 2_000_000_000
 
 def cache_dir() -> Path:
     """$KBT_CACHE_DIR, else $XDG_CACHE_HOME/kbt, else ~/.cache/kbt."""
+    from pathlib import Path
+
+    return Path(cache_folder())
+
+
+def cache_folder() -> str:
+    """cache_dir() as a string, without importing pathlib (with urllib.parse: 7 ms of a plain `kbt sim`'s
+    start-up): what kbt's own start reads and writes its caches with."""
     env = os.environ
     key = (env.get("KBT_CACHE_DIR"), env.get("XDG_CACHE_HOME"), env.get("HOME"))
     hit = _cache_dirs.get(key)
     if hit is None:
-        hit = _cache_dir()
+        hit = _cache_folder()
         if key[2] is not None:  # (a function of these three: Path.home() is $HOME when it is set)
             if len(_cache_dirs) >= 16:
                 _cache_dirs.clear()
@@ -44,17 +55,22 @@ def cache_dir() -> Path:
     return hit
 
 
-_cache_dirs: dict[tuple, Path] = {}  # cache_dir() by its environment: a start asks a few times (75 us each)
+_cache_dirs: dict[tuple, str] = {}  # cache_folder() by its environment: a start asks a few times (75 us each)
 
 
-def _cache_dir() -> Path:
+def _cache_folder() -> str:
     if os.environ.get("KBT_CACHE_DIR"):
-        return Path(os.environ["KBT_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "kbt"
+        return os.environ["KBT_CACHE_DIR"]
+    base = os.environ.get("XDG_CACHE_HOME")
+    if not base:
+        home = os.path.expanduser("~")  # Path.home(), which says so when there is none:
+        if home.startswith("~"):
+            raise RuntimeError("Could not determine home directory.")
+        base = os.path.join(home, ".cache")
+    return os.path.join(base, "kbt")
 
 
-def remembered_digest(paths: Sequence[Path], extra: str, compute: Callable[[], str]) -> str:
+def remembered_digest(paths: Sequence[str | os.PathLike], extra: str, compute: Callable[[], str]) -> str:
     """`compute()`, a hex digest of the files `paths` (and of `extra`), remembered by the files' identity.
 
     The memo (`stamps/` in the cache) is named by each file's path, device, inode, size, modification
@@ -70,9 +86,11 @@ def remembered_digest(paths: Sequence[Path], extra: str, compute: Callable[[], s
         return compute()
     sig = "\0".join(f"{p}\0{s.st_dev}\0{s.st_ino}\0{s.st_size}\0{s.st_mtime_ns}\0{s.st_ctime_ns}"
                     for p, s in zip(paths, stats))
-    memo = cache_dir() / "stamps" / sha256(f"{sig}\0\0{extra}".encode("utf-8", "surrogateescape")).hexdigest()[:32]
+    memo = os.path.join(cache_folder(), "stamps",
+                        sha256(f"{sig}\0\0{extra}".encode("utf-8", "surrogateescape")).hexdigest()[:32])
     try:
-        known = memo.read_bytes()  # (bytes: an "ascii" text would load that codec, 0.4 ms)
+        with open(memo, "rb") as f:  # (bytes: an "ascii" text would load that codec, 0.4 ms)
+            known = f.read()
     except OSError:
         known = b""
     if len(known) == 64 and known.strip(b"0123456789abcdef") == b"":
@@ -83,15 +101,16 @@ def remembered_digest(paths: Sequence[Path], extra: str, compute: Callable[[], s
     return digest
 
 
-def store(path: Path, data: bytes, prefix: str = ".") -> None:
+def store(path: str | os.PathLike, data: bytes, prefix: str = ".") -> None:
     """Write a cache file atomically (a temporary file beside it, then a rename), quietly: a cache that
     cannot be written only costs the time it would have saved."""
     import tempfile
 
     tmp = None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=".tmp", dir=path.parent)
+        folder = os.path.dirname(path) or "."
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=".tmp", dir=folder)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         os.replace(tmp, path)

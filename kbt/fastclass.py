@@ -16,11 +16,12 @@ from __future__ import annotations
 import builtins
 import dataclasses
 import marshal
+import os
 import sys
 import threading
 from types import CodeType
 
-from .cache import cache_dir, sha256, store
+from .cache import cache_folder, sha256, store
 
 # 3.11's dataclasses compiles through `exec(text, globals, locals)` in _create_fn (3.13 batches
 # a class's methods into one exec of its own design): only there is the cache used.
@@ -33,14 +34,15 @@ _used: set[str] = set()
 _compile = compile
 
 
-def cache_path():
+def cache_path() -> str:
     build = sha256(f"{sys.version}\0{sys.implementation.cache_tag}\0{marshal.version}".encode()).hexdigest()[:16]
-    return cache_dir() / f"dataclasses-{sys.implementation.cache_tag}-{build}.marshal"
+    return os.path.join(cache_folder(), f"dataclasses-{sys.implementation.cache_tag}-{build}.marshal")
 
 
 def _load() -> dict[str, CodeType]:
     try:
-        codes = marshal.loads(cache_path().read_bytes())
+        with open(cache_path(), "rb") as f:
+            codes = marshal.loads(f.read())
     except Exception:  # noqa: BLE001 (missing, truncated, garbage: compile again)
         return {}
     if not isinstance(codes, dict) or not all(type(k) is str and type(v) is CodeType for k, v in codes.items()):

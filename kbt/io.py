@@ -4,11 +4,29 @@ from __future__ import annotations
 
 import os
 import sys
-import tempfile
-from pathlib import Path
 
 from .errors import Problem, TreeError, UsageError
 from .nodes import Node
+
+TYPE_CHECKING = False  # (typing itself is 4 ms of a plain `kbt sim`'s start-up)
+if TYPE_CHECKING:
+    from pathlib import Path
+
+# pathlib and tempfile (with urllib.parse, shutil, random, ...: a tenth of a plain `kbt sim`'s start-up)
+# are imported where a file is written, not to read a tree.
+
+
+def _read_bytes(path: str | os.PathLike) -> bytes:
+    """Path(path).read_bytes(), without importing pathlib when the path opens as it is written."""
+    try:
+        with open(path, "rb") as f:
+            return f.read()
+    except OSError:
+        pass
+    # pathlib reads "x/", "x/." and "" as "x" and ".": its own reading then, and its own errors
+    from pathlib import Path
+
+    return Path(path).read_bytes()
 
 
 def read_text(path: str) -> tuple[str, str]:
@@ -21,7 +39,7 @@ def read_text(path: str) -> tuple[str, str]:
     else:
         source = path
         try:
-            data = Path(path).read_bytes()
+            data = _read_bytes(path)
         except FileNotFoundError:
             raise UsageError(f"{path}: no such file") from None
         except IsADirectoryError:
@@ -45,7 +63,7 @@ def read_file(path: str | os.PathLike, missing: str | None = None) -> str:
     replaces the message for a file that does not exist.
     """
     try:
-        text = Path(path).read_bytes().decode("utf-8")
+        text = _read_bytes(path).decode("utf-8")
         return text.removeprefix("\ufeff")  # a byte-order mark is not content
     except FileNotFoundError:
         raise UsageError(missing or f"{path}: no such file") from None
@@ -76,6 +94,8 @@ def read_tree(path: str) -> Node:
 
 def _target(path: str | os.PathLike) -> Path:
     """Where writing `path` lands: through symbolic links to their final target."""
+    from pathlib import Path
+
     path = Path(path)
     return Path(os.path.realpath(path)) if path.is_symlink() else path
 
@@ -99,6 +119,8 @@ def check_writable(path: str | os.PathLike, *, in_place: bool = False) -> Path:
         if in_place and st.st_nlink > 1:
             raise UsageError(f"{shown}: cannot write: the file has {st.st_nlink} hard links, and rewriting it "
                              "would split them (copy it to a file of its own first)")
+    import tempfile
+
     try:  # the only sure test of a folder: create a file in it
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
         os.close(fd)
@@ -121,6 +143,8 @@ def write_atomic(path: str | os.PathLike, data: str | bytes, *, in_place: bool =
     shown = path
     path = check_writable(path, in_place=in_place)
     mode = "wb" if isinstance(data, bytes) else "w"
+    import tempfile
+
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as err:

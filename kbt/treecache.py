@@ -23,11 +23,13 @@ import functools
 import marshal
 import os
 import sys
-from importlib import resources
-from pathlib import Path
 
-from .cache import cache_dir, remembered_digest, sha256
+from .cache import cache_folder, remembered_digest, sha256
 from .nodes import Node
+
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    from pathlib import Path
 
 FORMAT = 2  # of the entries: bump on any change to what they hold
 KEEP = 256  # entries left after pruning...
@@ -38,15 +40,23 @@ _SOURCES = ("parse.py", "nodes.py", "lines.py", "format.py", "errors.py", "treec
 
 
 def grammar_path() -> Path:
+    """Where the grammar is (grammar_file()), as a Path."""
+    from pathlib import Path
+
+    return Path(grammar_file())
+
+
+def grammar_file() -> str:
     """Where the grammar is: inside an installed wheel, else in the source tree.
 
     The one place that resolves it.  Wheels map `grammars/kbt.lark` to
-    `kbt/grammars/kbt.lark` at build time (pyproject.toml).
+    `kbt/grammars/kbt.lark` at build time (pyproject.toml).  (By os.path, beside this file: kbt is
+    installed as files, and importlib.resources with pathlib and zipfile is 10 ms of a `kbt sim`'s start.)
     """
-    installed = resources.files("kbt") / "grammars" / "kbt.lark"
-    if installed.is_file():
-        return Path(str(installed))
-    return Path(__file__).resolve().parent.parent / "grammars" / "kbt.lark"
+    installed = os.path.join(os.path.dirname(__file__), "grammars", "kbt.lark")
+    if os.path.isfile(installed):
+        return installed
+    return os.path.join(os.path.dirname(os.path.dirname(os.path.realpath(__file__))), "grammars", "kbt.lark")
 
 
 def _lark_init() -> bytes:
@@ -56,21 +66,23 @@ def _lark_init() -> bytes:
     spec = importlib.util.find_spec("lark")
     if spec is None or not spec.origin:
         raise OSError("lark is not installed")
-    return Path(spec.origin).read_bytes()
+    with open(spec.origin, "rb") as f:
+        return f.read()
 
 
 @functools.cache
 def _salt() -> bytes | None:
     """A hash of everything but the text that a parse depends on; None if some of it cannot be read."""
-    here = Path(__file__).resolve().parent
-    files = [here / name for name in _SOURCES]
+    here = os.path.dirname(os.path.realpath(__file__))
+    files = [os.path.join(here, name) for name in _SOURCES]
     try:
-        files.append(grammar_path())
+        files.append(grammar_file())
 
         def digest() -> str:
             h = sha256()
             for path in files:
-                h.update(f"{path.name}\0".encode() + path.read_bytes() + b"\0")
+                with open(path, "rb") as f:
+                    h.update(f"{os.path.basename(path)}\0".encode() + f.read() + b"\0")
             return h.hexdigest()
 
         # kbt's sources and the grammar, remembered by their stat (kbt.cache): a start need not read and hash them
@@ -82,19 +94,29 @@ def _salt() -> bytes | None:
     return h.digest()
 
 
-def _folder() -> Path:
-    return cache_dir() / "trees"
+def _folder() -> str:
+    return os.path.join(cache_folder(), "trees")
 
 
 def entry_path(text: str) -> Path | None:
     """Where the entry for `text` is (or would be); None when the cache is off or cannot be keyed."""
+    entry = _entry(text)
+    if entry is None:
+        return None
+    from pathlib import Path
+
+    return Path(entry)
+
+
+def _entry(text: str) -> str | None:
+    """entry_path(text) as a string (kbt's start reads it without pathlib)."""
     if os.environ.get("KBT_TREE_CACHE", "1") == "0":
         return None
     salt = _salt()
     if salt is None:
         return None
     key = sha256(salt + text.encode("utf-8", "surrogatepass")).hexdigest()
-    return _folder() / f"{key[:32]}.marshal"
+    return os.path.join(_folder(), f"{key[:32]}.marshal")
 
 
 def _encode(obj: object) -> object:
@@ -177,11 +199,12 @@ def load(text: str) -> Node | None:
     """The cached tree of `text`, or None (no entry, an unreadable or foreign one, or the cache off).
 
     Its C memory image, kept in the entry, is then `image_of(tree)`."""
-    path = entry_path(text)
+    path = _entry(text)
     if path is None:
         return None
     try:
-        tree, image = marshal.loads(path.read_bytes())
+        with open(path, "rb") as f:
+            tree, image = marshal.loads(f.read())
         node = _decoder()(tree)
     except Exception:  # noqa: BLE001 (missing, truncated, garbage: parse again)
         return None
@@ -225,7 +248,7 @@ def _is_image(image: object) -> bool:
 
 def store(text: str, node: Node) -> None:
     """Keep `node` as the tree of `text` (atomically; errors are ignored: the cache is only a saving)."""
-    path = entry_path(text)
+    path = _entry(text)
     if path is None:
         return
     import tempfile
@@ -236,13 +259,14 @@ def store(text: str, node: Node) -> None:
         return
     tmp = None
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=path.parent)
+        folder = os.path.dirname(path)
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=folder)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
         os.replace(tmp, path)
         tmp = None
-        _prune(path.parent)
+        _prune(folder)
     except OSError:
         pass
     finally:
@@ -251,7 +275,7 @@ def store(text: str, node: Node) -> None:
                 os.unlink(tmp)
 
 
-def _prune(folder: Path) -> None:
+def _prune(folder: str) -> None:
     """Past PRUNE_AT entries, remove all but the KEEP most recently used."""
     with os.scandir(folder) as it:
         found = [e for e in it if e.name.endswith((".marshal", ".pickle"))]  # (.pickle: the entries before FORMAT 2)

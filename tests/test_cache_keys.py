@@ -6,6 +6,7 @@ import hashlib
 import os
 import random
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -154,7 +155,7 @@ def test_cache_dir_follows_its_environment_when_remembered(monkeypatch, tmp_path
             else:
                 monkeypatch.setenv(name, value)
         try:
-            want[combo] = cache._cache_dir()
+            want[combo] = cache._cache_folder()
         except RuntimeError:  # (no HOME and no passwd entry: Path.home() cannot say)
             want[combo] = None
     for combo in [*combos, *reversed(combos), *combos]:
@@ -164,7 +165,8 @@ def test_cache_dir_follows_its_environment_when_remembered(monkeypatch, tmp_path
             else:
                 monkeypatch.setenv(name, value)
         if want[combo] is not None:
-            assert cache.cache_dir() == want[combo], combo
+            assert cache.cache_folder() == want[combo], combo
+            assert cache.cache_dir() == Path(want[combo]), combo
     monkeypatch.setenv("HOME", str(tmp_path / "h1"))
     monkeypatch.delenv("KBT_CACHE_DIR", raising=False)
     monkeypatch.delenv("XDG_CACHE_HOME", raising=False)

@@ -7,6 +7,7 @@ import marshal
 import os
 import subprocess
 import sys
+from pathlib import Path
 from types import CodeType
 
 import pytest
@@ -120,7 +121,7 @@ def test_a_second_process_takes_every_method_from_the_cache(fresh, monkeypatch):
                          ids=["empty", "garbage", "list", "not code", "not text"])
 def test_a_bad_cache_file_is_compiled_again_and_rewritten(fresh, monkeypatch, content):
     fresh.mkdir(parents=True)
-    path = fastclass.cache_path()
+    path = Path(fastclass.cache_path())
     path.write_bytes(content)
     _check(_make())
     assert path.read_bytes() != content

@@ -446,14 +446,19 @@ def test_the_grammar_comes_from_the_package_when_installed_else_from_the_source_
 
     from kbt import parse, treecache
 
-    source = Path(parse.__file__).resolve().parent.parent / "grammars" / "kbt.lark"
-    packaged = tmp_path / "grammars" / "kbt.lark"
-    monkeypatch.setattr(treecache.resources, "files", lambda pkg: tmp_path if pkg == "kbt" else None)
+    assert parse.grammar_path() == Path(parse.__file__).resolve().parent.parent / "grammars" / "kbt.lark"
+    tmp_path = tmp_path.resolve()  # (grammar_file resolves the source tree's folder)
+    package = tmp_path / "site" / "kbt"  # a package folder of its own: installed, or beside a source tree
+    package.mkdir(parents=True)
+    monkeypatch.setattr(treecache, "__file__", str(package / "treecache.py"))
+    source = tmp_path / "site" / "grammars" / "kbt.lark"
+    packaged = package / "grammars" / "kbt.lark"
     assert parse.grammar_path() == source  # not packaged here
     packaged.parent.mkdir()
     packaged.write_text("start: call\n")
     assert parse.grammar_path() == packaged
     assert isinstance(parse.grammar_path(), Path)
+    assert treecache.grammar_file() == str(packaged)
 
 
 def test_parse_of_format_is_the_tree_in_both_styles():

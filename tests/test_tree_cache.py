@@ -104,8 +104,7 @@ def test_a_changed_grammar_is_not_answered_from_the_cache(cache, tmp_path, monke
     assert '[arg ("," arg)* [","]]' in text
     strict.write_text(text.replace('[arg ("," arg)* [","]]', '[arg ("," arg)*]'))
     try:
-        for module in (parse, treecache):
-            monkeypatch.setattr(module, "grammar_path", lambda: strict)
+        monkeypatch.setattr(treecache, "grammar_file", lambda: str(strict))  # (parse's grammar_path is its Path)
         treecache._salt.cache_clear()
         parse._parser.cache_clear()
         with pytest.raises(TreeError, match=r"comma\.bt:1:18: unexpected '\)'"):
@@ -131,7 +130,7 @@ def test_the_key_covers_everything_a_parse_depends_on(cache, tmp_path, monkeypat
     elif changed == "grammar":
         g = tmp_path / "kbt.lark"
         g.write_bytes(treecache.grammar_path().read_bytes() + b"\n// changed\n")
-        monkeypatch.setattr(treecache, "grammar_path", lambda: g)
+        monkeypatch.setattr(treecache, "grammar_file", lambda: str(g))
     elif changed == "lark":
         real = treecache._lark_init()
         monkeypatch.setattr(treecache, "_lark_init", lambda: real.replace(b"__version__", b"__version__ = '0'; _x"))
