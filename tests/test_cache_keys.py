@@ -31,7 +31,7 @@ def sources(tmp_path, monkeypatch):
     folder = tmp_path / "src"
     folder.mkdir()
     copies = []
-    for p in native.SOURCES + native.HEADERS:
+    for p in map(Path, native.SOURCES + native.HEADERS):
         copy = folder / f"{p.parent.name}-{p.name}"
         shutil.copyfile(p, copy)
         copies.append(copy)
@@ -46,7 +46,7 @@ def oracle() -> str:
     """The key from first principles: SHA-256 over each source's name and bytes, then the flags, the
     compiler, the platform and the kind of build (profile-guided with its training's version, or plain)."""
     h = hashlib.sha256()
-    for p in native.SOURCES + native.HEADERS:
+    for p in map(Path, native.SOURCES + native.HEADERS):
         h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
     build = f"pgo{native.TRAIN_VERSION}" if native._pgo_wanted(native._find_compiler()) else "plain"
     h.update("\0".join((" ".join(native.FLAGS), native._compiler_identity(), os.uname().machine,
@@ -171,3 +171,34 @@ def test_cache_dir_follows_its_environment_when_remembered(monkeypatch, tmp_path
     monkeypatch.delenv("KBT_CACHE_DIR", raising=False)
     monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
     assert cache.cache_dir() == tmp_path / "h1" / ".cache" / "kbt"
+
+
+@pytest.mark.skipif(os.name != "posix", reason="shutil's own elsewhere")
+def test_the_compiler_is_found_on_path_as_shutil_which_finds_it(tmp_path, monkeypatch):
+    # native._which (no shutil at start-up) against shutil.which, over a table of PATHs and names
+    for name, mode in (("a/cc", 0o755), ("a/plain", 0o644), ("b/cc", 0o755), ("b/gcc", 0o755), ("c/cc/x", 0o755),
+                       ("d/gcc", 0o700)):
+        f = tmp_path / name
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text("#!/bin/sh\n")
+        f.chmod(mode)
+    (tmp_path / "d" / "cc").symlink_to(tmp_path / "b" / "cc")
+    (tmp_path / "d" / "dangling").symlink_to(tmp_path / "nowhere")
+    monkeypatch.chdir(tmp_path / "a")
+    folders = [str(tmp_path / d) for d in "abcd"]
+    paths = [None, "", ":", os.pathsep.join(folders), os.pathsep.join(reversed(folders)),
+             os.pathsep.join([folders[2], folders[0], folders[2]]), f"{folders[3]}{os.pathsep}", "nowhere:.",
+             os.pathsep.join([str(tmp_path / "a" / "cc"), folders[1]])]
+    names = ["cc", "gcc", "plain", "dangling", "x", "./cc", "./plain", str(tmp_path / "b" / "gcc"), "c", "nothing",
+             str(tmp_path / "c" / "cc"), "../d/cc"]
+    found = 0
+    for path in paths:
+        if path is None:
+            monkeypatch.delenv("PATH", raising=False)
+        else:
+            monkeypatch.setenv("PATH", path)
+        for name in names:
+            want = shutil.which(name)
+            assert native._which(name) == want, (path, name)
+            found += want is not None
+    assert found > 20  # (the table finds something: the comparison is not of Nones)

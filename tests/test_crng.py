@@ -185,7 +185,7 @@ def test_recording_kilobox_runs_is_still_refused():
 def test_the_portable_128_bit_arithmetic_draws_the_same(tmp_path):
     # krng.c without __int128 (-DKRNG_NO_INT128): the 64-bit-halves LCG and Lemire multiply
     out = tmp_path / "ksim-portable.so"
-    cmd = [native._compiler(), *native.FLAGS, "-DKRNG_NO_INT128", "-I", str(native.HERE.parent / "runtime"),
+    cmd = [native._compiler(), *native.FLAGS, "-DKRNG_NO_INT128", "-I", native.RUNTIME,
            *map(str, native.SOURCES), "-o", str(out), "-lm"]
     subprocess.run(cmd, check=True, capture_output=True)
     mp = pytest.MonkeyPatch()

@@ -49,7 +49,7 @@ def plain(request, tmp_path_factory):
     """The core built with a reference's flags (ctypes-typed like native.library())."""
     out = tmp_path_factory.mktemp("ksim") / f"ksim-{request.param}.so"
     cmd = [native._compiler(), *native.FLAGS, *REFERENCES[request.param], "-I",
-           str(native.HERE.parent / "runtime"), *map(str, native.SOURCES), "-o", str(out), "-lm"]
+           str(Path(native.HERE).parent / "runtime"), *map(str, native.SOURCES), "-o", str(out), "-lm"]
     subprocess.run(cmd, check=True, capture_output=True)
     mp = pytest.MonkeyPatch()
     mp.setattr(native, "_library_path", lambda: out)

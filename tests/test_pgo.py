@@ -43,8 +43,8 @@ esac
 exec "$REAL" "$@"
 """
 
-PROBE = ("from kbt.sim import World, native, simulate; from kbt.io import read_tree; "
-         "print(native._library_path().name); "
+PROBE = ("import os; from kbt.sim import World, native, simulate; from kbt.io import read_tree; "
+         "print(os.path.basename(native._library_path())); "
          "print([r.fitness for r in simulate(read_tree('trees/paper_fig5.bt'), World(test_length=20.0), 3, [0, 1])])")
 
 
@@ -103,7 +103,7 @@ def test_a_training_that_leaves_no_profile_gives_the_plain_core(tmp_path):
 def test_kbt_pgo_0_builds_the_plain_core_once_under_another_name(tmp_path):
     name, cmds, _ = build(tmp_path, pgo="0")
     assert [kind(c) for c in cmds] == ["plain"]
-    assert name != native._library_path().name  # the guided core's entry is another one
+    assert name != os.path.basename(native._library_path())  # the guided core's entry is another one
 
 
 def test_only_gcc_gets_the_guided_build(monkeypatch):

@@ -269,7 +269,7 @@ def test_two_processes_building_the_core_at_once_never_expose_a_partial_one(tmp_
 
     from kbt.sim import native
 
-    real = native._library_path()  # this process's core (built by now or here)
+    real = Path(native._library_path())  # this process's core (built by now or here)
     cc = tmp_path / "cc"
     cc.write_text(COPYING_CC)
     cc.chmod(0o755)

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import math
 import sys
-from typing import Any
+
+TYPE_CHECKING = False  # (typing is 4 ms of a plain `kbt sim`'s start-up: annotations only)
+if TYPE_CHECKING:
+    from typing import Any
 
 from .process import say
 

@@ -34,13 +34,13 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Iterable, Iterator, Sequence
-from typing import TYPE_CHECKING
 
 from ..errors import UsageError
 from ..fastclass import dataclass
 from ..nodes import Node
 from .world import World
 
+TYPE_CHECKING = False  # (not typing's: importing typing is 4 ms of a plain `kbt sim`'s start-up)
 if TYPE_CHECKING:
     import numpy as np
 

@@ -31,16 +31,18 @@ import math
 import os
 import sys
 import threading
-from pathlib import Path
 
-from ..cache import cache_dir, remembered_digest, sha256
+from ..cache import cache_dir, cache_folder, remembered_digest, sha256
 from ..errors import UsageError
 from ..nodes import N_ENTRIES, Node, Prob, walk
 from .world import World
 
-HERE = Path(__file__).resolve().parent
-SOURCES = [HERE / "csim" / "ksim.c", HERE / "csim" / "krng.c", HERE.parent / "runtime" / "bt.c"]
-HEADERS = [HERE / "csim" / "ksim.h", HERE / "csim" / "krng.h", HERE / "csim" / "kzig.h", HERE.parent / "runtime" / "bt.h"]
+# Paths as strings (os.path): pathlib, with urllib.parse, is 7 ms of a plain `kbt sim`'s start-up.
+HERE = os.path.dirname(os.path.realpath(__file__))
+RUNTIME = os.path.join(os.path.dirname(HERE), "runtime")
+SOURCES = [os.path.join(HERE, "csim", "ksim.c"), os.path.join(HERE, "csim", "krng.c"), os.path.join(RUNTIME, "bt.c")]
+HEADERS = [os.path.join(HERE, "csim", "ksim.h"), os.path.join(HERE, "csim", "krng.h"),
+           os.path.join(HERE, "csim", "kzig.h"), os.path.join(RUNTIME, "bt.h")]
 FLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fno-strict-aliasing", "-fPIC", "-shared"]
 
 # ksim.h's parameter indices
@@ -71,11 +73,40 @@ class _Records(ctypes.Structure):
                 ("rec_draws", ctypes.c_void_p)]
 
 
-def _find_compiler() -> str | None:
-    import shutil
+def _which(cmd: str) -> str | None:
+    """shutil.which(cmd), without importing shutil (with bz2 and lzma: 4 ms of a plain `kbt sim`'s start-up,
+    which looks for the compiler to name its core); shutil's own on Windows (PATHEXT, the current folder)."""
+    if sys.platform == "win32":
+        import shutil
 
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    return shutil.which(cc) if cc else None
+        return shutil.which(cmd)
+
+    def runnable(name: str) -> bool:  # (shutil's _access_check)
+        return os.path.exists(name) and os.access(name, os.F_OK | os.X_OK) and not os.path.isdir(name)
+
+    if os.path.dirname(cmd):
+        return cmd if runnable(cmd) else None
+    path = os.environ.get("PATH", None)
+    if path is None:
+        try:
+            path = os.confstr("CS_PATH")
+        except (AttributeError, ValueError):
+            path = os.defpath
+    if not path:  # (PATH='' finds nothing; PATH=':' looks in the current folder)
+        return None
+    seen = set()
+    for folder in os.fsdecode(path).split(os.pathsep):
+        if folder not in seen:
+            seen.add(folder)
+            name = os.path.join(folder, cmd)
+            if runnable(name):
+                return name
+    return None
+
+
+def _find_compiler() -> str | None:
+    cc = os.environ.get("CC") or _which("cc") or _which("gcc")
+    return _which(cc) if cc else None
 
 
 def _compiler() -> str:
@@ -119,7 +150,8 @@ def core_key() -> str:
     def compute() -> str:
         h = sha256()
         for p in SOURCES + HEADERS:
-            h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+            with open(p, "rb") as f:
+                h.update(os.path.basename(p).encode() + b"\0" + f.read() + b"\0")
         h.update(extra.encode())
         return h.hexdigest()
 
@@ -152,14 +184,14 @@ def _pgo_mark(cc: str | None) -> str:
 def _compile(cc: str, extra: list[str], out: str) -> None:
     import subprocess
 
-    cmd = [cc, *FLAGS, *extra, "-I", str(HERE.parent / "runtime"), *map(str, SOURCES), "-o", out, "-lm"]
+    cmd = [cc, *FLAGS, *extra, "-I", RUNTIME, *map(str, SOURCES), "-o", out, "-lm"]
     done = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         first = (done.stderr.strip().splitlines() or ["(no message)"])[0]
         raise UsageError(f"building kbt's simulator core failed ({cc}): {first}")
 
 
-def _build(cc: str, out: str, folder: Path) -> None:
+def _build(cc: str, out: str, folder: str) -> None:
     """The core, compiled into `out`: profile-guided where `_pgo_wanted`, else plain."""
     if not _pgo_wanted(cc):
         _compile(cc, [], out)
@@ -210,7 +242,7 @@ def _train(path: str) -> None:
     from .presets import PRESETS
 
     global _library_path
-    _library_path = lambda: Path(path)  # this child process's core: the instrumented one
+    _library_path = lambda: path  # this child process's core: the instrumented one
     fig5 = parse_tree(_TRAIN_TREE)
     rng = random.Random(1)
     others = [random_tree(rng, max_depth=5) for _ in range(2)]
@@ -226,22 +258,24 @@ def _train(path: str) -> None:
                     distance_resolution=0.001, gradient_ties="first"), 5, 0)
 
 
-def _library_path() -> Path:
+def _library_path() -> str:
     # (No compiler is needed unless the core must be built.)
     name = f"ksim-{core_key()[:16]}.so"
-    if (cache_dir() / name).exists():
-        return cache_dir() / name
+    cached = os.path.join(cache_folder(), name)
+    if os.path.exists(cached):
+        return cached
     import tempfile
 
-    folders = (cache_dir(), Path(tempfile.gettempdir()) / f"kbt-{os.getuid() if hasattr(os, 'getuid') else 0}")
+    user = os.getuid() if hasattr(os, "getuid") else 0
+    folders = (cache_folder(), os.path.join(tempfile.gettempdir(), f"kbt-{user}"))
     for folder in folders:
-        if (folder / name).exists():
-            return folder / name
+        if os.path.exists(os.path.join(folder, name)):
+            return os.path.join(folder, name)
     cc = _compiler()
     for folder in folders:
-        target = folder / name
+        target = os.path.join(folder, name)
         try:
-            folder.mkdir(parents=True, exist_ok=True)
+            os.makedirs(folder, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=".ksim-", suffix=".so", dir=folder)
         except OSError:
             continue

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
 
+TYPE_CHECKING = False  # (not typing's: importing typing is 4 ms of a plain `kbt sim`'s start-up)
 if TYPE_CHECKING:
+    from typing import Any
+
     from .engine import RunResult
 
 STATS = ("mean", "std", "min", "q1", "median", "q3", "max")

@@ -12,14 +12,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import field, fields
-from pathlib import Path
-from typing import Any
 
 from ..errors import UsageError
 from ..fastclass import dataclass
 from ..io import read_file
+
+TYPE_CHECKING = False  # (typing and pathlib are 11 ms of a plain `kbt sim`'s start-up: annotations only)
+if TYPE_CHECKING:
+    from pathlib import Path
+    from typing import Any
 
 
 def _p(default: Any, doc: str, unit: str = "", check: str = "positive") -> Any:
@@ -409,8 +413,6 @@ def memory_estimate(w: World, runs: int | None = None, record: bool = False) -> 
 
 def memory_limit() -> int:
     """The memory one kbt process may use: physical memory, or less under `ulimit -v`."""
-    import os
-
     limit = 1 << 62
     try:
         limit = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
@@ -499,12 +501,20 @@ def _file_overrides(path: str | Path) -> dict[str, Any]:
     return {**base, **flat}
 
 
+def _path_exists(spec: str | Path) -> bool:
+    """Path(spec).exists(), for a spec that does not exist as written: pathlib's reading ("x/" is x, a
+    stat refused for another reason than a missing file is raised), imported only then."""
+    from pathlib import Path
+
+    return Path(spec).exists()
+
+
 def _spec_overrides(spec: str | Path) -> dict[str, Any]:
     from .presets import PRESETS
 
     if isinstance(spec, str) and spec in PRESETS:
         return dict(PRESETS[spec].overrides)
-    if not Path(spec).exists():
+    if not os.path.exists(spec) and not _path_exists(spec):
         close = _close_matches(str(spec), PRESETS, n=1)
         hint = f" (did you mean the preset '{close[0]}'?)" if close else ""
         raise UsageError(f"{spec}: no such file, nor a world preset{hint} (presets: {', '.join(PRESETS)})")
