@@ -173,3 +173,60 @@ def test_a_plain_kbt_sim_from_warm_caches_loads_no_unpickler_encoder_or_presets(
     cold, warm = (r.stdout.strip().splitlines()[-1] for r in runs)
     assert "'lark'" in cold and cold.startswith("LOADED 0"), (cold, runs[0].stderr[-500:])  # parsed, then cached
     assert warm == "LOADED 0 []", (warm, runs[1].stderr[-500:])
+
+
+# What a plain `kbt sim` of a cached tree must not import: each is a stdlib module the simulation does
+# not use (pathlib with urllib.parse and ipaddress; tempfile with shutil, bz2, lzma and random;
+# importlib.resources with zipfile; typing), together a third of its start-up in a clean venv.
+NOT_ON_THE_FAST_PATH = ("pathlib", "urllib.parse", "ipaddress", "fnmatch", "tempfile", "shutil", "bz2", "lzma",
+                        "random", "importlib.resources", "importlib.readers", "zipfile", "typing", "hashlib")
+MODULES_PROBE = """
+import os, sys
+sys.argv = ["kbt", *sys.argv[1:]]
+import kbt.cli.simrun as s
+
+def done():  # where `kbt sim` leaves (os._exit): the modules it imported, on stderr's last line
+    sys.stdout.flush()
+    sys.stderr.write("MODULES " + " ".join(sorted(sys.modules)) + "\\n")
+    sys.stderr.flush()
+    os._exit(0)
+
+s._exit_done = done
+from kbt.cli import run
+run()
+"""
+
+
+def _fast_path_modules(args) -> tuple[set[str], str]:
+    """The modules a `kbt ARGS` run by kbt.cli.run imported, under `python -S`: no site, so none of the
+    interpreter's .pth files (a sandbox's certificate hook imports pathlib, tempfile, typing ...) imports
+    anything first; kbt and its dependencies found by PYTHONPATH."""
+    import os
+    import site
+
+    import kbt
+
+    repo = str(Path(kbt.__file__).resolve().parent.parent)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([repo, *site.getsitepackages()])}
+    r = subprocess.run([sys.executable, "-S", "-c", MODULES_PROBE, *args], capture_output=True, text=True,
+                       env=env, timeout=120, check=False)
+    last = (r.stderr.strip().splitlines() or [""])[-1]
+    if r.returncode != 0 or not last.startswith("MODULES "):
+        return set(), f"exit {r.returncode}: {r.stderr[-800:]}"
+    return set(last.split()[1:]), r.stdout
+
+
+def test_a_plain_kbt_sim_imports_no_stdlib_module_it_does_not_use(short_world):
+    args = ["sim", "trees/paper_fig5.bt", "--runs", "1"]
+    _fast_path_modules(args)  # the first time: the tree parsed and cached (and the core built)
+    from kbt import treecache
+
+    entry = treecache.entry_path(Path("trees/paper_fig5.bt").read_bytes().decode("utf-8"))
+    if entry is None or not entry.exists():
+        pytest.skip("kbt's cache directory is not writable here")
+    # (a world file is read by tomllib, which imports typing)
+    for extra, allowed in (([], ()), (["--json"], ()), (["--world", short_world], ("typing",))):
+        modules, out = _fast_path_modules([*args, *extra])
+        assert {"kbt.sim.native", "kbt.treecache", "dataclasses"} <= modules, out  # (the probe saw the run)
+        assert "fitness" in out  # (its table, or its JSON)
+        assert sorted(modules & set(NOT_ON_THE_FAST_PATH) - set(allowed)) == [], extra
