@@ -9,6 +9,7 @@ processes never read a half-written one, and a stale entry is never used.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from collections.abc import Callable, Sequence
 
@@ -26,7 +27,7 @@ except ImportError:  # pragma: no cover (other Pythons)
     except ImportError:
         from hashlib import sha256
 
-__all__ = ["cache_dir", "cache_folder", "remembered_digest", "sha256"]
+__all__ = ["cache_dir", "cache_folder", "find_spec", "remembered_digest", "sha256"]
 
 # A file changed less than this long ago may change again without its times moving (timestamps are
 # as coarse as a clock tick), so a digest of it is not remembered (git's "racy" files).
@@ -123,3 +124,19 @@ def store(path: str | os.PathLike, data: bytes, prefix: str = ".") -> None:
                 os.unlink(tmp)
             except OSError:
                 pass
+
+
+def find_spec(name: str):
+    """importlib.util.find_spec(name), without importing importlib.util (with contextlib and warnings, 2 ms
+    of a plain `kbt sim`'s start): for a top-level module not imported yet, the first spec sys.meta_path's
+    finders give, as the import system asks them; anything else is importlib's to answer."""
+    finders = sys.meta_path
+    if name in sys.modules or "." in name or not finders or not all(hasattr(f, "find_spec") for f in finders):
+        import importlib.util
+
+        return importlib.util.find_spec(name)
+    for finder in finders:
+        spec = finder.find_spec(name, None, None)
+        if spec is not None:
+            return spec
+    return None

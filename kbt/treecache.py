@@ -17,14 +17,13 @@ parsed again; an unwritable cache only costs the time.  Set KBT_TREE_CACHE=0 to 
 
 from __future__ import annotations
 
-import contextlib
 import enum
 import functools
 import marshal
 import os
 import sys
 
-from .cache import cache_folder, remembered_digest, sha256
+from .cache import cache_folder, find_spec, remembered_digest, sha256
 from .nodes import Node
 
 TYPE_CHECKING = False
@@ -61,9 +60,7 @@ def grammar_file() -> str:
 
 def _lark_init() -> bytes:
     """lark's __init__.py (it holds lark's version), found without importing lark."""
-    import importlib.util
-
-    spec = importlib.util.find_spec("lark")
+    spec = find_spec("lark")
     if spec is None or not spec.origin:
         raise OSError("lark is not installed")
     with open(spec.origin, "rb") as f:
@@ -212,8 +209,10 @@ def load(text: str) -> Node | None:
         return None
     if image is not None:
         _images[id(node)] = (node, image)  # (the node kept alive: its id stays its own)
-    with contextlib.suppress(OSError):
+    try:  # (not contextlib.suppress: contextlib is 1 ms of a plain `kbt sim`'s start-up)
         os.utime(path)  # recently used: pruned last
+    except OSError:
+        pass
     return node
 
 
@@ -271,8 +270,10 @@ def store(text: str, node: Node) -> None:
         pass
     finally:
         if tmp is not None:
-            with contextlib.suppress(OSError):
+            try:
                 os.unlink(tmp)
+            except OSError:
+                pass
 
 
 def _prune(folder: str) -> None:
@@ -283,9 +284,13 @@ def _prune(folder: str) -> None:
         return
     dated = []
     for e in found:
-        with contextlib.suppress(OSError):
+        try:
             dated.append((e.stat().st_mtime, e.path))
+        except OSError:
+            pass
     dated.sort(reverse=True)
     for _, p in dated[KEEP:]:
-        with contextlib.suppress(OSError):  # (another process may have removed it)
+        try:
             os.unlink(p)
+        except OSError:  # (another process may have removed it)
+            pass

@@ -202,3 +202,29 @@ def test_the_compiler_is_found_on_path_as_shutil_which_finds_it(tmp_path, monkey
             assert native._which(name) == want, (path, name)
             found += want is not None
     assert found > 20  # (the table finds something: the comparison is not of Nones)
+
+
+def test_find_spec_is_importlibs():
+    # kbt.cache.find_spec (no importlib.util at start-up) against importlib.util.find_spec, in a fresh
+    # interpreter: modules not imported yet (a package, a module, an extension, none), imported, dotted
+    import subprocess
+    import sys
+
+    probe = """
+import sys
+from kbt.cache import find_spec
+names = ["json", "tomllib", "this", "_ctypes", "kbt_no_such_module", "email", "os", "os.path", "sys", "lark", "kbt"]
+names += [n for n in sys.builtin_module_names if n not in sys.modules][:3]  # (found by the first finder)
+ours = [find_spec(n) for n in names]
+import importlib.util
+for n, a in zip(names, ours):
+    b = importlib.util.find_spec(n)
+    same = (a is None) == (b is None) and (a is None or (a.name, a.origin, type(a.loader), a.parent,
+            a.submodule_search_locations, a.has_location, a.cached) == (b.name, b.origin, type(b.loader),
+            b.parent, b.submodule_search_locations, b.has_location, b.cached))
+    print(n, a is not None, same)
+"""
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True)
+    lines = [line.split() for line in r.stdout.splitlines()]
+    assert [n for n, _, same in lines if same != "True"] == [], r.stdout
+    assert {n for n, found, _ in lines if found == "False"} == {"kbt_no_such_module"}

@@ -177,9 +177,11 @@ def test_a_plain_kbt_sim_from_warm_caches_loads_no_unpickler_encoder_or_presets(
 
 # What a plain `kbt sim` of a cached tree must not import: each is a stdlib module the simulation does
 # not use (pathlib with urllib.parse and ipaddress; tempfile with shutil, bz2, lzma and random;
-# importlib.resources with zipfile; typing), together a third of its start-up in a clean venv.
+# importlib.resources with zipfile; typing; importlib.util and contextlib), together a third of its
+# start-up in a clean venv.
 NOT_ON_THE_FAST_PATH = ("pathlib", "urllib.parse", "ipaddress", "fnmatch", "tempfile", "shutil", "bz2", "lzma",
-                        "random", "importlib.resources", "importlib.readers", "zipfile", "typing", "hashlib")
+                        "random", "importlib.resources", "importlib.readers", "zipfile", "typing", "hashlib",
+                        "importlib.util", "contextlib")
 MODULES_PROBE = """
 import os, sys
 sys.argv = ["kbt", *sys.argv[1:]]
@@ -224,8 +226,8 @@ def test_a_plain_kbt_sim_imports_no_stdlib_module_it_does_not_use(short_world):
     entry = treecache.entry_path(Path("trees/paper_fig5.bt").read_bytes().decode("utf-8"))
     if entry is None or not entry.exists():
         pytest.skip("kbt's cache directory is not writable here")
-    # (a world file is read by tomllib, which imports typing)
-    for extra, allowed in (([], ()), (["--json"], ()), (["--world", short_world], ("typing",))):
+    # (a world file is read by tomllib, which imports typing, which imports contextlib)
+    for extra, allowed in (([], ()), (["--json"], ()), (["--world", short_world], ("typing", "contextlib"))):
         modules, out = _fast_path_modules([*args, *extra])
         assert {"kbt.sim.native", "kbt.treecache", "dataclasses"} <= modules, out  # (the probe saw the run)
         assert "fitness" in out  # (its table, or its JSON)

@@ -310,9 +310,7 @@ def test_pruning_goes_on_past_an_entry_another_process_removed(cache, monkeypatc
 
 
 def test_no_lark_to_be_found_turns_the_cache_off(cache, monkeypatch):
-    import importlib.util
-
-    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None)
+    monkeypatch.setattr(treecache, "find_spec", lambda name: None)  # (importlib.util.find_spec's answer)
     treecache._salt.cache_clear()
     assert treecache.entry_path("mf()") is None
 

@@ -99,9 +99,9 @@ def _defer_inspect() -> None:
     would not do: the import statement itself reads the module's attributes.)"""
     if "inspect" in sys.modules:
         return
-    import importlib.util
+    from kbt.cache import find_spec  # (importlib.util's, without importlib.util)
 
-    spec = importlib.util.find_spec("inspect")
+    spec = find_spec("inspect")
     if spec is None:
         return
     module = _Deferred("inspect")

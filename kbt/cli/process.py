@@ -6,7 +6,6 @@ these, so an error reads and exits alike on either path.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import re
 import sys
@@ -70,31 +69,41 @@ def exit_after_stopped_pool(code: int) -> None:
     workers = sys.modules.get("kbt.workers")
     if workers is not None and workers.stopped_mid_task:
         for stream in (sys.stdout, sys.stderr):
-            with contextlib.suppress(Exception):
+            try:
                 stream.flush()
+            except Exception:  # noqa: BLE001, S110 (leaving anyway)
+                pass
         os._exit(code)
 
 
-@contextlib.contextmanager
-def own_process(echo: Callable[[str], None] = say):
+class own_process:  # (lower case: a context manager, `with own_process():`, as the function it was)
     """The frame of a command run as a process of its own (not a test harness calling main with its own
     streams): guarded streams and SIGTERM on the way in; on the way out, signals ignored and stdout flushed
-    (here, not at exit: a full disk must still change the exit code)."""
-    own = sys.stdout is sys.__stdout__
-    guard_streams()
-    if own:
-        catch_sigterm()
-    try:
-        yield
-    except StreamError as err:  # outside a command (click: while parsing the command line, --help, --version)
-        echo(str(err))
-        sys.exit(err.exit_code)
-    finally:
-        # The command is over: a signal now must not kill the process with its default action
-        # (exit -2/-15 after the outputs are complete, or half-way through the interpreter's exit).
-        if own:
-            ignore_signals()
-        err = flush_stdout()
-        if err is not None:
-            echo(str(err))
-            sys.exit(err.exit_code)
+    (here, not at exit: a full disk must still change the exit code).  (A class, not contextlib's
+    decorator: contextlib is 1 ms of a plain `kbt sim`'s start-up.)"""
+
+    def __init__(self, echo: Callable[[str], None] = say):
+        self.echo = echo
+
+    def __enter__(self) -> None:
+        self.own = sys.stdout is sys.__stdout__
+        guard_streams()
+        if self.own:
+            catch_sigterm()
+
+    def __exit__(self, kind, err, traceback) -> bool:
+        try:
+            # a StreamError outside a command (click: while parsing the command line, --help, --version)
+            if isinstance(err, StreamError):
+                self.echo(str(err))
+                sys.exit(err.exit_code)
+        finally:
+            # The command is over: a signal now must not kill the process with its default action
+            # (exit -2/-15 after the outputs are complete, or half-way through the interpreter's exit).
+            if self.own:
+                ignore_signals()
+            failed = flush_stdout()
+            if failed is not None:
+                self.echo(str(failed))
+                sys.exit(failed.exit_code)
+        return False
