@@ -13,12 +13,12 @@ dataclasses works otherwise (other Pythons), this is dataclasses.dataclass uncha
 
 from __future__ import annotations
 
+import _thread  # (threading's own lock, without threading: 1 ms of a plain `kbt sim`'s start-up)
 import builtins
 import dataclasses
 import marshal
 import os
 import sys
-import threading
 from types import CodeType
 
 from .cache import cache_folder, sha256, store
@@ -28,7 +28,7 @@ from .cache import cache_folder, sha256, store
 SUPPORTED = sys.version_info[:2] in ((3, 10), (3, 11), (3, 12)) and hasattr(dataclasses, "_create_fn")
 MAX_ENTRIES = 4096  # beyond, the file keeps only what this process used
 
-_lock = threading.RLock()
+_lock = _thread.RLock()
 _codes: dict[str, CodeType] | None = None
 _used: set[str] = set()
 _compile = compile

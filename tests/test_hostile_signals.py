@@ -186,3 +186,28 @@ def test_workers_note_above_the_core_count():
     assert workers_note(cpu_count()) is None
     note = workers_note(cpu_count() + 1)
     assert note and f"--workers {cpu_count() + 1}" in note
+
+
+def test_signal_handlers_are_set_in_the_main_thread_only():
+    # kbt.cli.streams asks signal.signal itself (it refuses in any other thread), not threading
+    script = textwrap.dedent(f"""
+        import signal, sys, threading
+        sys.path.insert(0, {str(ROOT)!r})
+        from kbt.cli.streams import catch_sigterm, ignore_signals
+        seen = []
+        def elsewhere():
+            catch_sigterm()
+            seen.append((signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)))
+            ignore_signals()
+            seen.append((signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)))
+        t = threading.Thread(target=elsewhere)
+        t.start()
+        t.join()
+        plain = (signal.SIG_DFL, signal.default_int_handler)
+        catch_sigterm()
+        mine = (signal.getsignal(signal.SIGTERM).__name__, signal.getsignal(signal.SIGINT) is signal.default_int_handler)
+        ignore_signals()
+        print(seen == [plain, plain], mine, signal.getsignal(signal.SIGTERM) == signal.getsignal(signal.SIGINT) == signal.SIG_IGN)
+    """)
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, check=False)
+    assert r.stdout.split() == ["True", "('_terminate',", "True)", "True"], r.stderr[-500:]

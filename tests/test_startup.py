@@ -177,11 +177,11 @@ def test_a_plain_kbt_sim_from_warm_caches_loads_no_unpickler_encoder_or_presets(
 
 # What a plain `kbt sim` of a cached tree must not import: each is a stdlib module the simulation does
 # not use (pathlib with urllib.parse and ipaddress; tempfile with shutil, bz2, lzma and random;
-# importlib.resources with zipfile; typing; importlib.util and contextlib), together a third of its
+# importlib.resources with zipfile; typing; importlib.util, contextlib and threading), together a third of its
 # start-up in a clean venv.
 NOT_ON_THE_FAST_PATH = ("pathlib", "urllib.parse", "ipaddress", "fnmatch", "tempfile", "shutil", "bz2", "lzma",
                         "random", "importlib.resources", "importlib.readers", "zipfile", "typing", "hashlib",
-                        "importlib.util", "contextlib")
+                        "importlib.util", "contextlib", "threading")
 MODULES_PROBE = """
 import os, sys
 sys.argv = ["kbt", *sys.argv[1:]]

@@ -84,9 +84,9 @@ def _exit_done() -> None:
     when nothing is left to tear down: no worker pool, no other thread.  Tearing down every module and
     object costs about 10 ms, a third of a plain `kbt sim`'s own start-up; it writes nothing of ours."""
     import os
-    import threading
 
-    if threading.active_count() == 1 and "multiprocessing" not in sys.modules \
+    threading = sys.modules.get("threading")  # (not imported: no thread was started by it)
+    if (threading is None or threading.active_count() == 1) and "multiprocessing" not in sys.modules \
             and "concurrent.futures" not in sys.modules:
         for stream in (sys.stdout, sys.stderr):
             try:

@@ -13,7 +13,6 @@ import errno
 import io
 import os
 import sys
-import threading
 
 try:
     # The signal module's own functions without its enums (building them is 1 ms of every start); the same
@@ -120,17 +119,23 @@ def _terminate(signum, frame) -> None:
 
 
 def catch_sigterm() -> None:
-    """SIGTERM raises `Terminated` in the main thread (where the default would end the process at once)."""
-    if threading.current_thread() is threading.main_thread() and \
-            signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
-        signal.signal(signal.SIGTERM, _terminate)
+    """SIGTERM raises `Terminated` in the main thread (where the default would end the process at once).
+
+    signal.signal refuses (ValueError) in any other thread: that is the test, without importing threading."""
+    if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
+        try:
+            signal.signal(signal.SIGTERM, _terminate)
+        except ValueError:  # (not the main thread)
+            pass
 
 
 def ignore_signals() -> None:
     """Ignore SIGINT and SIGTERM from here on (main thread only): the process is on its way out."""
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
             signal.signal(sig, signal.SIG_IGN)
+        except ValueError:  # (not the main thread: signal.signal refuses there)
+            return
 
 
 def flush_stdout() -> StreamError | None:

@@ -25,12 +25,12 @@ kbt trees (a robot's firmware, say).
 
 from __future__ import annotations
 
+import _thread  # (threading.Lock, without threading: 1 ms of a plain `kbt sim`'s start-up)
 import ctypes
 import functools
 import math
 import os
 import sys
-import threading
 
 from ..cache import cache_dir, cache_folder, remembered_digest, sha256
 from ..errors import UsageError
@@ -63,7 +63,7 @@ COLLISION_BIAS = (1.0 - ctypes.c_float(0.1).value) ** 60
 # b2_velocityThreshold, 0.01 m/s; stock Box2D's is 1 m/s).
 REST_THRESHOLD = 0.01
 
-_lock = threading.Lock()
+_lock = _thread.allocate_lock()
 last_contacts = 0  # contacts solved, summed over the steps, in the last `run` (benchmarks)
 last_receptions = 0  # messages received (a send heard by one robot), in the last `run` (benchmarks)  # bt.c keeps the tick in progress in file-scope variables
 
