@@ -6,6 +6,7 @@ import hashlib
 import os
 import random
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -30,7 +31,7 @@ def sources(tmp_path, monkeypatch):
     folder = tmp_path / "src"
     folder.mkdir()
     copies = []
-    for p in native.SOURCES + native.HEADERS:
+    for p in map(Path, native.SOURCES + native.HEADERS):
         copy = folder / f"{p.parent.name}-{p.name}"
         shutil.copyfile(p, copy)
         copies.append(copy)
@@ -45,7 +46,7 @@ def oracle() -> str:
     """The key from first principles: SHA-256 over each source's name and bytes, then the flags, the
     compiler, the platform and the kind of build (profile-guided with its training's version, or plain)."""
     h = hashlib.sha256()
-    for p in native.SOURCES + native.HEADERS:
+    for p in map(Path, native.SOURCES + native.HEADERS):
         h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
     build = f"pgo{native.TRAIN_VERSION}" if native._pgo_wanted(native._find_compiler()) else "plain"
     h.update("\0".join((" ".join(native.FLAGS), native._compiler_identity(), os.uname().machine,
@@ -154,7 +155,7 @@ def test_cache_dir_follows_its_environment_when_remembered(monkeypatch, tmp_path
             else:
                 monkeypatch.setenv(name, value)
         try:
-            want[combo] = cache._cache_dir()
+            want[combo] = cache._cache_folder()
         except RuntimeError:  # (no HOME and no passwd entry: Path.home() cannot say)
             want[combo] = None
     for combo in [*combos, *reversed(combos), *combos]:
@@ -164,8 +165,66 @@ def test_cache_dir_follows_its_environment_when_remembered(monkeypatch, tmp_path
             else:
                 monkeypatch.setenv(name, value)
         if want[combo] is not None:
-            assert cache.cache_dir() == want[combo], combo
+            assert cache.cache_folder() == want[combo], combo
+            assert cache.cache_dir() == Path(want[combo]), combo
     monkeypatch.setenv("HOME", str(tmp_path / "h1"))
     monkeypatch.delenv("KBT_CACHE_DIR", raising=False)
     monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
     assert cache.cache_dir() == tmp_path / "h1" / ".cache" / "kbt"
+
+
+@pytest.mark.skipif(os.name != "posix", reason="shutil's own elsewhere")
+def test_the_compiler_is_found_on_path_as_shutil_which_finds_it(tmp_path, monkeypatch):
+    # native._which (no shutil at start-up) against shutil.which, over a table of PATHs and names
+    for name, mode in (("a/cc", 0o755), ("a/plain", 0o644), ("b/cc", 0o755), ("b/gcc", 0o755), ("c/cc/x", 0o755),
+                       ("d/gcc", 0o700)):
+        f = tmp_path / name
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text("#!/bin/sh\n")
+        f.chmod(mode)
+    (tmp_path / "d" / "cc").symlink_to(tmp_path / "b" / "cc")
+    (tmp_path / "d" / "dangling").symlink_to(tmp_path / "nowhere")
+    monkeypatch.chdir(tmp_path / "a")
+    folders = [str(tmp_path / d) for d in "abcd"]
+    paths = [None, "", ":", os.pathsep.join(folders), os.pathsep.join(reversed(folders)),
+             os.pathsep.join([folders[2], folders[0], folders[2]]), f"{folders[3]}{os.pathsep}", "nowhere:.",
+             os.pathsep.join([str(tmp_path / "a" / "cc"), folders[1]])]
+    names = ["cc", "gcc", "plain", "dangling", "x", "./cc", "./plain", str(tmp_path / "b" / "gcc"), "c", "nothing",
+             str(tmp_path / "c" / "cc"), "../d/cc"]
+    found = 0
+    for path in paths:
+        if path is None:
+            monkeypatch.delenv("PATH", raising=False)
+        else:
+            monkeypatch.setenv("PATH", path)
+        for name in names:
+            want = shutil.which(name)
+            assert native._which(name) == want, (path, name)
+            found += want is not None
+    assert found > 20  # (the table finds something: the comparison is not of Nones)
+
+
+def test_find_spec_is_importlibs():
+    # kbt.cache.find_spec (no importlib.util at start-up) against importlib.util.find_spec, in a fresh
+    # interpreter: modules not imported yet (a package, a module, an extension, none), imported, dotted
+    import subprocess
+    import sys
+
+    probe = """
+import sys
+from kbt.cache import find_spec
+names = ["json", "tomllib", "this", "_ctypes", "kbt_no_such_module", "email", "os", "os.path", "sys", "lark", "kbt"]
+names += [n for n in sys.builtin_module_names if n not in sys.modules][:3]  # (found by the first finder)
+ours = [find_spec(n) for n in names]
+import importlib.util
+for n, a in zip(names, ours):
+    b = importlib.util.find_spec(n)
+    same = (a is None) == (b is None) and (a is None or (a.name, a.origin, type(a.loader), a.parent,
+            a.submodule_search_locations, a.has_location, a.cached) == (b.name, b.origin, type(b.loader),
+            b.parent, b.submodule_search_locations, b.has_location, b.cached))
+    print(n, a is not None, same)
+"""
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True)
+    lines = [line.split() for line in r.stdout.splitlines()]
+    assert [n for n, _, same in lines if same != "True"] == [], r.stdout
+    assert {n for n, found, _ in lines if found == "False"} == {"kbt_no_such_module"}
