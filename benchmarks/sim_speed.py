@@ -141,7 +141,10 @@ def kbt_command() -> list[str]:
             first = f.readline()
     except OSError:
         first = b""
-    if first.strip() == b"#!" + os.fsencode(sys.executable):
+    shebang = os.fsdecode(first[2:].strip()) if first.startswith(b"#!") else ""
+    # (pip writes the interpreter's resolved name: python3.11 for a python that links to it)
+    if shebang and os.path.dirname(shebang) == os.path.dirname(sys.executable) \
+            and os.path.realpath(shebang) == os.path.realpath(sys.executable):
         return [str(script)]
     return [sys.executable, "-m", "kbt"]
 
