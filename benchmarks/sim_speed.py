@@ -18,8 +18,8 @@ hits both alike; ratios are against the pymunk engine measured here.
    measured that code at r_acc 2.3e5 on this machine and asked for 5e5, 2.17x
    it: this host's speed has since varied by 2x, so the target is checked as
    that ratio in the same invocation, as well as in absolute terms.
-2. Swarm size (--robots, square start grids, --runs arenas x --sweep-length s):
-   r_acc per engine, and kbt's figure against its own at the first size
+2. Swarm size (--robots, square start grids, --runs arenas x --sweep-length s),
+   the sizes interleaved round by round: r_acc per engine, and kbt's figure against its own at the first size
    (linear cost keeps it at 1), with the work each robot-step holds in kbt's
    runs: contacts solved and messages received (in a small square grid most
    robots are at its edge, with fewer neighbours to touch and hear).
@@ -212,29 +212,37 @@ def main() -> None:
               f"measured {ISSUE_R_ACC:.2g} and asked for {ISSUE_TARGET:.2g}, {ISSUE_TARGET / ISSUE_R_ACC:.2f}x; "
               f"here it ran at {rs / t[args.baseline] / ISSUE_R_ACC:.2f} of that {ISSUE_R_ACC:.2g}")
 
-    # 2. Swarm size.
+    # 2. Swarm size: every size in every round, so that a slower minute of the host hits all sizes alike
+    # (the figure that matters is each size's against the first).
     sizes = [int(s) for s in args.robots.split(",")]
-    print(f"2. swarm size: {args.runs} arenas x {args.sweep_length:g} s, r_acc (CPU), best of "
-          f"{max(1, args.repeat - 1)} (kbt: of as many as fill {SWEEP_CPU:g} s, at least that)")
+    rounds = max(1, args.repeat - 1)
+    print(f"2. swarm size: {args.runs} arenas x {args.sweep_length:g} s, r_acc (CPU), best of {rounds} rounds, "
+          f"each round timing every size (kbt: a size repeated in a round until it fills {SWEEP_CPU / rounds:.2g} s)")
     print(f"   {'robots':>6} {'kbt':>9} {'pymunk':>9} {'kbt/pymunk':>10} {'kbt vs first':>12} "
           f"{'contacts':>9} {'heard':>7}  (per robot-step)")
+    ws = {n: {e: grid_world(e, n, args.sweep_length, args.runs) for e in ENGINES} for n in sizes}
+    for n in sizes:
+        simulate(tree, ws[n]["kbt"], 0, range(1))
+    ts = {n: dict.fromkeys(ENGINES, math.inf) for n in sizes}
+    for _ in range(rounds):
+        for n in sizes:
+            for e in ENGINES:
+                # small swarms take a few hundredths of a second: more repetitions, for a best that is not noise
+                spent, count = 0.0, 0
+                while count == 0 or (e == "kbt" and spent < SWEEP_CPU / rounds and count < math.ceil(50 / rounds)):
+                    t = cpu(lambda w=ws[n][e]: simulate(tree, w, 0, runs))
+                    ts[n][e] = min(ts[n][e], t)
+                    spent, count = spent + t, count + 1
     first = None
     for n in sizes:
-        ws = {e: grid_world(e, n, args.sweep_length, args.runs) for e in ENGINES}
-        simulate(tree, ws["kbt"], 0, range(1))
-        ts = best({e: (lambda w=w: simulate(tree, w, 0, runs)) for e, w in ws.items()}, max(1, args.repeat - 1))
-        # small swarms take a few hundredths of a second: more repetitions, for a best that is not noise
-        extra = min(50, math.ceil(SWEEP_CPU / max(ts["kbt"], 1e-3))) - max(1, args.repeat - 1)
-        if extra > 0:
-            ts["kbt"] = min(ts["kbt"], best({"kbt": lambda w=ws["kbt"]: simulate(tree, w, 0, runs)}, extra)["kbt"])
-        r = {e: args.runs * n * args.sweep_length / ts[e] for e in ENGINES}
+        r = {e: args.runs * n * args.sweep_length / ts[n][e] for e in ENGINES}
         first = first or r["kbt"]
         contacts = heard = 0
         for i in runs:
-            native.run(tree, ws["kbt"], 0, i)
+            native.run(tree, ws[n]["kbt"], 0, i)
             contacts += native.last_contacts
             heard += native.last_receptions
-        robot_steps = args.runs * n * ws["kbt"].n_steps
+        robot_steps = args.runs * n * ws[n]["kbt"].n_steps
         print(f"   {n:6d} {r['kbt']:9.3g} {r['pymunk']:9.3g} {r['kbt'] / r['pymunk']:10.2f} "
               f"{r['kbt'] / first:12.2f} {contacts / robot_steps:9.3f} {heard / robot_steps:7.3f}", flush=True)
 

@@ -84,10 +84,11 @@ def test_the_speed_benchmark_times_a_git_revision_of_kbt_as_its_baseline(tmp_pat
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "sim_speed.py"), "--runs", "1", "--repeat", "1",
                           "--robots", "4", "--sweep-length", "2", "--no-process", "--baseline", "HEAD"],
                          capture_output=True, text=True, check=True, cwd=tmp_path, env=env).stdout
-    rows = {line.split(" s ")[0].rsplit(None, 1)[0].strip(): float(line.split(" s ")[0].split()[-1])
+    # label -> r_acc (three significant digits)
+    rows = {line.split(" s ")[0].rsplit(None, 1)[0].strip(): float(line.split(" r_acc ")[1].split()[0])
             for line in out.splitlines() if " r_acc " in line and "x pymunk" in line}
     assert set(rows) == {"kbt", "pymunk", f"kbt at {sha[:7]}"}
     ratio = float(out.split(f"kbt against kbt at {sha[:7]}: ")[1].split("x")[0])
-    assert abs(ratio - rows[f"kbt at {sha[:7]}"] / rows["kbt"]) < 0.01 * ratio + 0.01
+    assert abs(ratio - rows["kbt"] / rows[f"kbt at {sha[:7]}"]) < 0.015 * ratio + 0.01
     assert 0.2 < ratio < 5  # the same code, one tiny sample each
     assert (tmp_path / "cache" / f"rev-{sha[:12]}" / "kbt" / "sim" / "csim" / "ksim.c").is_file()
