@@ -19,7 +19,8 @@ hits both alike; ratios are against the pymunk engine measured here.
    it: this host's speed has since varied by 2x, so the target is checked as
    that ratio in the same invocation, as well as in absolute terms.
 2. Swarm size (--robots, square start grids, --runs arenas x --sweep-length s),
-   the sizes interleaved round by round: r_acc per engine, and kbt's figure against its own at the first size
+   the sizes interleaved round by round, kbt's samples of one length at every
+   size (small swarms' runs repeated): r_acc per engine, and kbt's figure against its own at the first size
    (linear cost keeps it at 1), with the work each robot-step holds in kbt's
    runs: contacts solved and messages received (in a small square grid most
    robots are at its edge, with fewer neighbours to touch and hear).
@@ -60,7 +61,7 @@ from kbt.io import read_tree
 from kbt.sim import World, native, simulate
 
 ENGINES = ("kbt", "pymunk")
-SWEEP_CPU = 1.0  # seconds of kbt's CPU time each swarm size's best is taken over, at least
+SWEEP_CPU = 1.0  # kbt's CPU seconds per swarm size, at least (its samples at least SWEEP_CPU / rounds long)
 # main when issue 9 was filed (2026-12-15 03:23 UTC), the issue's r_acc for it on this machine then, its target
 ISSUE_REV, ISSUE_R_ACC, ISSUE_TARGET = "25e9479", 2.3e5, 5e5
 
@@ -212,27 +213,35 @@ def main() -> None:
               f"measured {ISSUE_R_ACC:.2g} and asked for {ISSUE_TARGET:.2g}, {ISSUE_TARGET / ISSUE_R_ACC:.2f}x; "
               f"here it ran at {rs / t[args.baseline] / ISSUE_R_ACC:.2f} of that {ISSUE_R_ACC:.2g}")
 
-    # 2. Swarm size: every size in every round, so that a slower minute of the host hits all sizes alike
-    # (the figure that matters is each size's against the first).
+    # 2. Swarm size: every size in every round, so that a slower minute of the host hits all sizes alike (the
+    # figure that matters is each size's against the first); and kbt's samples of one length at every size
+    # (a sample of a small swarm is as many runs as take as long as one of the largest), so that each
+    # minimum is taken over as many samples, each exposed to the host's noise as long.
     sizes = [int(s) for s in args.robots.split(",")]
     rounds = max(1, args.repeat - 1)
-    print(f"2. swarm size: {args.runs} arenas x {args.sweep_length:g} s, r_acc (CPU), best of {rounds} rounds, "
-          f"each round timing every size (kbt: a size repeated in a round until it fills {SWEEP_CPU / rounds:.2g} s)")
-    print(f"   {'robots':>6} {'kbt':>9} {'pymunk':>9} {'kbt/pymunk':>10} {'kbt vs first':>12} "
-          f"{'contacts':>9} {'heard':>7}  (per robot-step)")
     ws = {n: {e: grid_world(e, n, args.sweep_length, args.runs) for e in ENGINES} for n in sizes}
+    probe = {}
     for n in sizes:
         simulate(tree, ws[n]["kbt"], 0, range(1))
+        probe[n] = cpu(lambda w=ws[n]["kbt"]: simulate(tree, w, 0, runs))
+    length = max(max(probe.values()), SWEEP_CPU / rounds)
+    reps = {n: max(1, round(length / max(probe[n], 1e-6))) for n in sizes}
+    print(f"2. swarm size: {args.runs} arenas x {args.sweep_length:g} s, r_acc (CPU), best of {rounds} rounds, "
+          f"each round timing every size (kbt: samples of about {length:.2g} s, a size's runs repeated to fill one)")
+    print(f"   {'robots':>6} {'kbt':>9} {'pymunk':>9} {'kbt/pymunk':>10} {'kbt vs first':>12} "
+          f"{'contacts':>9} {'heard':>7}  (per robot-step)")
+
+    def sample(w, k: int) -> float:
+        t = time.process_time()
+        for _ in range(k):
+            simulate(tree, w, 0, runs)
+        return (time.process_time() - t) / k
+
     ts = {n: dict.fromkeys(ENGINES, math.inf) for n in sizes}
     for _ in range(rounds):
         for n in sizes:
             for e in ENGINES:
-                # small swarms take a few hundredths of a second: more repetitions, for a best that is not noise
-                spent, count = 0.0, 0
-                while count == 0 or (e == "kbt" and spent < SWEEP_CPU / rounds and count < math.ceil(50 / rounds)):
-                    t = cpu(lambda w=ws[n][e]: simulate(tree, w, 0, runs))
-                    ts[n][e] = min(ts[n][e], t)
-                    spent, count = spent + t, count + 1
+                ts[n][e] = min(ts[n][e], sample(ws[n][e], reps[n] if e == "kbt" else 1))
     first = None
     for n in sizes:
         r = {e: args.runs * n * args.sweep_length / ts[n][e] for e in ENGINES}
