@@ -115,7 +115,7 @@ def test_kbt_sim_of_a_tree_read_before_imports_neither_rich_nor_lark(short_world
 
 def test_a_plain_kbt_sim_loads_no_click(short_world):
     # `python -m kbt sim FILE [plain options]` runs without click (kbt.cli.simrun); help and errors are click's.
-    # Nor does it run inspect (with dis, ast, tokenize), which dataclasses imports: kbt.cli._defer_inspect.
+    # Nor does it run inspect (with dis, ast, tokenize), which dataclasses imports: kbt.cli._defer_imports.
     probe = ("import runpy, sys\nsys.argv = ['kbt', *sys.argv[1:]]\nimport kbt.cli.simrun as s\n"
              "s._exit_done = lambda: sys.exit(0)  # (it would leave without the teardown, and this line)\n"
              "try:\n    runpy.run_module('kbt', run_name='__main__')\n"
@@ -132,10 +132,10 @@ def test_a_plain_kbt_sim_loads_no_click(short_world):
 def test_a_deferred_inspect_is_the_real_one_when_used():
     probe = """
 import sys, kbt.cli
-kbt.cli._defer_inspect()
+kbt.cli._defer_imports()
 import inspect, dataclasses
-held = inspect
-assert 'dis' not in sys.modules and 'inspect' in sys.modules
+held, held_copy = inspect, sys.modules['copy']
+assert 'dis' not in sys.modules and 'inspect' in sys.modules and 'weakref' not in sys.modules
 @dataclasses.dataclass
 class A:
     x: int
@@ -144,10 +144,30 @@ from inspect import signature
 import inspect as again
 print(A.__doc__, str(signature(A)), again is sys.modules['inspect'], held.getmodule(A) is sys.modules['__main__'],
       'dis' in sys.modules, held.signature is again.signature)
+inner = [1, [2]]
+out = dataclasses.asdict(A(inner))  # (deepcopy: copy's body runs now)
+import copy
+print(out == {'x': inner, 'y': 'a'}, out['x'] is not inner and out['x'][1] is not inner[1], 'weakref' in sys.modules,
+      copy is sys.modules['copy'], held_copy.deepcopy is copy.deepcopy)
 """
-    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True)
+    # under -S: no .pth file imports copy or weakref first (_bare_env)
+    r = subprocess.run([sys.executable, "-S", "-c", probe], capture_output=True, text=True, env=_bare_env(),
+                       timeout=120, check=True)
     assert r.stdout.split() == ["A(x:", "int,", "y:", "str", "=", "'a')", "(x:", "int,", "y:", "str", "=", "'a')",
-                                "->", "None", "True", "True", "True", "True"]
+                                "->", "None", "True", "True", "True", "True", "True", "True", "True", "True", "True"]
+
+
+def _bare_env() -> dict[str, str]:
+    """The environment for `python -S`: no site, so none of the interpreter's .pth files (a sandbox's
+    certificate hook imports pathlib, tempfile, typing ...) imports anything first; kbt and its
+    dependencies found by PYTHONPATH."""
+    import os
+    import site
+
+    import kbt
+
+    repo = str(Path(kbt.__file__).resolve().parent.parent)
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([repo, *site.getsitepackages()])}
 
 
 def test_a_plain_kbt_sim_from_warm_caches_loads_no_unpickler_encoder_or_presets(tmp_path):
@@ -177,11 +197,12 @@ def test_a_plain_kbt_sim_from_warm_caches_loads_no_unpickler_encoder_or_presets(
 
 # What a plain `kbt sim` of a cached tree must not import: each is a stdlib module the simulation does
 # not use (pathlib with urllib.parse and ipaddress; tempfile with shutil, bz2, lzma and random;
-# importlib.resources with zipfile; typing; importlib.util, contextlib and threading), together a third of its
-# start-up in a clean venv.
+# importlib.resources with zipfile; typing; importlib.util, contextlib and threading; weakref, which copy imports:
+# dataclasses imports copy for deepcopy alone, and kbt.cli.DEFERRED leaves copy in sys.modules unrun until used),
+# together a third of its start-up in a clean venv.
 NOT_ON_THE_FAST_PATH = ("pathlib", "urllib.parse", "ipaddress", "fnmatch", "tempfile", "shutil", "bz2", "lzma",
                         "random", "importlib.resources", "importlib.readers", "zipfile", "typing", "hashlib",
-                        "importlib.util", "contextlib", "threading")
+                        "importlib.util", "contextlib", "threading", "weakref")
 MODULES_PROBE = """
 import os, sys
 sys.argv = ["kbt", *sys.argv[1:]]
@@ -200,18 +221,9 @@ run()
 
 
 def _fast_path_modules(args) -> tuple[set[str], str]:
-    """The modules a `kbt ARGS` run by kbt.cli.run imported, under `python -S`: no site, so none of the
-    interpreter's .pth files (a sandbox's certificate hook imports pathlib, tempfile, typing ...) imports
-    anything first; kbt and its dependencies found by PYTHONPATH."""
-    import os
-    import site
-
-    import kbt
-
-    repo = str(Path(kbt.__file__).resolve().parent.parent)
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([repo, *site.getsitepackages()])}
+    """The modules a `kbt ARGS` run by kbt.cli.run imported, under `python -S` (_bare_env)."""
     r = subprocess.run([sys.executable, "-S", "-c", MODULES_PROBE, *args], capture_output=True, text=True,
-                       env=env, timeout=120, check=False)
+                       env=_bare_env(), timeout=120, check=False)
     last = (r.stderr.strip().splitlines() or [""])[-1]
     if r.returncode != 0 or not last.startswith("MODULES "):
         return set(), f"exit {r.returncode}: {r.stderr[-800:]}"

@@ -69,14 +69,14 @@ def run() -> None:
 
         main()
         return
-    _defer_inspect()
+    _defer_imports()
     from .simrun import run_fast
 
     run_fast(arguments)
 
 
 class _Deferred(type(sys)):
-    """A module whose body runs when one of its attributes is first asked for (see _defer_inspect)."""
+    """A module whose body runs when one of its attributes is first asked for (see _defer_imports)."""
 
     def __getattr__(self, name: str):  # (only for what the module does not hold yet: all but its spec)
         real = vars(self).get("_real_module")
@@ -91,23 +91,28 @@ class _Deferred(type(sys)):
         return getattr(real, name)
 
 
-def _defer_inspect() -> None:
-    """Import `inspect` when it is first used rather than when it is first imported.
+# Imported by dataclasses but used by none of a plain `kbt sim`'s classes and calls: inspect (with ast, dis
+# and tokenize: a quarter of its own start-up) only to describe a class without a docstring, and kbt's
+# dataclasses all have one; copy (with weakref: 1 ms) only for deepcopy in asdict and astuple.
+DEFERRED = ("inspect", "copy")
 
-    dataclasses imports it (with ast, dis and tokenize: a quarter of a plain `kbt sim`'s own start-up) only
-    to describe a class without a docstring, and kbt's dataclasses all have one.  (importlib's LazyLoader
-    would not do: the import statement itself reads the module's attributes.)"""
-    if "inspect" in sys.modules:
-        return
+
+def _defer_imports() -> None:
+    """Import each of DEFERRED when it is first used rather than when it is first imported.
+
+    (importlib's LazyLoader would not do: the import statement itself reads the module's attributes.)"""
     from kbt.cache import find_spec  # (importlib.util's, without importlib.util)
 
-    spec = find_spec("inspect")
-    if spec is None:
-        return
-    module = _Deferred("inspect")
-    module.__spec__, module.__loader__, module.__file__ = spec, spec.loader, spec.origin
-    module.__package__ = ""
-    sys.modules["inspect"] = module
+    for name in DEFERRED:
+        if name in sys.modules:
+            continue
+        spec = find_spec(name)
+        if spec is None:
+            continue
+        module = _Deferred(name)
+        module.__spec__, module.__loader__, module.__file__ = spec, spec.loader, spec.origin
+        module.__package__ = ""
+        sys.modules[name] = module
 
 
 def __getattr__(name: str):
