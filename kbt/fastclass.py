@@ -45,7 +45,8 @@ _compile = compile
 
 def cache_path() -> str:
     build = sha256(f"{sys.version}\0{sys.implementation.cache_tag}\0{marshal.version}".encode()).hexdigest()[:16]
-    return os.path.join(cache_folder(), f"dataclasses-{sys.implementation.cache_tag}-{build}.marshal")
+    # (v2: with shapes' codes, which an earlier kbt would take for a foreign file, and rewrite without them)
+    return os.path.join(cache_folder(), f"dataclasses-v2-{sys.implementation.cache_tag}-{build}.marshal")
 
 
 def _load() -> dict[str, CodeType]:
