@@ -244,3 +244,42 @@ def test_a_plain_kbt_sim_imports_no_stdlib_module_it_does_not_use(short_world):
         assert {"kbt.sim.native", "kbt.treecache", "dataclasses"} <= modules, out  # (the probe saw the run)
         assert "fitness" in out  # (its table, or its JSON)
         assert sorted(modules & set(NOT_ON_THE_FAST_PATH) - set(allowed)) == [], extra
+
+
+GC_PROBE = """
+import gc, sys
+sys.argv = ["kbt", *sys.argv[1:]]
+import kbt.cli.simrun as s
+seen = []
+
+def done():
+    print("GC", *seen, gc.isenabled())
+    sys.exit(0)
+
+s._exit_done = done
+import kbt.cli as c
+defer = c._defer_imports
+
+def deferring():  # (kbt.sim.parallel imported after kbt's own deferrals, as in a real run)
+    defer()
+    import kbt.sim.parallel as par
+    simulate = par.simulate_many
+    def watched(*args, **kwargs):
+        seen.extend([gc.isenabled(), gc.get_freeze_count() > 0])
+        return simulate(*args, **kwargs)
+    par.simulate_many = watched
+
+c._defer_imports = deferring
+c.run()
+"""
+
+
+def test_a_plain_kbt_sim_collects_garbage_while_it_simulates(short_world):
+    # run_fast loads kbt without the cyclic collector; the simulation runs with it, the start-up's objects frozen
+    for args, want in ((["sim", "trees/paper_fig5.bt", "--runs", "2", "--world", short_world], "GC True True True"),
+                       (["sim", "trees/paper_fig5.bt", "--world", short_world, "--runs", "0"], "")):
+        r = subprocess.run([sys.executable, "-c", GC_PROBE, *args], capture_output=True, text=True, timeout=120,
+                           check=False)
+        assert r.stdout.strip().splitlines()[-1:] == ([want] if want else []), (args, r.stdout[-300:], r.stderr[-300:])
+        if not want:  # (click's path: refused, exit 2)
+            assert r.returncode == 2

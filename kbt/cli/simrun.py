@@ -69,13 +69,22 @@ def fast_arguments(argv: list[str]) -> dict | None:
 
 def run_fast(arguments: dict) -> None:
     """`kbt sim` of `fast_arguments`' reading, as a process: its streams, its errors, its exit code."""
+    import gc
+
     from .process import ERRORS, own_process, report
 
-    with own_process():
-        try:
-            run_sim(**arguments)
-        except ERRORS as err:
-            sys.exit(report(err))
+    # No cyclic garbage collection while kbt's modules load and the run is set up (7 collections, 1 ms of a
+    # plain `kbt sim`): what loading makes stays, and run_sim moves it out of the collector's sight
+    # (gc.freeze) before turning collection back on to simulate.
+    gc.disable()
+    try:
+        with own_process():
+            try:
+                run_sim(**arguments)
+            except ERRORS as err:
+                sys.exit(report(err))
+    finally:
+        gc.enable()
     _exit_done()
 
 
@@ -186,6 +195,11 @@ def run_sim(file: str, runs: int, seed: int, workers: int, world_specs: tuple[st
                             console=console, transient=True)
     else:
         progress = None
+    import gc
+
+    if not gc.isenabled():  # (run_fast's start-up is over: its objects stay, none is collected again)
+        gc.freeze()
+        gc.enable()
     if progress is not None:
         with progress:
             task = progress.add_task("sim", total=total_runs(world, range(runs)))
