@@ -113,7 +113,8 @@ class Baseline:
             home.parent.mkdir(parents=True, exist_ok=True)
             part = Path(tempfile.mkdtemp(prefix=home.name + ".", dir=home.parent))
             with tarfile.open(fileobj=io.BytesIO(data)) as tar:
-                tar.extractall(part, filter="data")
+                # (the "data" filter where this Python has it: 3.11.4 on)
+                tar.extractall(part, **({"filter": "data"} if hasattr(tarfile, "data_filter") else {}))
             try:
                 part.rename(home)
             except OSError:  # another invocation got there first
