@@ -196,7 +196,7 @@ def main() -> None:
         except (LookupError, OSError, RuntimeError, subprocess.CalledProcessError) as err:
             print(f"baseline {args.baseline}: skipped ({err})")
         else:
-            timed[args.baseline] = base.run
+            timed[base.sha] = base.run  # (keyed by the commit: a revision may be named like an engine)
     t = best(timed, args.repeat)
     if base:
         base.close()
@@ -209,10 +209,10 @@ def main() -> None:
         label = e if e in ENGINES else f"kbt at {base.sha[:7]}"
         print(f"   {label:14} {t[e]:7.3f} s  r_acc {rs / t[e]:8.3g}  ({t['pymunk'] / t[e]:.2f}x pymunk)")
     if base:
-        ratio = t[args.baseline] / t["kbt"]
+        ratio = t[base.sha] / t["kbt"]
         print(f"   kbt against kbt at {base.sha[:7]}: {ratio:.2f}x its r_acc.  At {ISSUE_REV} (issue 9's code) the issue "
               f"measured {ISSUE_R_ACC:.2g} and asked for {ISSUE_TARGET:.2g}, {ISSUE_TARGET / ISSUE_R_ACC:.2f}x; "
-              f"here it ran at {rs / t[args.baseline] / ISSUE_R_ACC:.2f} of that {ISSUE_R_ACC:.2g}")
+              f"here it ran at {rs / t[base.sha] / ISSUE_R_ACC:.2f} of that {ISSUE_R_ACC:.2g}")
 
     # 2. Swarm size: every size in every round, so that a slower minute of the host hits all sizes alike (the
     # figure that matters is each size's against the first); and kbt's samples of one length at every size
