@@ -210,9 +210,12 @@ def main() -> None:
         print(f"   {label:14} {t[e]:7.3f} s  r_acc {rs / t[e]:8.3g}  ({t['pymunk'] / t[e]:.2f}x pymunk)")
     if base:
         ratio = t[base.sha] / t["kbt"]
-        print(f"   kbt against kbt at {base.sha[:7]}: {ratio:.2f}x its r_acc.  At {ISSUE_REV} (issue 9's code) the issue "
-              f"measured {ISSUE_R_ACC:.2g} and asked for {ISSUE_TARGET:.2g}, {ISSUE_TARGET / ISSUE_R_ACC:.2f}x; "
-              f"here it ran at {rs / t[base.sha] / ISSUE_R_ACC:.2f} of that {ISSUE_R_ACC:.2g}")
+        line = f"   kbt against kbt at {base.sha[:7]}: {ratio:.2f}x its r_acc."
+        if base.sha.startswith(ISSUE_REV):  # (the issue's figures are of that revision only)
+            line += (f"  At {ISSUE_REV} (issue 9's code) the issue measured {ISSUE_R_ACC:.2g} and asked for "
+                     f"{ISSUE_TARGET:.2g}, {ISSUE_TARGET / ISSUE_R_ACC:.2f}x; here it ran at "
+                     f"{rs / t[base.sha] / ISSUE_R_ACC:.2f} of that {ISSUE_R_ACC:.2g}")
+        print(line)
 
     # 2. Swarm size: every size in every round, so that a slower minute of the host hits all sizes alike (the
     # figure that matters is each size's against the first); and kbt's samples of one length at every size
